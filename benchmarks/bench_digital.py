@@ -18,8 +18,8 @@ import time
 import numpy as np
 
 import polyctl as pc
-from polyctl import kernels as K
-from polyctl.digital import DigitalSTR
+from polyctl.regulator import kernels as K
+from polyctl.regulator.digital import DigitalSTR
 
 
 def per_call(fn, n: int, repeats: int = 5) -> tuple[float, float]:

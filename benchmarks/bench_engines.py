@@ -27,9 +27,9 @@ import control as ct
 import numpy as np
 
 import polyctl as pc
-from polyctl import blocks
-from polyctl.engine import simulate_batch
-from polyctl.schedules import LinearDrift
+from polyctl.regulator import blocks
+from polyctl.sim.sampled import simulate_batch
+from polyctl.sim.schedules import LinearDrift
 
 
 def best_of(fns: dict, rounds: int) -> tuple[dict, dict]:

@@ -1,101 +1,88 @@
 """polyctl: control design for conjugated-polymer (polypyrrole trilayer) actuators.
 
-The data flow: :mod:`~polyctl.params` -> :mod:`~polyctl.exact` (infinite-dimensional model) ->
-:mod:`~polyctl.symbolic` / :mod:`~polyctl.reduction` (rational models) -> :mod:`~polyctl.plant`
-(modal time-domain plant) -> blocks and loops -> results -> figures.
+The subpackages follow the data flow:
+
+- :mod:`polyctl.model`: parameters, the exact infinite-dimensional model, its symbolic series and
+  reductions, the modal time-domain plant, Bode/step comparisons;
+- :mod:`polyctl.regulator`: the self-tuning regulator's settings, kernels, python-control blocks
+  and the digital controller;
+- :mod:`polyctl.sim`: scenarios, closed loops, engines, results, sweeps and Monte Carlo;
+- :mod:`polyctl.identify`: the physical parameters from measured data;
+- :mod:`polyctl.plotting`: figures of the response objects; :mod:`polyctl.paper`: the paper's
+  figures and ``polyctl reproduce``.
+
+The top level holds the entry points and the main objects; everything else lives in its
+subpackage.
 """
 
-from . import (
-    analysis,
-    blocks,
-    digital,
-    figures,
-    identify,
-    kernels,
-    montecarlo,
-    references,
-    scenarios,
-    schedules,
-    symbolic,
-)
-from .blocks import controller_block, estimator_block, reference_block, sensor_block
-from .design import STRSettings, output_filter, projection_bounds, reference_model, regressor_filter
-from .digital import DigitalSTR, simulate_digital
-from .exact import (
-    admittance_frd,
-    admittance_response,
-    charge_response,
-    diffusion_ratio,
-    displacement_response,
-    full_model_frd,
-)
-from .loops import CONTROLLERS, ENGINES, closed_loop, simulate
-from .metrics import SimulationResult, tracking_metrics
-from .params import ActuatorParams, Geometry
-from .plant import modal_matrices, modal_plant, mode_count_for_accuracy, scheduled_plant
-from .reduction import (
-    REDUCTION_METHODS,
-    balanced_truncation,
-    error_report,
-    error_table,
-    reduced_coefficients_numeric,
-    reduced_tf,
-    series_tf,
-)
-from .scenarios import Scenario
-from .sweep import SweepFailure, sweep
+from . import discretize, identify, model, paper, regulator, sim
+from .model import symbolic
+from .model.exact import admittance_response, displacement_response, full_model_frd
+from .model.params import ActuatorParams, Geometry
+from .model.plant import modal_plant, scheduled_plant
+from .model.reduction import error_report, error_table, reduced_tf, series_tf
+from .regulator.digital import DigitalSTR
+from .regulator.settings import STRSettings, reference_model
+from .sim import montecarlo, references, scenarios, schedules
+from .sim.digital_loop import simulate_digital
+from .sim.metrics import SimulationResult
+from .sim.scenario import Scenario
+from .sim.simulation import closed_loop, simulate
+from .sim.sweeps import SweepFailure, sweep
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "ActuatorParams",
-    "Geometry",
-    "symbolic",
-    "displacement_response",
-    "admittance_response",
-    "charge_response",
-    "diffusion_ratio",
-    "full_model_frd",
-    "admittance_frd",
-    "series_tf",
-    "reduced_tf",
-    "REDUCTION_METHODS",
-    "balanced_truncation",
-    "error_report",
-    "error_table",
-    "modal_plant",
-    "modal_matrices",
-    "scheduled_plant",
-    "mode_count_for_accuracy",
-    "reduced_coefficients_numeric",
-    "analysis",
-    "blocks",
-    "figures",
-    "identify",
-    "digital",
-    "DigitalSTR",
-    "simulate_digital",
-    "montecarlo",
-    "sweep",
-    "SweepFailure",
-    "kernels",
-    "references",
-    "schedules",
-    "scenarios",
-    "Scenario",
-    "STRSettings",
-    "reference_model",
-    "regressor_filter",
-    "output_filter",
-    "projection_bounds",
-    "estimator_block",
-    "controller_block",
-    "sensor_block",
-    "reference_block",
-    "closed_loop",
-    "simulate",
-    "CONTROLLERS",
-    "ENGINES",
-    "SimulationResult",
-    "tracking_metrics",
+    # subpackages and modules
+    "model", "regulator", "sim", "identify", "paper", "discretize",
+    "symbolic", "scenarios", "schedules", "references", "montecarlo",
+    # model
+    "ActuatorParams", "Geometry", "displacement_response", "admittance_response",
+    "full_model_frd", "series_tf", "reduced_tf", "modal_plant", "scheduled_plant",
+    "error_report", "error_table",
+    # regulator
+    "STRSettings", "reference_model", "DigitalSTR",
+    # simulation
+    "Scenario", "closed_loop", "simulate", "simulate_digital", "SimulationResult",
+    "sweep", "SweepFailure",
 ]
+
+#: Names that lived at the top level before the subpackages: where they are now.
+_MOVED = {
+    "charge_response": "polyctl.model.exact",
+    "diffusion_ratio": "polyctl.model.exact",
+    "admittance_frd": "polyctl.model.exact",
+    "REDUCTION_METHODS": "polyctl.model.reduction",
+    "balanced_truncation": "polyctl.model.reduction",
+    "reduced_coefficients_numeric": "polyctl.model.reduction",
+    "modal_matrices": "polyctl.model.plant",
+    "mode_count_for_accuracy": "polyctl.model.plant",
+    "analysis": "polyctl.model",
+    "blocks": "polyctl.regulator",
+    "kernels": "polyctl.regulator",
+    "digital": "polyctl.regulator",
+    "figures": "polyctl.paper",
+    "projection_bounds": "polyctl.regulator.settings",
+    "regressor_filter": "polyctl.regulator.settings",
+    "output_filter": "polyctl.regulator.settings",
+    "estimator_block": "polyctl.regulator.blocks",
+    "controller_block": "polyctl.regulator.blocks",
+    "sensor_block": "polyctl.regulator.blocks",
+    "reference_block": "polyctl.regulator.blocks",
+    "CONTROLLERS": "polyctl.sim.simulation",
+    "ENGINES": "polyctl.sim.simulation",
+    "tracking_metrics": "polyctl.sim.metrics",
+}
+
+
+def __getattr__(name: str):
+    """Old top-level names keep working, with a DeprecationWarning naming the new place."""
+    where = _MOVED.get(name)
+    if where is None:
+        raise AttributeError(f"module 'polyctl' has no attribute {name!r}")
+    import importlib
+    import warnings
+
+    warnings.warn(f"polyctl.{name} moved to {where}.{name}; the top-level alias will be removed",
+                  DeprecationWarning, stacklevel=2)
+    return getattr(importlib.import_module(where), name)

@@ -6,14 +6,6 @@ import numbers
 
 import numpy as np
 
-from .params import ActuatorParams
-
-
-def check_params(p, name: str = "params") -> ActuatorParams:
-    if not isinstance(p, ActuatorParams):
-        raise TypeError(f"{name} must be an ActuatorParams, got {type(p).__name__}")
-    return p
-
 
 def check_int(value, name: str, minimum: int, maximum: int | None = None) -> int:
     if isinstance(value, bool) or not isinstance(value, numbers.Integral):

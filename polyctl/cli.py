@@ -35,12 +35,12 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     if args.command == "reproduce":
-        from .figures import reproduce
+        from .paper.figures import reproduce
 
         reproduce(args.out, t_end=args.t_end, engine=args.engine, verbose=not args.quiet)
         return 0
     if args.command == "params":
-        from .params import ActuatorParams
+        from .model.params import ActuatorParams
 
         p = ActuatorParams.paper()
         print(p.describe())

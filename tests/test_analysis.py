@@ -6,7 +6,7 @@ import pytest
 from matplotlib.figure import Figure
 
 import polyctl as pc
-from polyctl import analysis
+from polyctl.model import analysis
 
 
 @pytest.fixture(scope="module")
@@ -69,7 +69,7 @@ def test_step_amplitude_scales(table1, models):
 def test_step_default_mode_count(table1, models):
     data = analysis.step_comparison_response(table1, {"dc": models["dc"]}, t_end=1.0,
                                              n_points=11)
-    assert data.n_modes == pc.mode_count_for_accuracy(table1, 1e-3)
+    assert data.n_modes == pc.model.plant.mode_count_for_accuracy(table1, 1e-3)
 
 
 def test_step_validation(table1, models):

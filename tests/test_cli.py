@@ -37,7 +37,7 @@ def test_bad_horizon_is_refused(bad, capsys):
 
 
 def test_reproduce_refuses_a_horizon_without_an_after_window(tmp_path):
-    from polyctl.figures import reproduce
+    from polyctl.paper.figures import reproduce
 
     with pytest.raises(ValueError, match="must exceed 15"):
         reproduce(str(tmp_path), t_end=12.0, verbose=False)

@@ -9,14 +9,9 @@ from hypothesis import given, settings
 from hypothesis import strategies as hst
 
 import polyctl as pc
-from polyctl import kernels as K
-from polyctl.digital import (
-    STATE_NAMES,
-    DigitalSTR,
-    digital_closed_loop,
-    discrete_plant,
-    simulate_digital,
-)
+from polyctl.regulator import kernels as K
+from polyctl.regulator.digital import STATE_NAMES, DigitalSTR
+from polyctl.sim.digital_loop import digital_closed_loop, discrete_plant, simulate_digital
 
 
 @pytest.fixture(scope="module")

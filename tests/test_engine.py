@@ -5,8 +5,9 @@ import pytest
 import scipy.linalg as sla
 
 import polyctl as pc
-from polyctl import engine as E
-from polyctl.schedules import LinearDrift, Schedule, StepChange, Steps
+from polyctl import discretize
+from polyctl.sim import sampled as E
+from polyctl.sim.schedules import LinearDrift, Schedule, StepChange, Steps
 
 P = pc.ActuatorParams.paper()
 
@@ -53,17 +54,18 @@ def test_expm_matches_scipy_on_the_loop_block_and_on_a_stack():
         M = np.zeros((n + 2, n + 2))
         M[:n, :n], M[:n, n:] = A * dt, B * dt
         mats.append(M)
-    stack = E.expm(np.array(mats))
+    stack = discretize.expm(np.array(mats))
     for M, Es in zip(mats, stack):
         ref = sla.expm(M)
-        # 1e-12 of the largest entry: against a 40-digit mpmath expm, this routine is within
+        # 1e-12 of the largest entry: against a 40-digit mpmath expm, the Taylor routine is within
         # 1.5e-14 and scipy within 4e-16 of the largest entry on these matrices
-        assert np.max(np.abs(E.expm(M) - ref)) < 1e-12 * np.max(np.abs(ref))
+        assert np.max(np.abs(discretize.taylor_expm(M) - ref)) < 1e-12 * np.max(np.abs(ref))
         assert np.max(np.abs(Es - ref)) < 1e-12 * np.max(np.abs(ref))
     # exact at zero and for a scalar
-    np.testing.assert_array_equal(E.expm(np.zeros((3, 3))), np.eye(3))
+    np.testing.assert_array_equal(discretize.taylor_expm(np.zeros((3, 3))), np.eye(3))
     # 1e-14 relative: a 1 x 1 exponential of a modest argument, a few roundings
-    assert abs(E.expm(np.array([[-2.5]]))[0, 0] - np.exp(-2.5)) < 1e-14 * np.exp(-2.5)
+    assert (abs(discretize.taylor_expm(np.array([[-2.5]]))[0, 0] - np.exp(-2.5))
+            < 1e-14 * np.exp(-2.5))
 
 
 @pytest.mark.parametrize("lowpass", [20.0, np.inf])

@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl.exact import tanhc
+from polyctl.model.exact import tanhc
 
 DPS = 40
 #: 1e-9: the required accuracy; the float64 evaluation is measured at ~1e-15 (a few roundings),
@@ -100,7 +100,7 @@ def test_dc_limit_hand_formula(table1):
     # 1e-9 covers it and catches any loss of digits at small |s|
     for w in (1e-15, 1e-12, 1e-9):
         assert pc.displacement_response(p, 1j * w) == pytest.approx(dc, rel=1e-9)
-    assert pc.diffusion_ratio(p, 0.0) == pytest.approx(p.h / p.delta, rel=1e-15)
+    assert pc.model.exact.diffusion_ratio(p, 0.0) == pytest.approx(p.h / p.delta, rel=1e-15)
     assert pc.admittance_response(p, 0.0) == 0.0
     # I/V = s Q/V: at small s the admittance is s times the static charge per volt
     s = 1e-9j
@@ -122,7 +122,7 @@ def test_high_frequency_limits(table1):
 def test_charge_response_is_y_over_cm(table1):
     s = 1j * np.logspace(-3, 3, 20)
     # same arithmetic up to one product: rel 1e-15
-    np.testing.assert_allclose(pc.charge_response(table1, s) * table1.Cm,
+    np.testing.assert_allclose(pc.model.exact.charge_response(table1, s) * table1.Cm,
                                pc.displacement_response(table1, s), rtol=1e-15)
 
 
@@ -148,7 +148,7 @@ class TestFRD:
 
     def test_admittance_frd(self, table1):
         w = np.logspace(-2, 3, 10)
-        frd = pc.admittance_frd(table1, w)
+        frd = pc.model.exact.admittance_frd(table1, w)
         assert isinstance(frd, ct.FrequencyResponseData)
         assert frd.output_labels == ["I"]
         ref = np.array([mp_admittance(table1, 1j * wi) for wi in w])
@@ -174,15 +174,15 @@ class TestValidation:
         with pytest.raises(ValueError, match=match):
             pc.full_model_frd(table1, omega)
         with pytest.raises(ValueError, match=match):
-            pc.admittance_frd(table1, omega)
+            pc.model.exact.admittance_frd(table1, omega)
 
     def test_omega_not_numbers(self, table1):
         with pytest.raises(TypeError, match="omega"):
             pc.full_model_frd(table1, ["a", "b"])
 
     @pytest.mark.parametrize("func", [pc.displacement_response, pc.admittance_response,
-                                      pc.charge_response, pc.diffusion_ratio,
-                                      pc.full_model_frd, pc.admittance_frd])
+                                      pc.model.exact.charge_response, pc.model.exact.diffusion_ratio,
+                                      pc.full_model_frd, pc.model.exact.admittance_frd])
     def test_params_type(self, func):
         with pytest.raises(TypeError, match="p must be an ActuatorParams"):
             func({"D": 1.0}, [1.0])

@@ -10,7 +10,7 @@ import pytest
 
 import polyctl as pc
 import polyctl.identify as idf
-from polyctl.reduction import reduced_coefficients_numeric
+from polyctl.model.reduction import reduced_coefficients_numeric
 
 P0 = pc.ActuatorParams.paper()
 TRUE = P0.scaled(D=1.3, R=0.8, C=1.2, Cm=0.9)
@@ -255,7 +255,7 @@ def test_zoh_response_matches_expm_discretisation():
     t = np.linspace(0.0, 10.0, 201)
     V = np.sin(1.3 * t) + (t > 2.0)
     y = idf.zoh_response(TRUE, t, V, 20)
-    m = pc.modal_matrices(TRUE, 20)
+    m = pc.model.plant.modal_matrices(TRUE, 20)
     n = m.A.shape[0]
     M = sla.expm(np.block([[m.A, m.B], [np.zeros((1, n + 1))]]) * (t[1] - t[0]))
     x, ref = np.zeros(n), np.zeros(t.size)

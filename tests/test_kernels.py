@@ -6,7 +6,7 @@ import pytest
 import scipy.signal as sig
 
 import polyctl as pc
-from polyctl import kernels as K
+from polyctl.regulator import kernels as K
 
 TRUE = np.array([1.2, 0.5, 0.8, 0.6])  # a1, a2, b1, b2 of a stable 2nd-order test plant
 
@@ -153,7 +153,7 @@ def test_model_following_is_exact_on_a_matched_plant():
     st = pc.STRSettings(theta0=TRUE, lower=TRUE / 10, upper=TRUE * 10, y_scale=1.0)
     plant = ct.tf([TRUE[2], TRUE[3]], [1, TRUE[0], TRUE[1]], inputs="V", outputs="y_f",
                   name="plant")
-    ctrl = pc.controller_block(st, "fixed")
+    ctrl = pc.regulator.blocks.controller_block(st, "fixed")
     loop = ct.interconnect([plant, ctrl], inplist=["r"], inputs=["r"], outlist=["plant.y_f"],
                            outputs=["y"], ignore_outputs=["controller.V_cmd"])
     t = np.linspace(0, 15, 1501)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl import blocks
+from polyctl.regulator import blocks
 
 
 @pytest.fixture(scope="module")
@@ -16,23 +16,23 @@ def paper_runs():
 
 def test_blocks_have_named_signals(table1):
     st = pc.STRSettings.default(table1)
-    est = pc.estimator_block(st)
+    est = pc.regulator.blocks.estimator_block(st)
     assert est.input_labels == ["y_f", "V"]
     assert est.output_labels == ["a1_hat", "a2_hat", "b1_hat", "b2_hat", "e"]
     assert est.nstates == 4 + 4 + 10  # filters, estimates, upper triangle of P
-    ctrl = pc.controller_block(st, "adaptive")
+    ctrl = pc.regulator.blocks.controller_block(st, "adaptive")
     assert ctrl.input_labels == ["r", "y_f", "a1_hat", "a2_hat", "b1_hat", "b2_hat"]
     assert ctrl.output_labels == ["V", "V_cmd"]
-    assert pc.sensor_block(st).output_labels == ["y_f"]
-    assert pc.reference_block(st).output_labels == ["y_model"]
+    assert pc.regulator.blocks.sensor_block(st).output_labels == ["y_f"]
+    assert pc.regulator.blocks.reference_block(st).output_labels == ["y_model"]
 
 
 def test_blocks_survive_the_all_zero_first_pass(table1):
     st = pc.STRSettings.default(table1)
-    ctrl = pc.controller_block(st, "adaptive")
+    ctrl = pc.regulator.blocks.controller_block(st, "adaptive")
     out = ctrl.output(0.0, [0.0], np.zeros(6))
     assert np.all(np.isfinite(out))
-    est = pc.estimator_block(st)
+    est = pc.regulator.blocks.estimator_block(st)
     x0 = blocks.estimator_initial_state(st)
     out = est.output(0.0, x0, [0.0, 0.0])
     np.testing.assert_allclose(out[:4], st.theta0, rtol=1e-12)  # scaled and back
@@ -40,15 +40,15 @@ def test_blocks_survive_the_all_zero_first_pass(table1):
 
 def test_estimator_block_derivative_matches_kernel(table1):
     st = pc.STRSettings.default(table1)
-    est = pc.estimator_block(st)
+    est = pc.regulator.blocks.estimator_block(st)
     rng = np.random.default_rng(2)
     x = blocks.estimator_initial_state(st)
     x[:4] = rng.standard_normal(4) * 0.1
     u = [3e-5, 0.2]
     dx = est._rhs(0.0, x, np.array(u))
     l1, l2 = st.filter_coefficients
-    phi, z = pc.kernels.regressor(x[:4], u[0] / st.y_scale, l1, l2)
-    dth, _, _ = pc.kernels.rls_derivative(x[4:8], pc.kernels.unpack_sym(x[8:]), phi, z, st.beta,
+    phi, z = pc.regulator.kernels.regressor(x[:4], u[0] / st.y_scale, l1, l2)
+    dth, _, _ = pc.regulator.kernels.rls_derivative(x[4:8], pc.regulator.kernels.unpack_sym(x[8:]), phi, z, st.beta,
                                           st.p_max, st.scaled(st.lower), st.scaled(st.upper))
     np.testing.assert_allclose(dx[4:8], dth, rtol=1e-12)
 
@@ -91,7 +91,7 @@ def test_reference_model_output_is_g_m_applied_to_r(paper_runs):
 def test_fixed_controller_keeps_nominal_estimates(paper_runs, table1):
     res = paper_runs["fixed"]
     np.testing.assert_allclose(res.theta, np.repeat(
-        pc.reduced_coefficients_numeric(table1, "paper")[:, None], res.time.size, axis=1))
+        pc.model.reduction.reduced_coefficients_numeric(table1, "paper")[:, None], res.time.size, axis=1))
 
 
 def test_str_on_the_paper_scenario(paper_runs):
@@ -117,7 +117,7 @@ def test_estimates_move_after_the_change(paper_runs):
 
 def test_oracle_tracks_the_true_reduction(paper_runs, table1):
     res = paper_runs["oracle"]
-    np.testing.assert_allclose(res.theta[:, -1], pc.reduced_coefficients_numeric(
+    np.testing.assert_allclose(res.theta[:, -1], pc.model.reduction.reduced_coefficients_numeric(
         table1.scaled(D=0.8), "dc"))
 
 

@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl import montecarlo as mc
-from polyctl.sweep import SweepFailure, SweepWarning
+from polyctl.sim import montecarlo as mc
+from polyctl.sim.sweeps import SweepFailure, SweepWarning
 
 P = pc.ActuatorParams.paper()
 

@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl.params import FIELDS, UNITS
+from polyctl.model.params import FIELDS, UNITS
 
 #: Table 1 of the paper, written out by hand (not read from the package).
 TABLE1 = {"D": 2e-10, "h": 30e-6, "R": 15.0, "delta": 25e-9, "C": 5.33e-5}

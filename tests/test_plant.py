@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl.plant import remainder_fraction
+from polyctl.model.plant import remainder_fraction
 
 BAND = np.logspace(-2, 2, 200)  # 0.01-100 rad/s
 
@@ -74,11 +74,11 @@ def test_observed_convergence_orders(table1):
 
 
 def test_mode_count_for_accuracy(table1):
-    n = pc.mode_count_for_accuracy(table1, 1e-2)
+    n = pc.model.plant.mode_count_for_accuracy(table1, 1e-2)
     assert rel_err(pc.modal_plant(table1, n), table1) < 1e-2
     assert rel_err(pc.modal_plant(table1, n - 1), table1) >= 1e-2
     with pytest.raises(ValueError, match="rel_tol"):
-        pc.mode_count_for_accuracy(table1, 1e-12, max_modes=5)
+        pc.model.plant.mode_count_for_accuracy(table1, 1e-12, max_modes=5)
 
 
 def test_with_current_output(table1):
@@ -95,7 +95,7 @@ def test_with_current_output(table1):
 
 def test_modal_matrices_structure(table1):
     p = table1
-    m = pc.modal_matrices(p, 3)
+    m = pc.model.plant.modal_matrices(p, 3)
     poles = [np.pi**2 * (2 * n + 1) ** 2 * p.D / (4 * p.h**2) for n in range(3)]
     np.testing.assert_allclose(np.diag(m.A)[1:], -np.array(poles), rtol=1e-14)
     np.testing.assert_allclose(m.A[1:, 0], 2 * p.D / (p.h * p.delta), rtol=1e-14)
@@ -141,7 +141,7 @@ def test_scheduled_changed_D_matches_modal_of_changed_params(table1):
     """A schedule with changed D, R, Cm equals the modal plant of those parameters (same units)."""
     q = table1.scaled(D=0.8, R=1.5, Cm=1.1)
     nl = pc.scheduled_plant(table1, lambda t: table1 if t < 1.0 else q, n_modes=8)
-    m = pc.modal_matrices(q, 8, charge_scale=table1.C)
+    m = pc.model.plant.modal_matrices(q, 8, charge_scale=table1.C)
     rng = np.random.default_rng(3)
     for _ in range(3):
         x, u = rng.standard_normal(9), rng.standard_normal(1)

@@ -8,7 +8,7 @@ import scipy.sparse as sp
 from scipy.integrate import solve_ivp
 
 import polyctl as pc
-from polyctl.plant import _ScheduledRHS
+from polyctl.model.plant import _ScheduledRHS
 
 P = pc.ActuatorParams.paper()
 T = np.linspace(0.0, 12.0, 241)

@@ -128,7 +128,7 @@ def _gramians(sys):
 
 def test_hankel_singular_values(table1):
     sys = pc.modal_plant(table1, 20)
-    _, hsv = pc.balanced_truncation(sys, 2)
+    _, hsv = pc.model.reduction.balanced_truncation(sys, 2)
     Wc, Wo = _gramians(sys)
     ref = np.sort(np.sqrt(np.abs(np.linalg.eigvals(Wc @ Wo).real)))[::-1]
     assert np.all(np.diff(hsv) <= 0)
@@ -140,7 +140,7 @@ def test_hankel_singular_values(table1):
 def test_balanced_matches_cholesky_square_root_method(table1):
     # a small modal plant whose Gramians still admit Cholesky factors (Laub's algorithm)
     sys = pc.modal_plant(table1, 8)
-    red, hsv = pc.balanced_truncation(sys, 2)
+    red, hsv = pc.model.reduction.balanced_truncation(sys, 2)
     Wc, Wo = _gramians(sys)
     Lc, Lo = np.linalg.cholesky(Wc), np.linalg.cholesky(Wo)
     U, S, Vt = np.linalg.svd(Lo.T @ Lc)
@@ -158,7 +158,7 @@ def test_balanced_matches_cholesky_square_root_method(table1):
 def test_balanced_error_bound(table1):
     # the balanced truncation theorem: ||G - G_r||_inf <= 2 sum_{i > r} sigma_i
     sys = pc.modal_plant(table1, 60)
-    red, hsv = pc.balanced_truncation(sys, 2)
+    red, hsv = pc.model.reduction.balanced_truncation(sys, 2)
     w = np.logspace(-4, 5, 600)
     err = np.max(np.abs(np.ravel(sys(1j * w)) - np.ravel(red(1j * w))))
     # 1e-6 relative slack: rounding in the tail sum (the bound is attained at DC for this
@@ -171,7 +171,7 @@ def test_balanced_error_bound(table1):
 
 def test_balanced_rejects_unstable():
     with pytest.raises(ValueError, match="stable"):
-        pc.balanced_truncation(ct.ss([[1.0]], [[1.0]], [[1.0]], [[0.0]]), 1)
+        pc.model.reduction.balanced_truncation(ct.ss([[1.0]], [[1.0]], [[1.0]], [[0.0]]), 1)
 
 
 # -- error report ---------------------------------------------------------------------------------
@@ -186,7 +186,7 @@ def report(table1):
 
 def test_error_report_keys_and_sanity(report, table1):
     expected = {f"series N={n}" for n in (1, 2, 3)} | {f"reduced {m}"
-                                                       for m in pc.REDUCTION_METHODS}
+                                                       for m in pc.model.reduction.REDUCTION_METHODS}
     assert set(report) == expected
     for name, r in report.items():
         assert set(r) == KEYS
@@ -249,7 +249,7 @@ def test_error_table_format(report):
 
 
 def test_reduced_coefficients_numeric(table1):
-    from polyctl.reduction import reduced_coefficients_numeric
+    from polyctl.model.reduction import reduced_coefficients_numeric
 
     num, den = coeffs(pc.reduced_tf(table1, "dc"))
     np.testing.assert_array_equal(reduced_coefficients_numeric(table1, "dc"),

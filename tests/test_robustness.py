@@ -11,9 +11,10 @@ from hypothesis import given, settings
 from hypothesis import strategies as hst
 
 import polyctl as pc
-from polyctl.digital import DigitalSTR, simulate_digital
-from polyctl.references import ConstantReference
-from polyctl.schedules import CHANGEABLE, LinearDrift, StepChange, Steps
+from polyctl.regulator.digital import DigitalSTR
+from polyctl.sim.digital_loop import simulate_digital
+from polyctl.sim.references import ConstantReference
+from polyctl.sim.schedules import CHANGEABLE, LinearDrift, StepChange, Steps
 
 P = pc.ActuatorParams.paper()
 EVAPORATION = dict(R=1.5, C=0.7, Cm=0.6, D=0.7)  # solvent loss in air: R up, C, Cm, D down

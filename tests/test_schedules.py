@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl import references, schedules
+from polyctl.sim import references, schedules
 
 
 def test_step_change_holds_the_factor_from_its_time(table1):

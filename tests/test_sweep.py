@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl.references import ConstantReference, MultiSine, SquareWave
-from polyctl.schedules import Constant, LinearDrift, StepChange, Steps
-from polyctl.sweep import SweepFailure, SweepWarning, failures, metrics_only, sweep
+from polyctl.sim.references import ConstantReference, MultiSine, SquareWave
+from polyctl.sim.schedules import Constant, LinearDrift, StepChange, Steps
+from polyctl.sim.sweeps import SweepFailure, SweepWarning, failures, metrics_only, sweep
 
 P = pc.ActuatorParams.paper()
 

@@ -6,7 +6,7 @@ import pytest
 import sympy as sp
 
 import polyctl as pc
-from polyctl import symbolic as sy
+from polyctl.model import symbolic as sy
 
 D, h, R, delta, C, Cm = sp.symbols("D h R delta C Cm", positive=True)
 s = sp.Symbol("s")
@@ -80,7 +80,7 @@ def test_exact_g_matches_numeric(table1):
         with mp.workdps(30):
             ref = complex(g(mp.mpc(sv)))
         # 1e-12: float64 evaluation of tanh(z)/z against 30 digits
-        assert pc.diffusion_ratio(table1, sv) == pytest.approx(ref, rel=1e-12)
+        assert pc.model.exact.diffusion_ratio(table1, sv) == pytest.approx(ref, rel=1e-12)
 
 
 def test_mittag_leffler_series_sums_to_h_over_delta_at_dc():

@@ -7,8 +7,10 @@ import pytest
 
 import polyctl as pc
 from polyctl import _validate as V
-from polyctl import loops, schedules
-from polyctl.digital import DigitalSTR, simulate_digital
+from polyctl.regulator.digital import DigitalSTR
+from polyctl.sim import schedules
+from polyctl.sim import simulation as loops
+from polyctl.sim.digital_loop import simulate_digital
 
 
 @pytest.fixture(scope="module")
@@ -157,13 +159,13 @@ def test_non_finite_engine_output_raises(p):
 def test_tracking_metrics_arguments():
     z = np.zeros(3)
     with pytest.raises(ValueError, match=r"amplitude must be finite and > 0 \[m\], got 0.0"):
-        pc.tracking_metrics([0, 1, 2], z, z, z, np.ones((4, 3)), 0.0)
+        pc.sim.metrics.tracking_metrics([0, 1, 2], z, z, z, np.ones((4, 3)), 0.0)
     with pytest.raises(ValueError, match=r"y_model must have the shape of time \(3,\), got \(2,\)"):
-        pc.tracking_metrics([0, 1, 2], z, z[:2], z, np.ones((4, 3)), 1e-4)
+        pc.sim.metrics.tracking_metrics([0, 1, 2], z, z[:2], z, np.ones((4, 3)), 1e-4)
     with pytest.raises(ValueError, match=r"theta must have shape \(4, 3\)"):
-        pc.tracking_metrics([0, 1, 2], z, z, z, np.ones((3, 4)), 1e-4)
+        pc.sim.metrics.tracking_metrics([0, 1, 2], z, z, z, np.ones((3, 4)), 1e-4)
     with pytest.raises(ValueError, match="time must be a non-empty 1-D array"):
-        pc.tracking_metrics([], [], [], [], np.ones((4, 0)), 1e-4)
+        pc.sim.metrics.tracking_metrics([], [], [], [], np.ones((4, 0)), 1e-4)
 
 
 def test_metrics_report_reachability_and_pinned_estimates():
@@ -171,7 +173,7 @@ def test_metrics_report_reachability_and_pinned_estimates():
     r = np.array([0.0, 1e-4, 2e-4, 1e-4])
     th = np.ones((4, 4))
     th[1, 2] = 0.5  # at its lower bound at one sample
-    m = pc.tracking_metrics(t, r, r, np.ones(4), th, 2e-4, lower=np.full(4, 0.5),
+    m = pc.sim.metrics.tracking_metrics(t, r, r, np.ones(4), th, 2e-4, lower=np.full(4, 0.5),
                             upper=np.full(4, 2.0), v_limit=1.0, r=r, dc_gain=np.full(4, 1.5e-4),
                             P_trace=[4e3, 5e3, 9e3, 1e4], p_max=1e4)
     assert m["required_V_dc_max"] == pytest.approx(2e-4 / 1.5e-4, rel=1e-15)
@@ -278,7 +280,7 @@ def test_settings_refuse_inconsistent_bounds(p):
 
 
 def test_zero_reference_is_refused():
-    from polyctl.references import ConstantReference
+    from polyctl.sim.references import ConstantReference
 
     with pytest.raises(ValueError, match="zero amplitude"):
         pc.Scenario(pc.ActuatorParams.paper(), t_end=10.0, reference=ConstantReference(0.0))

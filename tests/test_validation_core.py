@@ -12,8 +12,10 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl import analysis, blocks, design, exact, plant, reduction
-from polyctl import symbolic as sy
+from polyctl.model import analysis, exact, plant, reduction
+from polyctl.model import symbolic as sy
+from polyctl.regulator import blocks
+from polyctl.regulator import settings as design
 
 
 @pytest.fixture(scope="module")
@@ -51,8 +53,8 @@ def _no_warnings(exc, match, fn, *args, **kwargs):
 
 # -- exact model -----------------------------------------------------------------------------------
 
-RESPONSES = [pc.displacement_response, pc.admittance_response, pc.charge_response,
-             pc.diffusion_ratio]
+RESPONSES = [pc.displacement_response, pc.admittance_response, pc.model.exact.charge_response,
+             pc.model.exact.diffusion_ratio]
 
 
 @pytest.mark.parametrize("fn", RESPONSES, ids=lambda f: f.__name__)
@@ -99,7 +101,7 @@ def test_exact_responses_unchanged_below_the_split(p):
     s = 1j * np.logspace(-6, 12, 50)
     cg = p.C * (1.0 + (p.h / p.delta) * exact.tanhc(p.h * np.sqrt(s / p.D)))
     q = cg / (1.0 + s * p.R * cg)
-    np.testing.assert_array_equal(pc.charge_response(p, s), q)
+    np.testing.assert_array_equal(pc.model.exact.charge_response(p, s), q)
     np.testing.assert_array_equal(pc.displacement_response(p, s), p.Cm * q)
     np.testing.assert_array_equal(pc.admittance_response(p, s), s * q)
     # and far above it, the asymptotes y/V ~ Cm/(s R), I/V ~ 1/R
@@ -122,9 +124,9 @@ def test_tanhc_arguments():
 def test_balanced_truncation_sys_must_be_state_space(forbid):
     forbid(reduction.sla, "solve_continuous_lyapunov")
     with pytest.raises(TypeError, match="sys must be a control.StateSpace, got TransferFunction"):
-        pc.balanced_truncation(ct.tf([1.0], [1.0, 1.0]), 1)
+        pc.model.reduction.balanced_truncation(ct.tf([1.0], [1.0, 1.0]), 1)
     with pytest.raises(TypeError, match="sys must be a control.StateSpace, got ndarray"):
-        pc.balanced_truncation(np.eye(3), 1)
+        pc.model.reduction.balanced_truncation(np.eye(3), 1)
 
 
 @pytest.mark.parametrize("order, exc, match", [
@@ -139,19 +141,19 @@ def test_balanced_truncation_order(p, forbid, order, exc, match):
     sys = pc.modal_plant(p, 5)  # 6 states
     forbid(reduction.sla, "solve_continuous_lyapunov")
     with pytest.raises(exc, match=match):
-        pc.balanced_truncation(sys, order)
+        pc.model.reduction.balanced_truncation(sys, order)
 
 
 def test_balanced_truncation_sys_contents(forbid):
     forbid(reduction.sla, "solve_continuous_lyapunov")
     A = np.array([[-1.0, np.nan], [0.0, -2.0]])
     with pytest.raises(ValueError, match=r"sys.A must be finite, got a non-finite entry nan"):
-        pc.balanced_truncation(ct.ss(A, [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]]), 1)
+        pc.model.reduction.balanced_truncation(ct.ss(A, [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]]), 1)
     stable = ct.ss(np.diag([-1.0, -2.0]), [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]])
     with pytest.raises(ValueError, match=r"sys must be continuous-time, got dt=0.1 s"):
-        pc.balanced_truncation(ct.c2d(stable, 0.1), 1)
+        pc.model.reduction.balanced_truncation(ct.c2d(stable, 0.1), 1)
     with pytest.raises(ValueError, match="stable"):
-        pc.balanced_truncation(ct.ss(np.diag([-1.0, 2.0]), [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]]),
+        pc.model.reduction.balanced_truncation(ct.ss(np.diag([-1.0, 2.0]), [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]]),
                                1)
 
 
@@ -159,7 +161,7 @@ def test_balanced_truncation_refuses_more_than_the_nonzero_hankel_values():
     # only the first of three modes is controllable: one nonzero Hankel singular value
     sys = ct.ss(np.diag([-1.0, -2.0, -3.0]), [[1.0], [0.0], [0.0]], [[1.0, 1.0, 1.0]], [[0.0]])
     with pytest.raises(ValueError, match=r"order=2 exceeds the 1 nonzero Hankel singular values"):
-        pc.balanced_truncation(sys, 2)
+        pc.model.reduction.balanced_truncation(sys, 2)
 
 
 @pytest.mark.parametrize("models, exc, match", [
@@ -239,11 +241,11 @@ def test_modal_matrices_charge_scale(p, scale, exc, match):
     with warnings.catch_warnings():
         warnings.simplefilter("error")
         with pytest.raises(exc, match=match):
-            pc.modal_matrices(p, 3, charge_scale=scale)
+            pc.model.plant.modal_matrices(p, 3, charge_scale=scale)
 
 
 def test_modal_matrices_charge_scale_valid_unchanged(p):
-    m = pc.modal_matrices(p, 3, charge_scale=np.float32(2.0) * p.C)
+    m = pc.model.plant.modal_matrices(p, 3, charge_scale=np.float32(2.0) * p.C)
     assert m.charge_scale == pytest.approx(2 * p.C, rel=1e-7)
 
 
@@ -266,13 +268,13 @@ def test_mode_count_for_accuracy_arguments(p, forbid, kw, exc, match):
     forbid(plant, "modal_matrices")
     forbid(exact, "displacement_response")
     with pytest.raises(exc, match=match):
-        pc.mode_count_for_accuracy(p, **kw)
+        pc.model.plant.mode_count_for_accuracy(p, **kw)
 
 
 def test_mode_count_for_accuracy_params(forbid):
     forbid(exact, "displacement_response")
     with pytest.raises(TypeError, match="p must be an ActuatorParams, got NoneType"):
-        pc.mode_count_for_accuracy(None)
+        pc.model.plant.mode_count_for_accuracy(None)
 
 
 @pytest.mark.parametrize("kw, exc, match", [
@@ -397,15 +399,15 @@ def test_comparison_plots_check_their_data(p):
 def test_projection_bounds_arguments(p, forbid, kw, exc, match):
     forbid(design, "reduced_coefficients_numeric")
     with pytest.raises(exc, match=match):
-        pc.projection_bounds(p, **kw)
+        pc.regulator.settings.projection_bounds(p, **kw)
 
 
 def test_projection_bounds_valid_unchanged(p):
-    lo, up = pc.projection_bounds(p, span=[0.4, 2.0], widen=2)
-    lo0, up0 = pc.projection_bounds(p)
+    lo, up = pc.regulator.settings.projection_bounds(p, span=[0.4, 2.0], widen=2)
+    lo0, up0 = pc.regulator.settings.projection_bounds(p)
     np.testing.assert_array_equal(lo, lo0)
     np.testing.assert_array_equal(up, up0)
-    lo1, up1 = pc.projection_bounds(p, widen=1.0)
+    lo1, up1 = pc.regulator.settings.projection_bounds(p, widen=1.0)
     np.testing.assert_allclose(lo1, 2 * lo0, rtol=1e-15)
 
 
@@ -490,16 +492,16 @@ def test_scaled_ss_system_and_name():
         blocks.scaled_ss(pc.reference_model(), 1.0, 7, ["r"], ["y"])
 
 
-@pytest.mark.parametrize("fn", [pc.estimator_block, pc.sensor_block, pc.reference_block,
-                                pc.controller_block, blocks.estimator_initial_state],
+@pytest.mark.parametrize("fn", [pc.regulator.blocks.estimator_block, pc.regulator.blocks.sensor_block, pc.regulator.blocks.reference_block,
+                                pc.regulator.blocks.controller_block, blocks.estimator_initial_state],
                          ids=lambda f: f.__name__)
 def test_blocks_check_settings(fn):
     with pytest.raises(TypeError, match="settings must be an STRSettings, got dict"):
         fn({"beta": 0.5})
 
 
-@pytest.mark.parametrize("fn", [pc.estimator_block, pc.sensor_block, pc.reference_block,
-                                pc.controller_block], ids=lambda f: f.__name__)
+@pytest.mark.parametrize("fn", [pc.regulator.blocks.estimator_block, pc.regulator.blocks.sensor_block, pc.regulator.blocks.reference_block,
+                                pc.regulator.blocks.controller_block], ids=lambda f: f.__name__)
 def test_blocks_check_name(st, fn):
     with pytest.raises(TypeError, match="name must be a str, got int 3"):
         fn(st, name=3)
@@ -507,13 +509,13 @@ def test_blocks_check_name(st, fn):
 
 def test_controller_block_mode_and_theta_fn(st):
     with pytest.raises(ValueError, match=r"unknown mode \['fixed'\]"):
-        pc.controller_block(st, ["fixed"])
+        pc.regulator.blocks.controller_block(st, ["fixed"])
     with pytest.raises(TypeError, match=r"mode='scheduled' needs theta_fn, a callable .* got "
                                         r"NoneType"):
-        pc.controller_block(st, "scheduled")
+        pc.regulator.blocks.controller_block(st, "scheduled")
     with pytest.raises(ValueError, match=r"theta_fn is only used with mode='scheduled', not "
                                          r"mode='fixed'"):
-        pc.controller_block(st, "fixed", theta_fn=lambda t: st.theta0)
+        pc.regulator.blocks.controller_block(st, "fixed", theta_fn=lambda t: st.theta0)
 
 
 # -- symbolic --------------------------------------------------------------------------------------

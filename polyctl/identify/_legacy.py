@@ -47,18 +47,11 @@ import numpy as np
 import scipy.optimize as so
 import scipy.signal as ss
 
-from ._validate import (
-    check_choice,
-    check_float,
-    check_int,
-    check_omega,
-    check_params,
-    check_time_grid,
-)
-from .exact import admittance_response, displacement_response
-from .params import FIELDS, UNITS, ActuatorParams
-from .plant import modal_matrices, mode_count_for_accuracy
-from .reduction import REDUCTION_METHODS, reduced_coefficients_numeric, reduced_tf
+from .._validate import check_choice, check_float, check_int, check_omega, check_time_grid
+from ..model.exact import admittance_response, displacement_response
+from ..model.params import FIELDS, UNITS, ActuatorParams, check_params
+from ..model.plant import modal_matrices, mode_count_for_accuracy
+from ..model.reduction import REDUCTION_METHODS, reduced_coefficients_numeric, reduced_tf
 
 __all__ = [
     "FitResult",

@@ -17,17 +17,17 @@ import time
 
 import numpy as np
 
-from . import scenarios
-from ._validate import check_float
-from .analysis import (
+from .._validate import check_float
+from ..model.analysis import (
     bode_comparison_plot,
     bode_comparison_response,
     step_comparison_plot,
     step_comparison_response,
 )
-from .loops import simulate
-from .params import ActuatorParams
-from .reduction import error_report, error_table
+from ..model.params import ActuatorParams
+from ..model.reduction import error_report, error_table
+from ..sim import scenarios
+from ..sim.simulation import simulate
 
 __all__ = ["fig5_data", "fig5_plot", "fig6_data", "fig6_plot", "reproduce", "metrics_table"]
 

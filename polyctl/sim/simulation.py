@@ -23,13 +23,13 @@ import time as _time
 import control as ct
 import numpy as np
 
-from . import blocks
-from ._validate import check_choice, check_float
-from .design import STRSettings
+from .._validate import check_choice, check_float
+from ..model.plant import scheduled_plant
+from ..model.reduction import reduced_coefficients_numeric
+from ..regulator import blocks
+from ..regulator.settings import STRSettings
 from .metrics import SimulationResult, tracking_metrics
-from .plant import scheduled_plant
-from .reduction import reduced_coefficients_numeric
-from .scenarios import Scenario
+from .scenario import Scenario
 from .schedules import is_piecewise_constant
 
 __all__ = ["CONTROLLERS", "ENGINES", "closed_loop", "simulate", "oracle_theta"]
@@ -132,7 +132,7 @@ def _check_engine_options(engine: str, options: dict) -> None:
     if engine == "interconnect":
         valid = list(inspect.signature(_check_interconnect_options).parameters)
     else:
-        from .engine import simulate_batch
+        from .sampled import simulate_batch
 
         valid = list(inspect.signature(simulate_batch).parameters)[2:]  # after scenarios, controller
     unknown = sorted(set(options) - set(valid))
@@ -211,7 +211,7 @@ def simulate(scenario: Scenario, controller: str = "str", engine: str | None = N
     if engine == "interconnect":
         data = _simulate_interconnect(sc, controller, **engine_options)
     else:
-        from .engine import simulate_batch
+        from .sampled import simulate_batch
 
         data = simulate_batch([sc], controller, **engine_options)[0]
     return finish_result(sc, controller, engine, data, _time.perf_counter() - t0)

@@ -26,7 +26,7 @@ import functools
 
 import sympy as sp
 
-from ._validate import check_bool, check_int
+from .._validate import check_bool, check_int
 
 __all__ = [
     "symbols",

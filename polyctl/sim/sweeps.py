@@ -30,9 +30,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .engine import batch_key, simulate_batch
-from .loops import CONTROLLERS, ENGINES, finish_result, simulate
-from .scenarios import Scenario
+from .sampled import batch_key, simulate_batch
+from .scenario import Scenario
+from .simulation import CONTROLLERS, ENGINES, finish_result, simulate
 
 __all__ = ["sweep", "SweepFailure", "SweepWarning", "failures", "metrics_only", "DEFAULT_CHUNK"]
 

@@ -11,9 +11,9 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from ._validate import check_choice, check_float, check_int, check_omega, check_params, check_str
+from .._validate import check_choice, check_float, check_int, check_omega, check_str
 from .exact import displacement_response
-from .params import ActuatorParams
+from .params import ActuatorParams, check_params
 from .plant import modal_plant, mode_count_for_accuracy
 from .reduction import REDUCTION_METHODS, _check_models, series_tf
 

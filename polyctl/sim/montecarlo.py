@@ -25,11 +25,11 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ._validate import check_float, check_int
-from .params import ActuatorParams
-from .scenarios import Scenario
+from .._validate import check_float, check_int
+from ..model.params import ActuatorParams
+from .scenario import Scenario
 from .schedules import CHANGEABLE, LinearDrift, Steps
-from .sweep import SweepFailure, metrics_only, sweep
+from .sweeps import SweepFailure, metrics_only, sweep
 
 __all__ = ["DEFAULT_SPREAD", "DISTRIBUTIONS", "CHANGES", "DEFAULT_METRICS", "draw_factors",
            "variation_scenarios", "monte_carlo", "MonteCarloResult", "monte_carlo_plot"]
@@ -256,7 +256,7 @@ def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
     import time
     import warnings
 
-    from .sweep import SweepWarning
+    from .sweeps import SweepWarning
 
     n = check_int(n, "n", 1)
     ctrls = [controllers] if isinstance(controllers, str) else list(controllers)

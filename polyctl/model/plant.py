@@ -23,15 +23,8 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from ._validate import (
-    check_bool,
-    check_float,
-    check_int,
-    check_pair,
-    check_params,
-    check_str,
-)
-from .params import ActuatorParams
+from .._validate import check_bool, check_float, check_int, check_pair, check_str
+from .params import ActuatorParams, check_params
 
 __all__ = ["ModalMatrices", "modal_matrices", "modal_plant", "scheduled_plant",
            "mode_count_for_accuracy"]

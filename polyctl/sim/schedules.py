@@ -11,8 +11,8 @@ from __future__ import annotations
 import math
 from collections.abc import Iterable, Mapping, Sequence
 
-from ._validate import check_float
-from .params import ActuatorParams
+from .._validate import check_float
+from ..model.params import ActuatorParams
 
 __all__ = ["is_piecewise_constant", "Schedule", "Constant", "StepChange", "Steps", "LinearDrift",
            "CHANGEABLE"]

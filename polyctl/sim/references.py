@@ -6,7 +6,7 @@ from collections.abc import Iterable
 
 import numpy as np
 
-from ._validate import check_float
+from .._validate import check_float
 
 __all__ = ["MultiSine", "SquareWave", "ConstantReference", "paper_reference"]
 

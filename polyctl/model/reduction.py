@@ -30,10 +30,10 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as so
 
+from .._validate import check_bool, check_choice, check_int, check_omega, check_pair
 from . import symbolic
-from ._validate import check_bool, check_choice, check_int, check_omega, check_pair, check_params
 from .exact import displacement_response
-from .params import FIELDS, ActuatorParams
+from .params import FIELDS, ActuatorParams, check_params
 from .plant import modal_plant
 
 __all__ = ["series_tf", "reduced_tf", "REDUCTION_METHODS", "balanced_truncation",

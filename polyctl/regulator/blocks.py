@@ -21,9 +21,9 @@ from __future__ import annotations
 import control as ct
 import numpy as np
 
+from .._validate import check_float, check_str
 from . import kernels as K
-from ._validate import check_float, check_str
-from .design import STRSettings
+from .settings import STRSettings
 
 __all__ = ["THETA_NAMES", "estimator_block", "controller_block", "sensor_block",
            "reference_block", "estimator_initial_state", "scaled_ss"]

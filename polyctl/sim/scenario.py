@@ -10,13 +10,19 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from ._validate import check_float, check_int, check_sample_time
-from .design import STRSettings
-from .params import ActuatorParams
+from .._validate import check_float, check_int, check_sample_time
+from ..model.params import ActuatorParams
+from ..regulator.settings import STRSettings
 from .references import paper_reference
-from .schedules import StepChange
 
-__all__ = ["Scenario", "paper", "paper_nominal"]
+__all__ = ["Scenario", "check_scenario"]
+
+
+def check_scenario(scenario, name: str = "scenario"):
+    """``scenario`` if it is a :class:`Scenario`, else TypeError naming the argument."""
+    if not isinstance(scenario, Scenario):
+        raise TypeError(f"{name} must be a polyctl.Scenario, got {type(scenario).__name__}")
+    return scenario
 
 
 @dataclass(frozen=True)
@@ -267,7 +273,7 @@ def _default_settings(p: ActuatorParams) -> STRSettings:
 
 @functools.lru_cache(maxsize=128)
 def _default_modes(p: ActuatorParams) -> int:
-    from .plant import mode_count_for_accuracy
+    from ..model.plant import mode_count_for_accuracy
 
     return mode_count_for_accuracy(p, 0.01)
 
@@ -278,15 +284,3 @@ def _vectorised(ref) -> bool:
     except Exception:
         return False
     return out.shape == (2,)
-
-
-def paper(t_end: float = 30.0, change_at: float = 10.0, D_factor: float = 0.8, **kw) -> Scenario:
-    """The paper's case: Table 1 plant, D x 0.8 from t = 10 s, the default reference, 30 s."""
-    p = ActuatorParams.paper()
-    return Scenario(params=p, t_end=t_end, schedule=StepChange(p, at=change_at, D=D_factor),
-                    name="paper", **kw)
-
-
-def paper_nominal(t_end: float = 30.0, **kw) -> Scenario:
-    """The paper's plant without any change (Fig. 5 'nominal')."""
-    return Scenario(params=ActuatorParams.paper(), t_end=t_end, name="nominal", **kw)

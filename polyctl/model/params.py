@@ -12,7 +12,7 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
-__all__ = ["ActuatorParams", "Geometry", "FIELDS", "UNITS"]
+__all__ = ["ActuatorParams", "Geometry", "FIELDS", "UNITS", "check_params"]
 
 #: Field names of :class:`ActuatorParams`, in order.
 FIELDS = ("D", "h", "R", "delta", "C", "Cm")
@@ -212,3 +212,10 @@ class ActuatorParams:
         for k in FIELDS:
             lines.append(f"{k:<6} {getattr(self, k):>12.5g}  {UNITS[k]:<8} {_DESCRIPTIONS[k]}")
         return "\n".join(lines)
+
+
+def check_params(p, name: str = "params") -> ActuatorParams:
+    """``p`` if it is an :class:`ActuatorParams`, else TypeError naming the argument."""
+    if not isinstance(p, ActuatorParams):
+        raise TypeError(f"{name} must be an ActuatorParams, got {type(p).__name__}")
+    return p

@@ -28,19 +28,17 @@ chunk of levels.
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import scipy.signal as ss
 
-from . import kernels as K
-from ._validate import check_float, check_sample_time
-from .plant import modal_matrices
-from .scenarios import Scenario
+from .._validate import check_float, check_sample_time
+from ..discretize import foh_filter, taylor_expm
+from ..model.plant import modal_matrices
+from ..regulator import kernels as K
+from .scenario import Scenario
 from .schedules import is_piecewise_constant
 
-__all__ = ["simulate_batch", "linear_block", "expm", "foh_filter", "batch_key",
-           "DEFAULT_SCHEDULE_DT"]
+__all__ = ["simulate_batch", "linear_block", "batch_key", "DEFAULT_SCHEDULE_DT"]
 
 #: Period [s] at which a continuously varying schedule is re-sampled.
 DEFAULT_SCHEDULE_DT = 0.05
@@ -169,71 +167,6 @@ def _family(sc: Scenario, st, n_modes: int) -> _Family:
     return fam
 
 
-def expm(M: np.ndarray) -> np.ndarray:
-    """Matrix exponential of a matrix or a stack ``(..., n, n)`` by scaling and squaring.
-
-    A degree-18 Taylor polynomial after scaling to 1-norm 1/2 (truncation error below
-    ``0.5**19/19! < 1e-22``), evaluated by Paterson-Stockmeyer (7 matrix products instead of 18).
-    It uses only matrix products, which avoids LAPACK's thread start-up on tiny matrices
-    (milliseconds per call on a busy machine), and treats a stack in one go; a stack shares one
-    scaling, that of its largest norm. On the loop's ZOH matrices (1-norm ~60 at dt = 10 ms) it is
-    within 2e-14 of the largest entry of a 40-digit reference (:func:`scipy.linalg.expm`: 4e-16),
-    the rounding of the 7 squarings; far below what the loop needs.
-    """
-    M = np.asarray(M, dtype=float)
-    n = M.shape[-1]
-    norm = float(np.abs(M).sum(axis=-2).max()) if M.size else 0.0
-    s = max(0, math.ceil(math.log2(norm)) + 1) if norm > 0 else 0
-    X = M * 0.5**s
-    X2 = X @ X
-    X3 = X2 @ X
-    X4 = X2 @ X2
-    diag = np.arange(n)
-
-    def block(i):  # B_i = sum_j X^j / (4i + j)!, element-wise (no BLAS call on a large operand)
-        c = _PS_COEF[i]
-        Bi = c[1] * X + c[2] * X2
-        if c[3]:
-            Bi += c[3] * X3
-        Bi[..., diag, diag] += c[0]
-        return Bi
-
-    # p(X) = sum_k X^k/k! = B0 + X4 (B1 + X4 (B2 + X4 (B3 + X4 B4)))
-    E = block(4)
-    for i in (3, 2, 1, 0):
-        E = block(i) + X4 @ E
-    for _ in range(s):
-        E = E @ E
-    return E
-
-
-_PS_COEF = np.array([[1.0 / math.factorial(4 * i + j) if 4 * i + j <= 18 else 0.0
-                      for j in range(4)] for i in range(5)])
-
-
-def foh_filter(G, dt: float):
-    """``(b, a)`` of the exact discretisation of ``G`` for inputs linear between samples.
-
-    Use with :func:`scipy.signal.lfilter`: the result equals the continuous response to the
-    linearly interpolated input at the sample instants.
-    """
-    import control as ct
-
-    sys = ct.ss(G)
-    A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
-    n = A.shape[0]
-    M = np.zeros((n + 2, n + 2))
-    M[:n, :n] = A * dt
-    M[:n, n:n + 1] = B * dt
-    M[n, n + 1] = 1.0
-    E = expm(M)
-    Phi, G1, G2 = E[:n, :n], E[:n, n:n + 1], E[:n, n + 1:n + 2]
-    Bd = Phi @ G2 + G1 - G2
-    Dd = D + C @ G2
-    b, a = ss.ss2tf(Phi, Bd, C, Dd)
-    return np.atleast_1d(np.squeeze(b)), a
-
-
 # -- parameter levels -------------------------------------------------------------------------------
 
 def _param_levels(sc: Scenario, t: np.ndarray, schedule_dt: float):
@@ -308,7 +241,7 @@ class _Discretisation:
             nl = rows.shape[1] - 2
             aug = np.zeros_like(rows)
             aug[:, :nl] = rows[:, :nl] * self.dt
-            E = expm(aug)
+            E = taylor_expm(aug)
             for q, key in enumerate(keys):
                 self.ready[key] = (np.ascontiguousarray(E[q, :nl]),
                                    np.ascontiguousarray(rows[q, nl:]))
@@ -441,7 +374,7 @@ def _run(scs, sts, mode, dt, schedule_dt, progress):
     adaptive = mode == "adaptive"
     oracle_at = {}
     if mode == "scheduled":
-        from .loops import oracle_theta
+        from .simulation import oracle_theta
 
         for b, (sc, st, (idx, _)) in enumerate(zip(scs, sts, levels)):
             fn = oracle_theta(sc)

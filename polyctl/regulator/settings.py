@@ -32,9 +32,9 @@ from dataclasses import dataclass, field
 import control as ct
 import numpy as np
 
-from ._validate import check_bool, check_choice, check_float, check_pair, check_params
-from .params import ActuatorParams
-from .reduction import REDUCTION_METHODS, reduced_coefficients_numeric
+from .._validate import check_bool, check_choice, check_float, check_pair
+from ..model.params import ActuatorParams, check_params
+from ..model.reduction import REDUCTION_METHODS, reduced_coefficients_numeric
 
 __all__ = ["reference_model", "regressor_filter", "output_filter", "STRSettings",
            "projection_bounds"]

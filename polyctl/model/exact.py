@@ -22,8 +22,8 @@ import numbers
 import control as ct
 import numpy as np
 
-from ._validate import check_omega, check_params
-from .params import ActuatorParams
+from .._validate import check_omega
+from .params import ActuatorParams, check_params
 
 __all__ = [
     "tanhc",

@@ -1,0 +1,25 @@
+"""The self-tuning regulator: settings, numeric kernels, python-control blocks and the digital
+controller.
+
+:mod:`.settings` (frozen, validated design choices) -> :mod:`.kernels` (one estimator and one law,
+any array shape) -> :mod:`.blocks` (continuous-time ``control.NonlinearIOSystem`` blocks) and
+:mod:`.digital` (:class:`DigitalSTR`, one sample in, one voltage out).
+"""
+
+from . import blocks, digital, kernels, settings
+from .blocks import (
+    THETA_NAMES,
+    controller_block,
+    estimator_block,
+    reference_block,
+    sensor_block,
+)
+from .digital import DigitalSTR
+from .settings import STRSettings, output_filter, projection_bounds, reference_model, regressor_filter
+
+__all__ = [
+    "blocks", "digital", "kernels", "settings",
+    "STRSettings", "reference_model", "regressor_filter", "output_filter", "projection_bounds",
+    "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
+    "DigitalSTR",
+]
