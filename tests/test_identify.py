@@ -1,4 +1,6 @@
-"""Tests of polyctl.identify: parameter recovery from synthetic data, identifiability, errors."""
+"""Tests of polyctl.identify: parameter recovery from synthetic data, identifiability, FRD input,
+regulator design from a fit, plots, errors; and of polyctl.model.plant.zoh_response, its simulator.
+"""
 
 import io
 import math
@@ -10,7 +12,10 @@ import pytest
 
 import polyctl as pc
 import polyctl.identify as idf
+from polyctl.model.exact import admittance_frd
+from polyctl.model.plant import zoh_response
 from polyctl.model.reduction import reduced_coefficients_numeric
+from polyctl.regulator.settings import projection_bounds
 
 P0 = pc.ActuatorParams.paper()
 TRUE = P0.scaled(D=1.3, R=0.8, C=1.2, Cm=0.9)
@@ -31,6 +36,9 @@ def _data(seed=0, level=NOISE, p=TRUE, omega=OMEGA):
 
 def _rel_err(fit, p=TRUE):
     return {k: getattr(fit.params, k) / getattr(p, k) - 1.0 for k in fit.free}
+
+
+YD, YA = _data(seed=12)
 
 
 # --------------------------------------------------------------------------------------------
@@ -139,7 +147,7 @@ def test_zero_weights_equal_removing_points():
     # less closely: measured 2.5e-7 at this seed, 1.1e-6 worst over seeds 0-4; allow 1e-5.
     true = P0.scaled(D=1.3, Cm=0.9)
     V = np.ones_like(T)
-    clean = idf.zoh_response(true, T, V, 40)
+    clean = zoh_response(true, T, V, 40)
     y = clean + NOISE * np.max(clean) * np.random.default_rng(8).standard_normal(T.shape)
     sigma = NOISE * np.max(clean)
     keep = np.arange(T.size) % 2 == 0
@@ -226,6 +234,68 @@ def test_other_subsets_of_fields():
 
 
 # --------------------------------------------------------------------------------------------
+# control.FrequencyResponseData as data
+# --------------------------------------------------------------------------------------------
+def test_frd_input_equals_array_input():
+    yd, ya = _data(seed=0)
+    arrays = idf.fit_frequency_response(OMEGA, displacement=yd, admittance=ya, initial=P0)
+    frds = idf.fit_frequency_response(ct.frd(yd, OMEGA), admittance=ct.frd(ya, OMEGA),
+                                      initial=P0)
+    # the same complex numbers reach the same residuals: measured bit-identical; 1e-12 (the
+    # optimiser's tolerance) would still pass a change in the order of operations
+    for k in arrays.free:
+        assert getattr(frds.params, k) == pytest.approx(getattr(arrays.params, k), rel=1e-12)
+        assert frds.stderr[k] == pytest.approx(arrays.stderr[k], rel=1e-12)
+    np.testing.assert_array_equal(frds.data["omega"], OMEGA)
+    # mixed, keyword and with a matching omega: the same fit
+    mixed = idf.fit_frequency_response(OMEGA, displacement=ct.frd(yd, OMEGA), admittance=ya,
+                                       initial=P0)
+    only = idf.fit_frequency_response(displacement=yd, admittance=ct.frd(ya, OMEGA), initial=P0)
+    for other in (mixed, only):
+        for k in arrays.free:
+            assert getattr(other.params, k) == pytest.approx(getattr(arrays.params, k),
+                                                             rel=1e-12)
+
+
+def test_frd_from_the_package():
+    # polyctl's own FRDs of the exact model: noise free, so the fit returns the truth (optimiser
+    # tolerance 1e-12 and rounding, as test_frequency_fit_noise_free_is_exact)
+    fit = idf.fit_frequency_response(pc.full_model_frd(TRUE, OMEGA),
+                                     admittance=admittance_frd(TRUE, OMEGA), initial=P0)
+    for k, e in _rel_err(fit).items():
+        assert abs(e) < 1e-7, (k, e)
+
+
+YFRD = pc.full_model_frd(TRUE, OMEGA)
+IFRD = admittance_frd(TRUE, OMEGA)
+
+
+@pytest.mark.parametrize("args, kwargs, exc, match", [
+    ((YFRD,), dict(admittance=admittance_frd(TRUE, OMEGA[:-1])), ValueError,
+     r"displacement and admittance must be on the same frequencies \[rad/s\]: 40 points"),
+    ((YFRD,), dict(admittance=admittance_frd(TRUE, OMEGA * 1.001)), ValueError,
+     "displacement and admittance must be on the same frequencies"),
+    ((OMEGA[::2],), dict(displacement=YFRD), ValueError,
+     "omega and displacement must be on the same frequencies"),
+    ((ct.frd(np.ones((2, 1, OMEGA.size)) + 0j, OMEGA),), {}, ValueError,
+     r"displacement must be a SISO FrequencyResponseData \[m/V\], got 1 inputs and 2 outputs"),
+    ((), dict(admittance=ct.frd(np.ones((1, 2, OMEGA.size)) + 0j, OMEGA)), ValueError,
+     r"admittance must be a SISO FrequencyResponseData \[S\], got 2 inputs"),
+    ((ct.frd(YD, OMEGA / 100, dt=0.1),), {}, ValueError,
+     "displacement must be a continuous-time FrequencyResponseData"),
+    ((YFRD,), dict(displacement=YD), TypeError,
+     "omega is a FrequencyResponseData, taken as the displacement"),
+    ((), dict(displacement=pc.reduced_tf(TRUE)), TypeError,
+     r"displacement must be measured data: a complex array \[m/V\] or a control"),
+    ((), dict(displacement=YD), TypeError, r"omega \[rad/s\] is needed when the data are arrays"),
+    ((YFRD,), dict(admittance=YA[:-1]), ValueError, r"admittance must have the shape of omega"),
+])
+def test_frd_mismatch_is_refused(args, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        idf.fit_frequency_response(*args, initial=P0, fit=("D", "C", "Cm"), **kwargs)
+
+
+# --------------------------------------------------------------------------------------------
 # time domain
 # --------------------------------------------------------------------------------------------
 T = np.linspace(0.0, 20.0, 401)
@@ -233,7 +303,7 @@ T = np.linspace(0.0, 20.0, 401)
 
 def test_zoh_response_matches_control_and_nonuniform_grid():
     V = np.ones_like(T)
-    y = idf.zoh_response(TRUE, T, V, 30)
+    y = zoh_response(TRUE, T, V, 30)
     # a constant input is exact under any hold: python-control's discretisation agrees to rounding
     ref = ct.forced_response(pc.modal_plant(TRUE, 30), T, V).outputs
     assert np.max(np.abs(y - ref)) < 1e-9 * np.max(np.abs(ref))
@@ -241,7 +311,7 @@ def test_zoh_response_matches_control_and_nonuniform_grid():
     # a non-uniform grid containing the uniform one gives the same values there (both exact)
     rng = np.random.default_rng(7)
     tn = np.unique(np.r_[T, rng.uniform(0.0, 20.0, 150)])
-    yn = idf.zoh_response(TRUE, tn, np.ones_like(tn), 30)
+    yn = zoh_response(TRUE, tn, np.ones_like(tn), 30)
     assert np.max(np.abs(yn[np.isin(tn, T)] - y)) < 1e-9 * np.max(np.abs(y))
     # the DC gain of the modal plant (with remainder) is exact
     assert y[-1] == pytest.approx(TRUE.dc_gain, rel=2e-3)  # 20 s ~ 8 time constants
@@ -254,7 +324,7 @@ def test_zoh_response_matches_expm_discretisation():
 
     t = np.linspace(0.0, 10.0, 201)
     V = np.sin(1.3 * t) + (t > 2.0)
-    y = idf.zoh_response(TRUE, t, V, 20)
+    y = zoh_response(TRUE, t, V, 20)
     m = pc.model.plant.modal_matrices(TRUE, 20)
     n = m.A.shape[0]
     M = sla.expm(np.block([[m.A, m.B], [np.zeros((1, n + 1))]]) * (t[1] - t[0]))
@@ -268,7 +338,7 @@ def test_zoh_response_matches_expm_discretisation():
 def test_step_fit_recovers_d_and_cm():
     true = P0.scaled(D=1.3, Cm=0.9)
     V = np.ones_like(T)
-    clean = idf.zoh_response(true, T, V, 40)
+    clean = zoh_response(true, T, V, 40)
     rng = np.random.default_rng(8)
     y = clean + NOISE * np.max(clean) * rng.standard_normal(T.shape)
     fit = idf.fit_step_response(T, V, y, P0, fit=("D", "Cm"))
@@ -285,7 +355,7 @@ def test_step_fit_nonuniform_grid_noise_free():
     rng = np.random.default_rng(9)
     t = np.unique(np.r_[0.0, rng.uniform(0.0, 15.0, 120)])
     V = np.where(t < 8.0, 1.0, -0.5)
-    y = idf.zoh_response(true, t, V, 30)
+    y = zoh_response(true, t, V, 30)
     fit = idf.fit_step_response(t, V, y, P0, n_modes=30)
     assert fit.free == ("D", "C", "Cm")
     for k, e in _rel_err(fit, true).items():  # same model, no noise: optimiser tolerance only
@@ -294,7 +364,7 @@ def test_step_fit_nonuniform_grid_noise_free():
 
 def test_step_fit_degeneracy():
     V = np.ones_like(T)
-    y = idf.zoh_response(TRUE, T, V, 20)
+    y = zoh_response(TRUE, T, V, 20)
     with pytest.raises(ValueError, match="cannot separate Cm, R and C"):
         idf.fit_step_response(T, V, y, P0, fit=("D", "R", "C", "Cm"), n_modes=20)
 
@@ -308,54 +378,129 @@ def good_fit():
     return idf.fit_frequency_response(OMEGA, displacement=yd, admittance=ya, initial=P0)
 
 
-def test_design_bounds(good_fit):
-    d = good_fit.design()
-    model, theta0, lower, upper = d
-    np.testing.assert_allclose(theta0, reduced_coefficients_numeric(good_fit.params, "dc"))
-    num, den = model.num[0][0], model.den[0][0]
-    np.testing.assert_allclose(theta0, [den[1], den[2], num[-2], num[-1]], rtol=1e-12)
-    assert np.all(lower > 0) and np.all(lower < theta0) and np.all(theta0 < upper)
-    # the box -60%..+100% of D, R, C, Cm: random points inside it stay within the bounds
+def test_design_returns_settings_of_the_fitted_plant(good_fit):
+    st = good_fit.design()
+    assert isinstance(st, pc.STRSettings)
+    p = good_fit.params
+    # theta0 and y_scale as STRSettings.default for the fitted parameters: the same functions on
+    # the same parameters, so equal to the last bit
+    default = pc.STRSettings.default(p)
+    np.testing.assert_array_equal(st.theta0, reduced_coefficients_numeric(p, "paper"))
+    assert st.y_scale == default.y_scale
+    assert np.all(st.lower > 0) and np.all(st.lower < st.theta0) and np.all(st.theta0 < st.upper)
+    # the one bounds rule: projection_bounds on the box stretched by exp(k_sigma * sigma), sigma
+    # the largest relative standard error of the fit (the same computation: identical)
+    e = math.exp(3.0 * max(good_fit.rel_stderr.values()))
+    lower, upper = projection_bounds(p, "paper", (0.4 / e, 2.0 * e), 2.0)
+    np.testing.assert_array_equal(st.lower, lower)
+    np.testing.assert_array_equal(st.upper, upper)
+    # without the fit's uncertainty it is STRSettings.default of the fitted parameters
+    st0 = good_fit.design(k_sigma=0.0)
+    np.testing.assert_array_equal(st0.lower, default.lower)
+    np.testing.assert_array_equal(st0.upper, default.upper)
+    assert np.all(st.lower < st0.lower) and np.all(st.upper > st0.upper)
+    # another method, other fields through to STRSettings
+    dc = good_fit.design(method="dc", beta=0.3, reference_model=pc.reference_model(2.0))
+    np.testing.assert_array_equal(dc.theta0, reduced_coefficients_numeric(p, "dc"))
+    assert dc.beta == 0.3 and dc.model_coefficients[0] == (4.0, 4.0)
+
+
+def test_design_bounds_contain_the_true_plant(good_fit):
+    truth = reduced_coefficients_numeric(TRUE, "paper")
+    st = good_fit.design()
+    assert np.all(truth > st.lower) and np.all(truth < st.upper)
+    # the default drift box 0.4..2 about the truth, sampled at random, stays within the bounds
     rng = np.random.default_rng(11)
     for _ in range(25):
         f = np.exp(rng.uniform(np.log(0.4), np.log(2.0), 4))
-        q = good_fit.params.scaled(D=f[0], R=f[1], C=f[2], Cm=f[3])
-        c = reduced_coefficients_numeric(q, "dc")
-        assert np.all(c >= lower) and np.all(c <= upper)
-    # the margin widens the range of the box's coefficients by (1 + margin)
-    d0 = good_fit.design(margin=0.0)
-    np.testing.assert_allclose(d.lower, d0.lower / 1.2)
-    np.testing.assert_allclose(d.upper, d0.upper * 1.2)
-    with pytest.raises(ValueError, match="factors"):
-        good_fit.design(factors=(1.2, 2.0))
-    with pytest.raises(ValueError, match="unknown field"):
-        good_fit.design(vary=("D", "L"))
+        c = reduced_coefficients_numeric(TRUE.scaled(D=f[0], R=f[1], C=f[2], Cm=f[3]), "paper")
+        assert np.all(c >= st.lower) and np.all(c <= st.upper)
+    # With (almost) no drift allowed the bounds come from the fit's uncertainty alone. At this
+    # seed the fit's errors are 0.16-0.51% and its largest standard error is 0.59% (D): every
+    # field is within 1.6 of its own standard errors and within 0.9 of the largest, so a box of
+    # 3 largest standard errors holds the true plant's reduction, and a box of none does not.
+    tight = dict(span=(1 / 1.0001, 1.0001), widen=1.0)
+    st3 = good_fit.design(k_sigma=3.0, **tight)
+    assert np.all(truth > st3.lower) and np.all(truth < st3.upper)
+    st0 = good_fit.design(k_sigma=0.0, **tight)
+    assert np.all((truth < st0.lower) | (truth > st0.upper))
 
 
-def test_plot_returns_figure_without_pyplot_state(good_fit):
-    import matplotlib.pyplot as plt
+def test_design_from_a_partial_fit():
+    # displacement alone, singular="fix": R, C, Cm are not determined separately, but the
+    # reduced model depends only on what is (the structural invariance leaves y/V unchanged), so
+    # the design uses the determined products' errors
+    yd, _ = _data(seed=3)
+    fit = idf.fit_frequency_response(OMEGA, displacement=yd, initial=P0, singular="fix")
+    sigma = idf.fit_uncertainty(fit.params, fit.identifiable)
+    assert sigma == max(c.rel_stderr for c in fit.identifiable.determined)
+    st = fit.design()
+    truth = reduced_coefficients_numeric(TRUE, "paper")
+    assert np.all(truth > st.lower) and np.all(truth < st.upper)
+    # the admittance alone does not contain Cm, which the reduced model does: refused
+    _, ya = _data(seed=4)
+    blind = idf.fit_frequency_response(OMEGA, admittance=ya, initial=P0, singular="fix")
+    with pytest.raises(ValueError, match=r"depends on \['Cm'\] along a direction the data do "
+                                         r"not determine"):
+        blind.design()
 
-    before = plt.get_fignums()
-    fig = good_fit.plot()
-    assert isinstance(fig, matplotlib.figure.Figure)
-    assert len(fig.axes) == 4  # magnitude and phase for displacement and admittance
-    fig.savefig(io.BytesIO(), format="png")
-    assert plt.get_fignums() == before
+
+@pytest.mark.parametrize("kwargs, exc, match", [
+    (dict(k_sigma=-1.0), ValueError, r"k_sigma must be >= 0 \[1\]"),
+    (dict(span=(2.0, 0.4)), ValueError, "span must have low < high"),
+    (dict(widen=0.5), ValueError, r"widen must be >= 1"),
+    (dict(method="exact"), ValueError, "unknown method 'exact'"),
+    (dict(k_sigma=1e4), ValueError, "too uncertain to design from"),
+    (dict(gain=1.0), TypeError, r"unknown STRSettings field\(s\) \['gain'\]"),
+])
+def test_design_bad_options(good_fit, kwargs, exc, match):
+    with pytest.raises(exc, match=match):
+        good_fit.design(**kwargs)
+
+
+def test_plot_is_a_control_plot(good_fit):
+    cplt = good_fit.plot()
+    assert isinstance(cplt, ct.ControlPlot)
+    assert cplt.axes.shape == (2, 2)  # magnitude over phase, displacement and admittance
+    assert cplt.lines.shape == (2, 2)
+    assert [len(cplt.lines[i, j]) for i in range(2) for j in range(2)] == [3, 3, 3, 3]
+    assert cplt.axes[0, 0].get_title() == "displacement y/V"
+    assert cplt.axes[0, 1].get_ylabel() == "magnitude [S]"
+    cplt.set_plot_title("fit")  # python-control's title helper: no layout-engine warning
+    cplt.figure.savefig(io.BytesIO(), format="png")
+    # into given axes, without the initial model
+    fig = matplotlib.figure.Figure()
+    axes = fig.subplots(2, 2)
+    again = idf.fit_plot(good_fit, ax=axes, show_initial=False)
+    assert again.figure is fig and again.axes[1, 1] is axes[1, 1]
+    assert len(again.lines[0, 0]) == 2 and again.lines[0, 0][0].axes is axes[0, 0]
+    with pytest.raises(ValueError, match=r"ax must hold 4 Axes, shape \(2, 2\)"):
+        good_fit.plot(ax=axes[0])
+    with pytest.raises(TypeError, match="ax must be matplotlib Axes"):
+        good_fit.plot(ax=[1, 2, 3, 4])
+    with pytest.raises(TypeError, match="fit must be a FitResult"):
+        idf.fit_plot(object())
+    # a step fit: displacement over residual
     V = np.ones(60)
     t = np.linspace(0, 10, 60)
-    y = idf.zoh_response(TRUE, t, V, 10)
-    sfit = idf.fit_step_response(t, V, y, P0, fit=("D",), n_modes=10)
-    sfig = sfit.plot(show_initial=False)
-    assert len(sfig.axes) == 2
-    sfig.savefig(io.BytesIO(), format="png")
+    sfit = idf.fit_step_response(t, V, zoh_response(TRUE, t, V, 10), P0, fit=("D",), n_modes=10)
+    fig = matplotlib.figure.Figure()
+    splt = sfit.plot(ax=fig.subplots(2, 1), show_initial=False)
+    assert splt.axes.shape == (2, 1) and splt.figure is fig
+    assert len(splt.lines[0, 0]) == 2 and len(splt.lines[1, 0]) == 1
+    fig.savefig(io.BytesIO(), format="png")
+
+
+def test_moved_and_removed_names():
+    with pytest.warns(DeprecationWarning, match="moved to polyctl.model.plant.zoh_response"):
+        assert idf.zoh_response is zoh_response
+    with pytest.raises(AttributeError, match="returns a polyctl.STRSettings"):
+        idf.STRDesign  # noqa: B018
 
 
 # --------------------------------------------------------------------------------------------
 # errors before work
 # --------------------------------------------------------------------------------------------
-YD, YA = _data(seed=12)
-
-
 @pytest.mark.parametrize("kwargs, exc, match", [
     (dict(displacement=np.where(np.arange(40) == 5, np.nan, YD)), ValueError,
      r"displacement must be finite and nonzero \[m/V\]: displacement\[5\]"),
@@ -388,7 +533,7 @@ def test_frequency_fit_bad_input(kwargs, exc, match):
 
 
 _V = np.ones_like(T)
-_Y = idf.zoh_response(TRUE, T, _V, 10)
+_Y = zoh_response(TRUE, T, _V, 10)
 
 
 @pytest.mark.parametrize("args, exc, match", [

@@ -23,11 +23,12 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
-from .._validate import check_bool, check_float, check_int, check_pair, check_str
+from .._validate import check_bool, check_float, check_int, check_pair, check_str, check_time_grid
+from ..discretize import diagonal_zoh_response
 from .params import ActuatorParams, check_params
 
 __all__ = ["ModalMatrices", "modal_matrices", "modal_plant", "scheduled_plant",
-           "mode_count_for_accuracy"]
+           "mode_count_for_accuracy", "zoh_response"]
 
 
 @dataclass(frozen=True)
@@ -162,6 +163,59 @@ def _ss_freq(A, B, Cy, w):
     for i, wi in enumerate(w):
         out[i] = (Cy @ np.linalg.solve(1j * wi * eye - A, B))[0, 0]
     return out
+
+
+def zoh_response(p: ActuatorParams, t, V, n_modes: int = 40) -> np.ndarray:
+    """Displacement of the modal plant at rest at ``t[0]``, driven by ``V`` under a zero-order hold.
+
+    ``V[k]`` is applied on ``[t[k], t[k+1])``. The result is exact for that input (no integration
+    error) on any grid: the modal plant (:func:`modal_matrices`, with the remainder) becomes
+    symmetric under the diagonal scaling ``s_j^2 = A[j, 0] / A[0, j]``, so it is diagonalised
+    with an orthogonal eigenbasis (:func:`numpy.linalg.eigh`) and propagated in those modal
+    coordinates by :func:`polyctl.discretize.diagonal_zoh_response`.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Parameters of the plant (constant over ``t``).
+    t : array_like, shape (n,)
+        Sample times [s], finite, >= 0, strictly increasing (uniform or not), n >= 2.
+    V : array_like, shape (n,)
+        Applied voltage [V] at ``t``; real and finite.
+    n_modes : int
+        Diffusion modes of the plant (>= 1).
+
+    Returns
+    -------
+    ndarray, shape (n,)
+        Tip displacement [m] at ``t``; ``y[0] = 0``.
+
+    Raises
+    ------
+    TypeError
+        ``p`` not an ActuatorParams, complex or non-numeric ``V``, ``n_modes`` not an integer.
+    ValueError
+        A bad time grid, ``V`` of another shape than ``t`` or not finite, ``n_modes < 1``.
+    """
+    check_params(p, "p")
+    tt = check_time_grid(t, "t")
+    u = np.asarray(V)
+    if np.iscomplexobj(u) or not (np.issubdtype(u.dtype, np.number) or u.dtype == bool):
+        raise TypeError(f"V must be an array of real numbers [V], got dtype {u.dtype}")
+    u = u.astype(float)
+    if u.shape != tt.shape:
+        raise ValueError(f"V must have the shape of t {tt.shape}, got {u.shape}")
+    if not np.all(np.isfinite(u)):
+        i = int(np.nonzero(~np.isfinite(u))[0][0])
+        raise ValueError(f"V must be finite [V]: V[{i}] = {u[i]!r}")
+    m = modal_matrices(p, check_int(n_modes, "n_modes", 1))
+    A, b, c = m.A, m.B[:, 0], m.Cy[0]
+    # S^-1 A S is symmetric for s_j^2 = A[j, 0] / A[0, j] (A[j, 0] = k, A[0, j] = p_j / (1 + r))
+    scale = np.ones(A.shape[0])
+    scale[1:] = np.sqrt(A[1:, 0] / A[0, 1:])
+    As = A * scale[None, :] / scale[:, None]
+    lam, Q = np.linalg.eigh(0.5 * (As + As.T))
+    return diagonal_zoh_response(lam, Q.T @ (b / scale), (c * scale) @ Q, tt, u)
 
 
 class _ScheduledRHS:
