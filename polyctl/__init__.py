@@ -24,10 +24,10 @@ from .model.reduction import error_report, error_table, reduced_tf, series_tf
 from .regulator.digital import DigitalSTR
 from .regulator.settings import STRSettings, reference_model
 from .sim import montecarlo, references, scenarios, schedules
-from .sim.digital_loop import simulate_digital
-from .sim.metrics import SimulationResult
+from .sim.loops import closed_loop
+from .sim.results import SimulationResult
 from .sim.scenario import Scenario
-from .sim.simulation import closed_loop, simulate
+from .sim.simulation import simulate, simulate_digital
 from .sim.sweeps import SweepFailure, sweep
 
 __version__ = "0.1.0"
@@ -69,8 +69,8 @@ _MOVED = {
     "controller_block": "polyctl.regulator.blocks",
     "sensor_block": "polyctl.regulator.blocks",
     "reference_block": "polyctl.regulator.blocks",
-    "CONTROLLERS": "polyctl.sim.simulation",
-    "ENGINES": "polyctl.sim.simulation",
+    "CONTROLLERS": "polyctl.sim.loops",
+    "ENGINES": "polyctl.sim.engines",
     "tracking_metrics": "polyctl.sim.metrics",
 }
 

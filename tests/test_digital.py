@@ -11,7 +11,8 @@ from hypothesis import strategies as hst
 import polyctl as pc
 from polyctl.regulator import kernels as K
 from polyctl.regulator.digital import STATE_NAMES, DigitalSTR
-from polyctl.sim.digital_loop import digital_closed_loop, discrete_plant, simulate_digital
+from polyctl.sim.digital_loop import digital_closed_loop, discrete_plant
+from polyctl.sim.simulation import simulate_digital
 
 
 @pytest.fixture(scope="module")

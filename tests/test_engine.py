@@ -88,16 +88,16 @@ def test_levels_built_in_bulk_equal_linear_block(lowpass):
 def test_piecewise_schedules_change_only_at_their_change_times():
     t = np.arange(0, 1001) * 0.01
     sc = pc.scenarios.paper(t_end=10.0, change_at=4.0)
-    idx, lev = E._param_levels(sc, t, 0.05)
+    idx, lev = E._param_levels(sc, t)
     assert idx == [0, 400]
     assert lev[0] == P and lev[1] == P.scaled(D=0.8)
     # a step between two samples applies from the next sample
     sc2 = pc.Scenario(params=P, t_end=10.0, schedule=StepChange(P, at=4.005, R=2.0))
-    idx2, lev2 = E._param_levels(sc2, t, 0.05)
+    idx2, lev2 = E._param_levels(sc2, t)
     assert idx2 == [0, 401] and lev2[1] == P.scaled(R=2.0)
     # a change at t = 0 is the plant from the start
     sc3 = pc.Scenario(params=P, t_end=10.0, schedule=Steps(P, [(0.0, {"C": 0.5})]))
-    assert E._param_levels(sc3, t, 0.05) == ([0], [P.scaled(C=0.5)])
+    assert E._param_levels(sc3, t) == ([0], [P.scaled(C=0.5)])
 
 
 class _CustomDrift(Schedule):
@@ -110,7 +110,7 @@ class _CustomDrift(Schedule):
 def test_any_other_schedule_is_resampled_at_the_middle_of_each_hold():
     t = np.arange(0, 1001) * 0.01
     sc = pc.Scenario(params=P, t_end=10.0, schedule=_CustomDrift(P))
-    idx, lev = E._param_levels(sc, t, 0.05)
+    idx, lev = E._param_levels(sc, t)
     assert idx == list(range(0, 1000, 5))  # every schedule_dt = 5 samples
     # hold i covers [0.05 i, 0.05 (i + 1)]: parameters at its middle
     for i in (0, 7, 199):

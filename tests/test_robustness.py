@@ -12,7 +12,7 @@ from hypothesis import strategies as hst
 
 import polyctl as pc
 from polyctl.regulator.digital import DigitalSTR
-from polyctl.sim.digital_loop import simulate_digital
+from polyctl.sim.simulation import simulate_digital
 from polyctl.sim.references import ConstantReference
 from polyctl.sim.schedules import CHANGEABLE, LinearDrift, StepChange, Steps
 

@@ -39,7 +39,8 @@ def mixed():
 
 def test_results_come_back_in_input_order_and_equal_single_runs():
     scs = mixed()
-    res = sweep(scs, "str", progress=False, chunk_size=2)
+    with pytest.warns(SweepWarning, match="different n_modes"):  # "five" has n_modes=5
+        res = sweep(scs, "str", progress=False, chunk_size=2)
     assert len(res) == len(scs)
     for sc, r in zip(scs, res):
         assert isinstance(r, pc.SimulationResult)
@@ -49,8 +50,9 @@ def test_results_come_back_in_input_order_and_equal_single_runs():
 
 def test_chunking_does_not_change_results():
     scs = mixed()
-    a = sweep(scs, "fixed", progress=False, chunk_size=1)
-    b = sweep(scs, "fixed", progress=False)
+    with pytest.warns(SweepWarning, match="different n_modes"):  # "five" has n_modes=5
+        a = sweep(scs, "fixed", progress=False, chunk_size=1)
+        b = sweep(scs, "fixed", progress=False)
     assert len(a) == len(b) == len(scs)
     for x, y in zip(a, b):
         close(x, y)
@@ -70,7 +72,7 @@ def test_keep_replaces_each_result_where_it_is_computed():
     res = sweep(scs, "str", progress=False, keep=metrics_only)
     full = sweep(scs, "str", progress=False)
     for r, f in zip(res, full):
-        assert set(r) == {"name", "controller", "metrics", "wall_time"}
+        assert set(r) == {"name", "controller", "engine", "metrics", "wall_time"}
         np.testing.assert_equal(r["metrics"], f.metrics)  # NaN == NaN here (no "after" window)
 
 
@@ -158,7 +160,7 @@ def helper_built_scenarios():
             pc.Scenario(params=P, t_end=5.0, schedule=LinearDrift(P, 0.5, 4.0, D=0.6, R=1.3),
                         reference=ConstantReference(5e-5), name="drift"),
             pc.Scenario(params=P, t_end=5.0, schedule=Constant(P), settings=st, noise_std=1e-6,
-                        seed=7, n_modes=6, name="constant"),
+                        seed=7, name="constant"),
             pc.Scenario(params=P, t_end=5.0, schedule=StepChange(P, at=0.0, D=0.5), name="t0")]
 
 

@@ -9,8 +9,8 @@ import polyctl as pc
 from polyctl import _validate as V
 from polyctl.regulator.digital import DigitalSTR
 from polyctl.sim import schedules
-from polyctl.sim import simulation as loops
-from polyctl.sim.digital_loop import simulate_digital
+from polyctl.sim.results import build_result
+from polyctl.sim.simulation import simulate_digital
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +118,7 @@ def test_unknown_names_list_the_valid_ones(p):
                                          r"'oracle'\]"):
         pc.simulate(sc, "pid")
     with pytest.raises(ValueError, match=r"unknown engine 'rk4'; valid: \['sampled', "
-                                         r"'interconnect'\] or None"):
+                                         r"'interconnect', 'digital'\] or None"):
         pc.simulate(sc, engine="rk4")
     with pytest.raises(ValueError, match=r"unknown method 'Euler'; valid: "):
         pc.simulate(sc, engine="interconnect", method="Euler")
@@ -130,7 +130,9 @@ def test_unknown_names_list_the_valid_ones(p):
     with pytest.raises(ValueError, match=r"rtol must be > 0 \[1\], got -1.0"):
         pc.simulate(sc, engine="interconnect", rtol=-1.0)
     with pytest.raises(ValueError, match=r"schedule_dt must be > 0 \[s\], got 0.0"):
-        pc.simulate(sc, schedule_dt=0.0)
+        sc.replace(schedule_dt=0.0)
+    with pytest.raises(TypeError, match=r"unknown option\(s\) \['schedule_dt'\]"):
+        pc.simulate(sc, schedule_dt=0.05)
     with pytest.raises(TypeError, match="scenario must be a polyctl.Scenario, got str"):
         pc.simulate("paper")
     with pytest.raises(ValueError, match="unknown controller"):
@@ -143,17 +145,17 @@ def test_non_finite_engine_output_raises(p):
     data = dict(time=t, r=np.zeros(11), y=np.zeros(11), y_model=np.zeros(11), V=np.zeros(11),
                 V_cmd=np.zeros(11), y_measured=np.zeros(11), theta=np.ones((4, 11)),
                 e=np.zeros(11), P_trace=None)
-    loops.finish_result(sc, "str", "sampled", data, 0.0)  # finite: fine
+    build_result(sc, "str", "sampled", data, 0.0)  # finite: fine
     for key in ("y", "V", "y_model", "e"):
         bad = dict(data)
         bad[key] = data[key].copy()
         bad[key][6] = np.nan
         with pytest.raises(FloatingPointError, match=rf"non-finite {key} at t=0.6 s"):
-            loops.finish_result(sc, "str", "sampled", bad, 0.0)
+            build_result(sc, "str", "sampled", bad, 0.0)
     bad = dict(data, theta=data["theta"].copy())
     bad["theta"][2, 3] = np.inf
     with pytest.raises(FloatingPointError, match=r"non-finite theta at t=0.3 s"):
-        loops.finish_result(sc, "str", "sampled", bad, 0.0)
+        build_result(sc, "str", "sampled", bad, 0.0)
 
 
 def test_tracking_metrics_arguments():

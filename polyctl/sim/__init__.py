@@ -1,15 +1,19 @@
-"""Closed-loop simulation: scenarios, schedules and references, engines, results, sweeps.
+"""Closed-loop simulation: scenarios, schedules and references, loops, engines, results, sweeps.
 
 :mod:`.schedules` / :mod:`.references` -> :mod:`.scenario` (one experiment) -> :mod:`.loops`
-(python-control loops) and :mod:`.engines` (how a loop is run) -> :mod:`.simulation`
-(:func:`simulate`) -> :mod:`.results` -> :mod:`.sweeps` and :mod:`.montecarlo`.
+(python-control loops) and :mod:`.engines` (how a loop is run: :mod:`.sampled`,
+:mod:`.digital_loop`, interconnect) -> :mod:`.simulation` (:func:`simulate`) -> :mod:`.results`
+-> :mod:`.sweeps` and :mod:`.montecarlo`.
 """
 
 from . import (
     digital_loop,
+    engines,
+    loops,
     metrics,
     montecarlo,
     references,
+    results,
     sampled,
     scenario,
     scenarios,
@@ -17,17 +21,21 @@ from . import (
     simulation,
     sweeps,
 )
-from .digital_loop import digital_closed_loop, discrete_plant, simulate_digital
-from .metrics import SimulationResult, tracking_metrics
+from .digital_loop import digital_closed_loop, discrete_plant
+from .engines import ENGINES, Engine, get_engine
+from .loops import CONTROLLERS, closed_loop
+from .metrics import tracking_metrics
 from .montecarlo import monte_carlo
+from .results import SimulationResult
 from .scenario import Scenario
-from .simulation import CONTROLLERS, ENGINES, closed_loop, simulate
-from .sweeps import SweepFailure, metrics_only, sweep
+from .simulation import simulate, simulate_digital
+from .sweeps import SweepFailure, SweepResults, metrics_frame, metrics_only, sweep
 
 __all__ = [
-    "digital_loop", "metrics", "montecarlo", "references", "sampled", "scenario", "scenarios",
-    "schedules", "simulation", "sweeps",
+    "digital_loop", "engines", "loops", "metrics", "montecarlo", "references", "results",
+    "sampled", "scenario", "scenarios", "schedules", "simulation", "sweeps",
     "Scenario", "closed_loop", "simulate", "simulate_digital", "digital_closed_loop",
-    "discrete_plant", "CONTROLLERS", "ENGINES", "SimulationResult", "tracking_metrics",
-    "sweep", "SweepFailure", "metrics_only", "monte_carlo",
+    "discrete_plant", "CONTROLLERS", "ENGINES", "Engine", "get_engine", "SimulationResult",
+    "tracking_metrics", "sweep", "SweepResults", "SweepFailure", "metrics_only", "metrics_frame",
+    "monte_carlo",
 ]

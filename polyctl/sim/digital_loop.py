@@ -3,27 +3,26 @@
 :func:`control.interconnect` refuses to mix the discrete-time controller block with a
 continuous-time plant ("incompatible timebases"), so :func:`discrete_plant` gives the modal plant
 discretised exactly (zero-order hold of the voltage, which the controller does hold) and
-:func:`digital_closed_loop` wires the two; :func:`simulate_digital` runs the same loop as a plain
-loop over :meth:`DigitalSTR.step` (the code a real-time loop runs).
+:func:`digital_closed_loop` wires the two; :func:`run_digital` (the ``"digital"`` engine of
+:func:`polyctl.simulate`, and :func:`polyctl.simulate_digital`) runs the same loop as a plain loop
+over :meth:`DigitalSTR.step` (the code a real-time loop runs).
 """
 
 from __future__ import annotations
 
 import math
-import time as _time
 
 import control as ct
 import numpy as np
 
-from .._validate import check_float
+from .._validate import check_float, check_int, check_sample_time
 from ..discretize import foh_lsim, zoh
 from ..model.params import ActuatorParams, check_params
 from ..model.plant import modal_matrices
 from ..regulator.digital import DigitalSTR
-from .scenario import Scenario
-from .simulation import finish_result
+from .scenario import Scenario, check_scenario
 
-__all__ = ["discrete_plant", "digital_closed_loop", "simulate_digital"]
+__all__ = ["discrete_plant", "digital_closed_loop", "run_digital"]
 
 
 # -- the sampled-data loop -------------------------------------------------------------------------
@@ -49,27 +48,21 @@ class _ZOHPlant:
         return hit
 
 
-def _check_dt(dt, sc: Scenario) -> float:
-    dt = sc.dt if dt is None else check_float(dt, "dt", "s", positive=True)
-    if dt > sc.t_end / 10:
-        raise ValueError(f"dt={dt!r} s must be at most t_end/10 = {sc.t_end / 10!r} s")
-    return dt
-
-
 def discrete_plant(nominal: ActuatorParams, dt: float, schedule=None, n_modes: int = 40,
                    name: str = "plant") -> ct.NonlinearIOSystem:
     """The modal plant sampled exactly with a zero-order hold of ``V``, as a discrete-time block.
 
     Input ``V`` [V], output ``y`` [m], ``dt`` [s]. ``schedule(t) -> ActuatorParams`` (optional) gives
-    the true parameters; they are read at the middle of each sample for the update and at its start
-    for the output.
+    the true parameters, read at each sample instant ``t_k`` for the interval ``[t_k, t_k + dt)``:
+    pass a scenario's :attr:`~polyctl.Scenario.plant_schedule` to get the plant every engine runs.
     """
     check_params(nominal, "nominal")
     dt = check_float(dt, "dt", "s", positive=True)
+    n_modes = check_int(n_modes, "n_modes", 1, 400)
     if schedule is not None and not callable(schedule):
         raise TypeError(f"schedule must be a callable t -> ActuatorParams, got "
                         f"{type(schedule).__name__}")
-    zoh = _ZOHPlant(nominal, n_modes, dt)
+    plant = _ZOHPlant(nominal, n_modes, dt)
 
     def params_at(t):
         p = nominal if schedule is None else schedule(t)
@@ -78,24 +71,24 @@ def discrete_plant(nominal: ActuatorParams, dt: float, schedule=None, n_modes: i
         return p
 
     def updfcn(t, x, u, params):
-        Ad, Bd, _ = zoh(params_at(t + 0.5 * dt))
+        Ad, Bd, _ = plant(params_at(t))
         return Ad @ x + Bd * u[0]
 
     def outfcn(t, x, u, params):
-        return np.array([zoh(params_at(t + 1e-6 * dt))[2] @ x])
+        return np.array([plant(params_at(t))[2] @ x])
 
     states = ["Q_C"] + [f"q{i}" for i in range(n_modes)]
     return ct.nlsys(updfcn, outfcn, inputs=["V"], outputs=["y"], states=states, dt=dt, name=name)
 
 
-def _loop_arguments(scenario, dt, controller):
+def _loop_arguments(scenario, dt, controller, adapt=True):
     """Checked ``(dt, controller)`` of a sampled-data loop; the default controller is
-    ``DigitalSTR(scenario.params, dt, scenario.str_settings)``."""
-    if not isinstance(scenario, Scenario):
-        raise TypeError(f"scenario must be a polyctl.Scenario, got {type(scenario).__name__}")
-    dt = _check_dt(dt, scenario)
+    ``DigitalSTR(scenario.params, dt, scenario.str_settings, adapt=adapt)``."""
+    sc = check_scenario(scenario)
+    dt = sc.dt if dt is None else check_float(dt, "dt", "s", positive=True)
+    check_sample_time(dt, sc.t_end)
     if controller is None:
-        controller = DigitalSTR(scenario.params, dt, scenario.str_settings)
+        controller = DigitalSTR(sc.params, dt, sc.str_settings, adapt=adapt)
     elif not isinstance(controller, DigitalSTR):
         raise TypeError(f"controller must be a DigitalSTR, got {type(controller).__name__}")
     if not math.isclose(controller.dt, dt, rel_tol=1e-12):
@@ -111,7 +104,7 @@ def digital_closed_loop(scenario: Scenario, dt: float | None = None,
     zeros for the plant followed by ``controller.initial_state()``.
     """
     dt, controller = _loop_arguments(scenario, dt, controller)
-    plant = discrete_plant(scenario.params, dt, scenario.schedule, scenario.plant_modes)
+    plant = discrete_plant(scenario.params, dt, scenario.plant_schedule, scenario.plant_modes)
     sensor = ct.summing_junction(inputs=["y", "noise"], output="y_meas", dt=dt, name="sensor")
     ctl = controller.as_block(inputs=("y_meas", "r"), name="controller")
     return ct.interconnect([plant, sensor, ctl], inplist=["r", "noise"], inputs=["r", "noise"],
@@ -119,32 +112,16 @@ def digital_closed_loop(scenario: Scenario, dt: float | None = None,
                            outputs=["y", "y_meas", "V"], name="digital_loop", dt=dt)
 
 
-def simulate_digital(scenario: Scenario, dt: float | None = None,
-                     controller: DigitalSTR | None = None, dropout_mask=None,
-                     schedule_dt: float = 0.05):
-    """Run the sampled-data loop of :func:`digital_closed_loop` as a plain loop over
-    :meth:`DigitalSTR.step`.
+def run_digital(scenario: Scenario, adapt: bool = True, dt: float | None = None,
+                controller: DigitalSTR | None = None, dropout_mask=None) -> dict:
+    """The sampled-data loop of :func:`digital_closed_loop` as a plain loop over
+    :meth:`DigitalSTR.step`: the raw signals of a run (see :func:`polyctl.simulate_digital`).
 
-    Parameters
-    ----------
-    scenario : Scenario
-    dt : float, optional
-        Sample time [s]; None is ``scenario.dt``.
-    controller : DigitalSTR, optional
-        Default: ``DigitalSTR(scenario.params, dt, scenario.str_settings)``. It is reset first.
-    dropout_mask : array of bool, optional
-        One entry per sample (``round(t_end/dt) + 1``); True feeds the controller NaN there.
-    schedule_dt : float
-        Period [s] at which a drifting schedule is re-read (steps are read exactly at their times).
-
-    Returns
-    -------
-    SimulationResult
-        With ``engine="digital"``; ``P_trace`` the covariance trace at each sample.
+    The plant on ``[t_k, t_k + dt)`` has the parameters of :meth:`Scenario.plant_levels`, the rule
+    every engine uses.
     """
     sc = scenario
-    dt, controller = _loop_arguments(sc, dt, controller)
-    schedule_dt = check_float(schedule_dt, "schedule_dt", "s", positive=True)
+    dt, controller = _loop_arguments(sc, dt, controller, adapt)
     nsteps = int(round(sc.t_end / dt))
     t = np.arange(nsteps + 1) * dt
     if dropout_mask is None:
@@ -154,20 +131,10 @@ def simulate_digital(scenario: Scenario, dt: float | None = None,
         if mask.dtype != bool or mask.shape != t.shape:
             raise ValueError(f"dropout_mask must be a bool array of shape {t.shape}, got "
                              f"{mask.dtype} {mask.shape}")
-    t0 = _time.perf_counter()
-    r = sc.reference_samples(t)
-    tn, nn = sc.noise_samples()
-    noise = np.interp(t, tn, nn)
-
+    r, noise = sc.input_samples(t)
+    level, levels = sc.plant_levels(t)
     plant = _ZOHPlant(sc.params, sc.plant_modes, dt)
-    every = max(1, int(round(schedule_dt / dt)))
-    reread = np.zeros(nsteps + 1, bool)
-    if sc.schedule is not None:
-        reread[::every] = True
-        for tc in sc.change_times:
-            if 0 <= tc <= t[-1]:
-                reread[min(nsteps, int(np.searchsorted(t, tc - 1e-9 * dt)))] = True
-    Ad, Bd, cy = plant(sc.params)
+    Ad, Bd, cy = plant(levels[level[0]])
 
     d = controller
     d.reset()
@@ -181,20 +148,19 @@ def simulate_digital(scenario: Scenario, dt: float | None = None,
     th = np.empty((4, nsteps + 1))
     tr = np.empty(nsteps + 1)
     for k in range(nsteps + 1):
-        if reread[k]:
-            Ad, Bd, cy = plant(sc.params_at(float(t[k]) + 0.5 * dt))
+        if k and level[k] != level[k - 1]:
+            Ad, Bd, cy = plant(levels[level[k]])
         yk = float(cy @ x)
         y[k] = yk
         meas = yk + noise[k]
         ym[k] = meas
-        th[:, k] = d._theta
-        tr[k] = d._P[0, 0] + d._P[1, 1] + d._P[2, 2] + d._P[3, 3]
+        th[:, k] = d.theta
+        tr[k] = d.P_trace
         V[k] = vk = d.step(math.nan if mask[k] else meas, r[k])
         Vc[k] = d.last_V_cmd
         e[k] = d.last_error
         x = Ad @ x + Bd * vk
-    ymodel = foh_lsim(st.reference_model, dt, r)
-    data = dict(time=t, r=r, y=y, y_model=ymodel, V=V, V_cmd=Vc, y_measured=ym,
-                theta=th * st.scale_vector[:, None], e=e, P_trace=tr)
-    return finish_result(sc, "str" if d.adapt else "fixed", "digital", data,
-                         _time.perf_counter() - t0)
+    used = [levels[i] for i in level]
+    plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
+    return dict(time=t, r=r, y=y, y_model=foh_lsim(st.reference_model, dt, r), V=V, V_cmd=Vc,
+                y_measured=ym, theta=th, e=e, P_trace=tr, plant_params=plant_params)

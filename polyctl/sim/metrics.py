@@ -1,14 +1,10 @@
-"""Tracking metrics of a closed-loop result and the result object itself."""
+"""Tracking metrics of a closed-loop run."""
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
-import control as ct
 import numpy as np
 
-__all__ = ["SimulationResult", "tracking_metrics", "SETTLE_AFTER_CHANGE", "DIVERGED_REL",
-           "reachability"]
+__all__ = ["tracking_metrics", "SETTLE_AFTER_CHANGE", "DIVERGED_REL", "reachability"]
 
 #: Seconds after a change from which the "after" window starts.
 SETTLE_AFTER_CHANGE = 5.0
@@ -132,44 +128,3 @@ def tracking_metrics(time, y, y_model, V, theta, amplitude: float, change_times=
     m["finite"] = float(all(np.all(np.isfinite(a)) for a in (y, y_model, V, theta)))
     m["diverged"] = float(not m["max_err_all_rel"] <= DIVERGED_REL)
     return m
-
-
-@dataclass
-class SimulationResult:
-    """Time series of one closed-loop run, all 1-D arrays of one length (``theta``: 4 x N).
-
-    Attributes
-    ----------
-    time : [s]; r, y, y_model, y_measured : [m]; V : applied voltage [V]; theta : estimates of
-    ``[a1, a2, b1, b2]`` in SI units (constant for the fixed controller); e : prediction error [m]
-    (zeros for non-adaptive controllers); reference_model : G_m; metrics : dict of floats;
-    controller, engine : names; scenario : the Scenario run; wall_time : [s].
-    """
-
-    time: np.ndarray
-    r: np.ndarray
-    y: np.ndarray
-    y_model: np.ndarray
-    V: np.ndarray
-    y_measured: np.ndarray
-    theta: np.ndarray
-    e: np.ndarray
-    reference_model: ct.TransferFunction
-    metrics: dict = field(default_factory=dict)
-    controller: str = ""
-    engine: str = ""
-    scenario: object = None
-    wall_time: float = float("nan")
-    V_cmd: np.ndarray | None = None
-    P_trace: np.ndarray | None = None
-
-    @property
-    def error(self) -> np.ndarray:
-        """Tracking error ``y - y_model`` [m]."""
-        return self.y - self.y_model
-
-    def summary(self) -> str:
-        m = self.metrics
-        return (f"{self.controller:>7} [{self.engine}]: RMS err before {1e6 * m['rms_err_before']:.3g}"
-                f" um, after {1e6 * m['rms_err_after']:.3g} um "
-                f"({100 * m['rms_err_after_rel']:.2f}% of ref), max |V| {m['max_abs_V']:.3g} V")

@@ -5,7 +5,7 @@ Everything in the loop but the estimator and the law's gains is linear. Per samp
 1. the plant (modal form), the output low-pass filter and the two regressor filters form one linear
    block driven by the held voltage and noise; it is discretised *exactly* (zero-order hold through
    a matrix exponential) once per distinct plant parameter set, so a step schedule costs two
-   exponentials and a drift one per ``schedule_dt``;
+   exponentials and a drift one per hold of :attr:`~polyctl.Scenario.plant_schedule`;
 2. the estimator and the law take one step of the same kernels the python-control blocks integrate
    (:func:`polyctl.kernels.regressor`, :func:`~polyctl.kernels.rls_step`,
    :func:`~polyctl.kernels.control_output`, :func:`~polyctl.kernels.control_derivative`);
@@ -31,19 +31,21 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal as ss
 
-from .._validate import check_float, check_sample_time
+from .._validate import check_sample_time
 from ..discretize import foh_filter, taylor_expm
 from ..model.plant import modal_matrices
+from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
+from ..regulator.oracle import ORACLE_METHOD
 from .scenario import Scenario
-from .schedules import is_piecewise_constant
 
-__all__ = ["simulate_batch", "linear_block", "batch_key", "DEFAULT_SCHEDULE_DT"]
+__all__ = ["simulate_batch", "linear_block", "batch_key"]
 
-#: Period [s] at which a continuously varying schedule is re-sampled.
-DEFAULT_SCHEDULE_DT = 0.05
 
 _MODES = {"str": "adaptive", "fixed": "fixed", "oracle": "scheduled"}
+
+#: Plant parameters an engine reports per sample.
+_FIELDS = ("D", "R", "C", "Cm")
 
 #: Parameter levels discretised per stacked exponential (bounds the memory of a long drift).
 _CHUNK = 512
@@ -169,31 +171,21 @@ def _family(sc: Scenario, st, n_modes: int) -> _Family:
 
 # -- parameter levels -------------------------------------------------------------------------------
 
-def _param_levels(sc: Scenario, t: np.ndarray, schedule_dt: float):
+def _param_levels(sc: Scenario, t: np.ndarray):
     """Sample indices where the plant parameters change, and the parameters from each index on.
 
-    Piecewise-constant schedules (:class:`~polyctl.schedules.Steps` and the like) change at their
-    ``change_times``; any other schedule is resampled every ``schedule_dt`` [s] (and at its
-    ``change_times``) and held, each hold taking the parameters at the middle of its interval
-    (second-order in ``schedule_dt`` for a smooth drift).
+    The parameters on ``[t[k], t[k+1])`` are those of :meth:`Scenario.plant_levels` (the one
+    sampling rule of every engine and the oracle).
     """
-    if sc.schedule is None:
-        return [0], [sc.params]
-    nsteps = t.size - 1
-    times = {0.0}
-    times.update(float(x) for x in sc.change_times if 0 < x < t[-1])
-    if not is_piecewise_constant(sc.schedule):
-        times.update(np.arange(0.0, t[-1], schedule_dt).tolist())
-    dt = t[1] - t[0]
-    ks = sorted({min(int(np.searchsorted(t, tc - 1e-9 * dt)), nsteps) for tc in times})
-    idx, levels = [], []
-    for i, k in enumerate(ks):
-        end = ks[i + 1] if i + 1 < len(ks) else nsteps
-        p = sc.schedule(0.5 * (float(t[k]) + float(t[end])) if end > k else float(t[k]))
-        if not levels or p != levels[-1]:
-            idx.append(k)
-            levels.append(p)
-    return idx, levels
+    idx, lev = sc.plant_levels(t)
+    ks = [0, *(np.nonzero(np.diff(idx))[0] + 1).tolist()]
+    out_k, out_p = [], []
+    for k in ks:
+        p = lev[idx[k]]
+        if not out_p or p != out_p[-1]:
+            out_k.append(k)
+            out_p.append(p)
+    return out_k, out_p
 
 
 class _Discretisation:
@@ -263,7 +255,7 @@ class _Discretisation:
 # -- the loop ---------------------------------------------------------------------------------------
 
 def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
-                   schedule_dt: float = DEFAULT_SCHEDULE_DT, progress=None) -> list[dict]:
+                   progress=None) -> list[dict]:
     """Simulate scenarios that share ``t_end``, ``dt`` and mode count as one batch.
 
     Parameters
@@ -274,8 +266,6 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
     controller : {"str", "fixed", "oracle"}
     dt : float, optional
         Sample time [s]; default the scenarios' ``dt``.
-    schedule_dt : float
-        Period [s] at which a continuously varying schedule is resampled.
     progress : callable, optional
         Wraps the iterator over samples (e.g. ``tqdm.tqdm``).
 
@@ -299,7 +289,6 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
                              "use polyctl.sweep to group them")
     if dt is not None:
         check_sample_time(dt, scs[0].t_end)
-    check_float(schedule_dt, "schedule_dt", "s", positive=True)
     sts = [sc.str_settings for sc in scs]  # built on demand by Scenario: once here
     # the estimator kernel takes one `normalize` flag: split a mixed batch
     flags = [st.normalize for st in sts]
@@ -308,14 +297,14 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
         for flag in set(flags):
             sel = [i for i, f in enumerate(flags) if f == flag]
             for i, d in zip(sel, simulate_batch([scs[i] for i in sel], controller, dt,
-                                                schedule_dt, progress)):
+                                                progress)):
                 out[i] = d
         return out
     dt = scs[0].dt if dt is None else float(dt)
-    return _run(scs, sts, _MODES[controller], dt, schedule_dt, progress)
+    return _run(scs, sts, _MODES[controller], dt, progress)
 
 
-def _run(scs, sts, mode, dt, schedule_dt, progress):
+def _run(scs, sts, mode, dt, progress):
     t_end = scs[0].t_end
     n_modes = scs[0].plant_modes
     nsteps = int(round(t_end / dt))
@@ -323,7 +312,7 @@ def _run(scs, sts, mode, dt, schedule_dt, progress):
     B = len(scs)
     single = B == 1
 
-    levels = [_param_levels(sc, t, schedule_dt) for sc in scs]
+    levels = [_param_levels(sc, t) for sc in scs]
     disc = _Discretisation(scs, sts, levels, n_modes, dt)
     first = disc.at(0)
     nl = first[0][1].shape[0]
@@ -342,9 +331,7 @@ def _run(scs, sts, mode, dt, schedule_dt, progress):
     r = np.empty((nsteps + 1, B))
     noise = np.empty((nsteps + 1, B))
     for b, sc in enumerate(scs):
-        r[:, b] = sc.reference_samples(t)
-        tn, nn = sc.noise_samples()
-        noise[:, b] = np.interp(t, tn, nn)
+        r[:, b], noise[:, b] = sc.input_samples(t)
     rn = r / ys
 
     # -- regulator constants ------------------------------------------------------------------------
@@ -368,19 +355,17 @@ def _run(scs, sts, mode, dt, schedule_dt, progress):
     clamped = [st.v_limit is not None and st.anti_windup == "clamp" for st in sts]
     vclamp = (None if not any(clamped) else
               per([st.v_limit if c else np.inf for st, c in zip(sts, clamped)]))
-    b1_min, b2_min = (lo[2], lo[3]) if single else (lo[:, 2], lo[:, 3])
+    floors = per([st.law_floors for st in sts])  # signed floors of b1_hat, b2_hat (scaled)
+    b1_min, b2_min = (floors[0], floors[1]) if single else (floors[:, 0], floors[:, 1])
     th = per([st.scaled(st.theta0) for st in sts])
     P = per([st.p0 * np.eye(4) for st in sts])
     adaptive = mode == "adaptive"
     oracle_at = {}
     if mode == "scheduled":
-        from .simulation import oracle_theta
-
-        for b, (sc, st, (idx, _)) in enumerate(zip(scs, sts, levels)):
-            fn = oracle_theta(sc)
-            for k in idx:
-                # just after the sample instant: the oracle's grid is floor-based
-                oracle_at.setdefault(k, []).append((b, st.scaled(fn(float(t[k]) + 1e-9))))
+        for b, (st, (idx, lev)) in enumerate(zip(sts, levels)):
+            for k, p in zip(idx, lev):
+                oracle_at.setdefault(k, []).append(
+                    (b, st.scaled(reduced_coefficients_numeric(p, ORACLE_METHOD))))
         th = th.copy()
         for b, v in oracle_at.pop(0, ()):
             if single:
@@ -476,7 +461,12 @@ def _run(scs, sts, mode, dt, schedule_dt, progress):
             filters[key] = foh_filter(st.reference_model, dt)
         ym = ss.lfilter(*filters[key], r[:, b])
         tr = rec_Pd[:, b].sum(axis=1) if adaptive else np.full(N, 4 * st.p0)
-        out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]),
+        idx, lev = levels[b]
+        seg = np.zeros(N, int)
+        for q, k in enumerate(idx):
+            seg[k:] = q
+        plant_params = {f: np.array([getattr(p, f) for p in lev])[seg] for f in _FIELDS}
+        out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]), plant_params=plant_params,
                         y=np.ascontiguousarray(rec_o[:, b, 0]), y_model=ym,
                         V=np.ascontiguousarray(rec_V[:, b]),
                         V_cmd=np.ascontiguousarray(rec_Vc[:, b]),

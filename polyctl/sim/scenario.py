@@ -14,6 +14,7 @@ from .._validate import check_float, check_int, check_sample_time
 from ..model.params import ActuatorParams
 from ..regulator.settings import STRSettings
 from .references import paper_reference
+from .schedules import SCHEDULE_DT, held_schedule
 
 __all__ = ["Scenario", "check_scenario"]
 
@@ -53,6 +54,13 @@ class Scenario:
         Sample time [s] of the sampled engine and of the output grid of the interconnect engine.
     noise_dt : float
         Spacing [s] of the noise samples (linearly interpolated).
+    name : str
+        Shown in figures, tables and error messages.
+    schedule_dt : float
+        Period [s] at which a continuously varying schedule is sampled: every engine and the
+        oracle see the plant of :attr:`plant_schedule` (:class:`~polyctl.sim.schedules.HeldSchedule`:
+        holds of this length, each at the parameters of its middle). Piecewise-constant schedules
+        are used as they are.
     """
 
     params: ActuatorParams
@@ -66,6 +74,7 @@ class Scenario:
     dt: float = 1e-2
     noise_dt: float = 1e-2
     name: str = ""
+    schedule_dt: float = SCHEDULE_DT
 
     def __post_init__(self):
         if not isinstance(self.params, ActuatorParams):
@@ -90,6 +99,8 @@ class Scenario:
             check_int(self.n_modes, "n_modes", 1, 400)
         if self.settings is not None and not isinstance(self.settings, STRSettings):
             raise TypeError(f"settings must be an STRSettings, got {type(self.settings).__name__}")
+        schedule_dt = check_float(self.schedule_dt, "schedule_dt", "s", positive=True)
+        object.__setattr__(self, "schedule_dt", schedule_dt)
         if not isinstance(self.name, str):
             raise TypeError(f"name must be a str, got {type(self.name).__name__} {self.name!r}")
         if self.schedule is not None:
@@ -150,22 +161,33 @@ class Scenario:
                             f"{type(p).__name__} {p!r}")
         return p
 
-    def dc_gain_samples(self, t) -> np.ndarray:
-        """The true plant's DC gain ``Cm C (1 + h/delta)`` [m/V] at the times ``t`` [s].
+    @functools.cached_property
+    def plant_schedule(self):
+        """The schedule every engine and the oracle run: None, a piecewise-constant schedule as it
+        is, or the :class:`~polyctl.sim.schedules.HeldSchedule` of a continuously varying one
+        (period :attr:`schedule_dt`)."""
+        return held_schedule(self.schedule, self.params, self.t_end, self.schedule_dt)
 
-        The schedule is read on at most about 2000 instants (evenly spread, plus each change time)
-        and held in between: exact for steps, and within the change over 1/2000 of the run for a
-        drift.
-        """
+    def plant_levels(self, t) -> tuple[np.ndarray, list]:
+        """``(index, levels)``: the plant parameters the engines use on each sample interval
+        ``[t[k], t[k+1])`` of the grid ``t`` [s] are ``levels[index[k]]``."""
         t = np.asarray(t, float)
-        if self.schedule is None or t.size == 0:
-            return np.full(t.shape, self.params.dc_gain)
-        grid = set(np.linspace(0.0, float(t[-1]), min(t.size, 2001)).tolist())
-        grid.update(float(x) for x in self.change_times if 0 <= x <= t[-1])
-        grid = np.array(sorted(grid))
-        g = np.array([self.params_at(float(x)).dc_gain for x in grid])
-        idx = np.clip(np.searchsorted(grid, t, side="right") - 1, 0, grid.size - 1)
-        return g[idx]
+        sched = self.plant_schedule
+        if sched is None:
+            return np.zeros(t.shape, int), [self.params]
+        if hasattr(sched, "level_index"):
+            return sched.level_index(t), list(sched.levels)
+        starts = np.array([0.0, *sorted(x for x in self.change_times if x > 0)])
+        # a sample within 1e-9 dt before a change counts as at it (rounding of k dt)
+        idx = np.clip(np.searchsorted(starts, t + 1e-9 * self.dt, side="right") - 1, 0,
+                      starts.size - 1)
+        levels = [self.params_at(float(x)) for x in starts]
+        return idx, levels
+
+    def dc_gain_samples(self, t) -> np.ndarray:
+        """The engines' plant DC gain ``Cm C (1 + h/delta)`` [m/V] at the times ``t`` [s]."""
+        idx, levels = self.plant_levels(t)
+        return np.array([p.dc_gain for p in levels])[idx]
 
     @property
     def reference_amplitude(self) -> float:
@@ -203,6 +225,14 @@ class Scenario:
             return tn, np.zeros_like(tn)
         rng = np.random.default_rng(self.seed)
         return tn, self.noise_std * rng.standard_normal(tn.size)
+
+    def input_samples(self, t) -> tuple[np.ndarray, np.ndarray]:
+        """``(r, noise)`` [m] on the grid ``t`` [s]: the reference (checked finite) and the seeded
+        noise interpolated linearly from its own grid (:meth:`noise_samples`); every engine
+        prepares its inputs here."""
+        t = np.asarray(t, float)
+        tn, n = self.noise_samples()
+        return self.reference_samples(t), np.interp(t, tn, n)
 
     def replace(self, **changes) -> Scenario:
         return dataclasses.replace(self, **changes)

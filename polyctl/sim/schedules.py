@@ -8,14 +8,17 @@ Every schedule is a small picklable object (so that scenarios travel to worker p
 
 from __future__ import annotations
 
+import bisect
 import math
 from collections.abc import Iterable, Mapping, Sequence
+
+import numpy as np
 
 from .._validate import check_float
 from ..model.params import ActuatorParams
 
 __all__ = ["is_piecewise_constant", "Schedule", "Constant", "StepChange", "Steps", "LinearDrift",
-           "CHANGEABLE"]
+           "CHANGEABLE", "SCHEDULE_DT", "HeldSchedule", "held_schedule"]
 
 #: Fields a schedule may change.
 CHANGEABLE = ("D", "R", "C", "Cm")
@@ -62,6 +65,14 @@ class Schedule:
 
     def __repr__(self):
         return f"{type(self).__name__}()"
+
+    def describe(self) -> str:
+        """A short label for figures and tables: ``"nominal plant"`` when the schedule holds the
+        nominal parameters; a subclass that changes them and does not override this method is
+        named by its class."""
+        if type(self).__call__ is Schedule.__call__:
+            return "nominal plant"
+        return f"{type(self).__name__} schedule"
 
 
 class Constant(Schedule):
@@ -110,6 +121,13 @@ class Steps(Schedule):
     def __repr__(self):
         return f"{type(self).__name__}({list(self.changes)})"
 
+    def describe(self) -> str:
+        """A short label for figures and tables, e.g. ``"D x 0.8 from t = 10 s"``; several
+        changes are joined by ``"; "``."""
+        return "; ".join(
+            ", ".join(f"{k} x {v:.3g}" for k, v in f.items()) + f" from t = {t:g} s"
+            for t, f in self.changes)
+
 
 class StepChange(Steps):
     """One change at ``at`` [s]: ``StepChange(p, at=10.0, D=0.8)`` is the paper's case."""
@@ -149,10 +167,94 @@ class LinearDrift(Schedule):
     def __repr__(self):
         return f"LinearDrift({self.t_start}, {self.t_end}, {self.final})"
 
+    def describe(self) -> str:
+        """A short label for figures and tables, e.g.
+        ``"R x 1.5, C x 0.7 drifting over 0-600 s"`` (the final factors)."""
+        factors = ", ".join(f"{k} x {v:.3g}" for k, v in self.final.items())
+        return f"{factors} drifting over {self.t_start:g}-{self.t_end:g} s"
+
 
 def is_piecewise_constant(schedule) -> bool:
     """True for schedules known to change only at their ``change_times`` (None, Constant, Steps).
 
     Any other schedule is treated as continuously varying: the engines resample it on a grid.
     """
-    return schedule is None or type(schedule) in (Schedule, Constant) or isinstance(schedule, Steps)
+    return (schedule is None or type(schedule) in (Schedule, Constant)
+            or isinstance(schedule, (Steps, HeldSchedule)))
+
+
+#: Period [s] at which every engine and the oracle sample a continuously varying schedule (the
+#: default of :attr:`polyctl.Scenario.schedule_dt`).
+SCHEDULE_DT = 0.05
+
+
+class HeldSchedule(Schedule):
+    """A schedule sampled by the one rule every engine and the oracle use.
+
+    The run ``[0, t_end]`` is cut into holds at every multiple of ``period`` [s] and at the
+    schedule's ``change_times``; each hold takes the parameters at its middle (second order in
+    ``period`` for a smooth drift) and keeps them until the next hold. A piecewise-constant
+    schedule (:func:`is_piecewise_constant`) needs no sampling: :func:`held_schedule` returns it as
+    it is.
+
+    Attributes
+    ----------
+    boundaries : tuple of float
+        Start [s] of each hold.
+    levels : tuple of ActuatorParams
+        Parameters of each hold.
+    """
+
+    def __init__(self, schedule, nominal: ActuatorParams, t_end: float, period: float = SCHEDULE_DT):
+        super().__init__(nominal)
+        if not callable(schedule):
+            raise TypeError(f"schedule must be a callable t -> ActuatorParams, got "
+                            f"{type(schedule).__name__}")
+        self.source = schedule
+        self.t_end = check_float(t_end, "t_end", "s", positive=True)
+        self.period = check_float(period, "schedule_dt", "s", positive=True)
+        n = int(math.floor(self.t_end / self.period + 1e-9))
+        cuts = {k * self.period for k in range(n + 1)}
+        cuts.update(float(x) for x in getattr(schedule, "change_times", ()) if 0 < x < self.t_end)
+        tol = 1e-9 * self.period
+        starts = []
+        for c in sorted(cuts):  # a change within rounding of a period boundary is that boundary
+            if c < self.t_end - tol and (not starts or c > starts[-1] + tol):
+                starts.append(c)
+        bounds, levels = [], []
+        for i, a in enumerate(starts):
+            b = starts[i + 1] if i + 1 < len(starts) else self.t_end
+            p = schedule(0.5 * (a + b))
+            if not levels or p != levels[-1]:
+                bounds.append(a)
+                levels.append(p)
+        self.boundaries = tuple(bounds)
+        self.levels = tuple(levels)
+        self._tol = 1e-9 * self.period
+        self.change_times = tuple(getattr(schedule, "change_times", ()))
+
+    def __call__(self, t: float) -> ActuatorParams:
+        t = _check_time(t)
+        i = bisect.bisect_right(self.boundaries, t + self._tol) - 1
+        return self.levels[max(0, i)]
+
+    def level_index(self, t) -> np.ndarray:
+        """Index into :attr:`levels` of the hold that contains each time of ``t`` [s].
+
+        A time within ``1e-9 period`` before a boundary counts as on it: sample instants
+        ``k dt`` and boundaries ``j period`` carry rounding of a few ulps.
+        """
+        return np.clip(np.searchsorted(np.asarray(self.boundaries),
+                                       np.asarray(t, float) + self._tol, side="right") - 1,
+                       0, len(self.levels) - 1)
+
+    def __repr__(self):
+        return f"HeldSchedule({self.source!r}, period={self.period})"
+
+
+def held_schedule(schedule, nominal: ActuatorParams, t_end: float, period: float = SCHEDULE_DT):
+    """``schedule`` as the engines see it: None or a piecewise-constant schedule as it is, anything
+    else a :class:`HeldSchedule` (see there for the rule)."""
+    if schedule is None or is_piecewise_constant(schedule):
+        return schedule
+    return HeldSchedule(schedule, nominal, t_end, period)

@@ -1,9 +1,9 @@
 """Many closed-loop runs: in process and batched, or spread over any ``concurrent.futures.Executor``.
 
 :func:`sweep` groups the scenarios that can share one batch of the sampled engine (same ``t_end``,
-``dt`` and number of plant modes, :func:`polyctl.engine.batch_key`), cuts each group into chunks
-and runs every chunk with :func:`polyctl.engine.simulate_batch`, either in the calling process or as
-one task of an executor (a :class:`concurrent.futures.ProcessPoolExecutor`, or
+``dt`` and number of plant modes, :meth:`polyctl.sim.engines.Engine.batch_key`), cuts each group
+into chunks and runs every chunk through the engine, either in the calling process or as one task
+of an executor (a :class:`concurrent.futures.ProcessPoolExecutor`, or
 ``distributed.Client(...).get_executor()`` for a dask cluster: ``pip install polyctl[dask]``).
 
 Failures. A run that raises (a reference or schedule that fails part-way, a diverging loop whose
@@ -13,8 +13,8 @@ controller) and why, and one :class:`SweepWarning` summarises all failures. A ch
 whole is re-run one scenario at a time, so only the failing scenarios are lost. Check with
 ``isinstance(r, SweepFailure)`` or :func:`failures`.
 
-Everything sent to a worker must pickle. The schedules (:mod:`polyctl.schedules`), references
-(:mod:`polyctl.references`), parameters and settings of polyctl do; a lambda as a reference does
+Everything sent to a worker must pickle. The schedules (:mod:`polyctl.sim.schedules`), references
+(:mod:`polyctl.sim.references`), parameters and settings of polyctl do; a lambda as a reference does
 not (such a scenario comes back as a :class:`SweepFailure` from a process pool, and runs in
 process).
 """
@@ -30,17 +30,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .sampled import batch_key, simulate_batch
-from .scenario import Scenario
-from .simulation import CONTROLLERS, ENGINES, finish_result, simulate
+from .._validate import check_int
+from .engines import get_engine
+from .results import build_result
+from .scenario import check_scenario
 
-__all__ = ["sweep", "SweepFailure", "SweepWarning", "failures", "metrics_only", "DEFAULT_CHUNK"]
+__all__ = ["sweep", "SweepResults", "SweepFailure", "SweepWarning", "failures", "metrics_only",
+           "metrics_frame", "common_modes", "DEFAULT_CHUNK"]
 
 #: Scenarios per batch (and per executor task) by default.
 DEFAULT_CHUNK = 64
 
-#: Options :func:`sweep` passes on to each engine.
-_ENGINE_OPTIONS = {"sampled": ("dt", "schedule_dt"), "interconnect": ("rtol", "atol", "method")}
 
 
 class SweepWarning(RuntimeWarning):
@@ -92,7 +92,8 @@ def metrics_only(result) -> dict:
     memory and travel cheaply from workers.
     """
     return {"name": result.scenario.name, "controller": result.controller,
-            "metrics": dict(result.metrics), "wall_time": result.wall_time}
+            "engine": result.engine, "metrics": dict(result.metrics),
+            "wall_time": result.wall_time}
 
 
 def _failure_payload(exc: BaseException) -> tuple:
@@ -105,20 +106,23 @@ def _run_chunk(indices, scenarios, controller, engine, options, keep):
 
     Module level so that executors can pickle it.
     """
+    eng = get_engine(engine)
     out = []
-    if engine == "interconnect":
+    if not eng.batched:
         for i, sc in zip(indices, scenarios):
             try:
-                res = simulate(sc, controller, engine="interconnect", **options)
+                t0 = time.perf_counter()
+                data = eng.run([sc], controller, options)[0]
+                res = build_result(sc, controller, eng.name, data, time.perf_counter() - t0)
                 out.append((i, ("ok", keep(res) if keep else res)))
             except Exception as exc:
                 out.append((i, _failure_payload(exc)))
         return out
     t0 = time.perf_counter()
     try:
-        # a diverging run turns non-finite in its own row of the batch; finish_result reports it
+        # a diverging run turns non-finite in its own row of the batch; build_result reports it
         with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
-            datas = simulate_batch(scenarios, controller, **options)
+            datas = eng.run(scenarios, controller, options)
     except Exception as exc:
         if len(scenarios) == 1:
             return [(indices[0], _failure_payload(exc))]
@@ -129,18 +133,27 @@ def _run_chunk(indices, scenarios, controller, engine, options, keep):
     wall = (time.perf_counter() - t0) / len(scenarios)  # each run's share of the batch
     for i, sc, data in zip(indices, scenarios, datas):
         try:
-            res = finish_result(sc, controller, "sampled", data, wall)
+            res = build_result(sc, controller, eng.name, data, wall)
             out.append((i, ("ok", keep(res) if keep else res)))
         except Exception as exc:
             out.append((i, _failure_payload(exc)))
     return out
 
 
-def _chunks(scenarios, chunk_size: int):
+def _chunks(scenarios, chunk_size: int, eng):
     """``[(indices, scenarios), ...]``: compatible groups in first-seen order, each split evenly."""
     groups = {}
     for i, sc in enumerate(scenarios):
-        groups.setdefault(batch_key(sc), []).append(i)
+        groups.setdefault(eng.batch_key(sc) if eng.batched else ("one",), []).append(i)
+    by_grid = {}
+    for key in groups if eng.batched else ():
+        by_grid.setdefault(key[:-1], []).append(key[-1])
+    split = {k: v for k, v in by_grid.items() if len(v) > 1}
+    if split:
+        warnings.warn(SweepWarning(
+            f"scenarios with one t_end and dt but different n_modes run as separate batches of "
+            f"the {eng.name!r} engine: (t_end, dt) -> n_modes {split}; give them one n_modes (or "
+            f"leave it None) to run as one batch"), stacklevel=3)
     out = []
     for idx in groups.values():
         n_chunks = math.ceil(len(idx) / chunk_size)
@@ -148,6 +161,75 @@ def _chunks(scenarios, chunk_size: int):
             part = [int(i) for i in part]
             out.append((part, [scenarios[i] for i in part]))
     return out
+
+
+def common_modes(scenarios) -> list:
+    """``scenarios`` with one plant mode count for those that leave ``n_modes`` to the default.
+
+    The default is the fewest modes within 1% of the exact model, which depends on the
+    parameters, so scenarios with different parameters would otherwise need one batch each. They
+    get the largest of their defaults (each plant is then at least as accurate as alone).
+    """
+    free = [i for i, sc in enumerate(scenarios) if sc.n_modes is None]
+    if len(free) < 2:
+        return list(scenarios)
+    n = max(scenarios[i].plant_modes for i in free)
+    out = list(scenarios)
+    for i in free:
+        if scenarios[i].plant_modes != n:
+            out[i] = scenarios[i].replace(n_modes=n)
+    return out
+
+
+class SweepResults(list):
+    """The list :func:`sweep` returns: one entry per scenario, in input order (a result, what
+    ``keep`` made of it, or a :class:`SweepFailure`)."""
+
+    @property
+    def failures(self) -> list[SweepFailure]:
+        return failures(self)
+
+    def to_pandas(self):
+        """The metrics of every run as a :class:`pandas.DataFrame`, one row per scenario.
+
+        Columns: ``index``, ``name``, ``controller``, ``engine``, ``wall_time`` [s], ``error`` (the
+        failure's message, empty for a run that worked) and one column per metric. Works on full
+        results and on :func:`metrics_only` entries. pandas is optional (ImportError saying so).
+        """
+        try:
+            import pandas
+        except ImportError as exc:
+            raise ImportError("SweepResults.to_pandas() needs pandas: pip install pandas "
+                              "(or polyctl[pandas])") from exc
+        rows = []
+        for i, r in enumerate(self):
+            if isinstance(r, SweepFailure):
+                rows.append({"index": i, "name": r.name, "controller": r.controller,
+                             "engine": "", "wall_time": float("nan"), "error": r.error})
+            elif isinstance(r, dict) and "metrics" in r:
+                rows.append({"index": i, "name": r.get("name", ""),
+                             "controller": r.get("controller", ""), "engine": r.get("engine", ""),
+                             "wall_time": r.get("wall_time", float("nan")), "error": "",
+                             **r["metrics"]})
+            elif hasattr(r, "metrics"):
+                rows.append({"index": i, "name": getattr(r.scenario, "name", ""),
+                             "controller": r.controller, "engine": r.engine,
+                             "wall_time": r.wall_time, "error": "", **r.metrics})
+            else:
+                raise TypeError(f"entry {i} has no metrics ({type(r).__name__}); to_pandas needs "
+                                f"results or metrics_only entries")
+        return pandas.DataFrame(rows)
+
+
+def metrics_frame(results):
+    """The metrics of a :func:`sweep` result (a list, or a dict of lists by controller) as one
+    :class:`pandas.DataFrame`."""
+    if isinstance(results, dict):
+        import pandas
+
+        return pandas.concat([SweepResults(v).to_pandas() for v in results.values()],
+                             ignore_index=True)
+    return SweepResults(results).to_pandas()
 
 
 def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=None,
@@ -158,69 +240,70 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
     ----------
     scenarios : sequence of Scenario
     controller : str or sequence of str
-        ``"str"``, ``"fixed"``, ``"oracle"`` (:data:`polyctl.CONTROLLERS`), or several of them.
+        ``"str"``, ``"fixed"``, ``"oracle"`` (:data:`polyctl.sim.loops.CONTROLLERS`), or several.
     executor : concurrent.futures.Executor, optional
         None runs in the calling process. Otherwise each chunk is one ``executor.submit`` task:
         a ``ProcessPoolExecutor``, a dask ``Client(...).get_executor()``, ...
     progress : bool
-        Show a tqdm progress bar over the runs (updated per chunk).
-    engine : {None, "sampled", "interconnect"}
-        None / ``"sampled"`` batches each chunk in :func:`polyctl.engine.simulate_batch`;
-        ``"interconnect"`` runs :func:`polyctl.simulate` one scenario at a time (slow; a check).
+        Show a progress bar over the runs (``tqdm.auto``: a widget in Jupyter, text elsewhere;
+        updated per chunk).
+    engine : {None, "sampled", "interconnect", "digital"} or Engine
+        See :mod:`polyctl.sim.engines`. A batched engine (``"sampled"``) runs each chunk as one
+        batch; the others one scenario at a time.
     chunk_size : int
         Most scenarios per batch and per task. Each group of compatible scenarios is split into
         equal chunks of at most this size.
     keep : callable, optional
-        Applied to each :class:`~polyctl.metrics.SimulationResult` where it is computed (in the
-        worker); its return value takes the result's place, e.g. :func:`metrics_only` to keep
-        memory and transfers small. Must pickle to go to an executor (a module-level function).
+        Applied to each result where it is computed (in the worker); its return value takes the
+        result's place, e.g. :func:`metrics_only` to keep memory and transfers small. Must pickle
+        to go to an executor (a module-level function).
     **engine_options
-        Passed to the engine: ``dt``, ``schedule_dt`` for the sampled engine
-        (:func:`polyctl.engine.simulate_batch`); ``method``, ``rtol``, ``atol`` for the
-        interconnect engine. Anything else is a TypeError before any run.
+        Passed to the engine and checked by it before any run (unknown names: TypeError).
 
     Returns
     -------
-    list or dict
-        For one controller, a list with one entry per scenario in input order: a
-        :class:`~polyctl.metrics.SimulationResult` (or what ``keep`` made of it), or a
-        :class:`SweepFailure` for a run that failed. For a sequence of controllers, a dict
-        ``{controller: list}``. If any run failed, one :class:`SweepWarning` is issued.
+    SweepResults or dict
+        For one controller, a :class:`SweepResults` list with one entry per scenario in input
+        order (``.to_pandas()`` gives the metrics as a DataFrame). For a sequence of controllers,
+        a dict ``{controller: SweepResults}`` (:func:`metrics_frame` for one DataFrame). If any
+        run failed, one :class:`SweepWarning` is issued.
+
+    Notes
+    -----
+    Scenarios that leave ``n_modes`` to the default get one common mode count (the largest of
+    their defaults, :func:`common_modes`), so scenarios with different parameters run as one
+    batch; scenarios that still differ in ``t_end``, ``dt`` or ``n_modes`` run as several batches,
+    with a :class:`SweepWarning` naming the split.
     """
-    scs = list(scenarios)
-    for i, sc in enumerate(scs):
-        if not isinstance(sc, Scenario):
-            raise TypeError(f"scenarios[{i}] must be a polyctl.Scenario, got {type(sc).__name__}")
+    scs = [check_scenario(sc, f"scenarios[{i}]") for i, sc in enumerate(scenarios)]
+    eng = get_engine(engine)
     single = isinstance(controller, str)
     ctrls = [controller] if single else list(controller)
     if not ctrls:
         raise ValueError("controller must name at least one controller")
     for c in ctrls:
-        if not isinstance(c, str) or c not in CONTROLLERS:
-            raise ValueError(f"unknown controller {c!r}; valid: {list(CONTROLLERS)}")
+        eng.check_controller(c)
     if len(set(ctrls)) != len(ctrls):
         raise ValueError(f"controllers must be distinct, got {ctrls}")
-    engine = "sampled" if engine is None else engine
-    if engine not in ENGINES:
-        raise ValueError(f"unknown engine {engine!r}; valid: {list(ENGINES)} or None")
-    if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
-        raise ValueError(f"chunk_size must be a positive integer, got {chunk_size!r}")
+    chunk_size = check_int(chunk_size, "chunk_size", 1)
     if keep is not None and not callable(keep):
         raise TypeError(f"keep must be callable or None, got {type(keep).__name__}")
-    valid = _ENGINE_OPTIONS[engine]
-    unknown = sorted(set(engine_options) - set(valid))
-    if unknown:
-        raise TypeError(f"unknown option(s) {unknown} for engine {engine!r}; valid: {list(valid)}")
+    if "progress" in engine_options:
+        raise TypeError("progress is sweep's own argument (a bool), not an engine option here")
+    options = eng.check_options(engine_options)
     if executor is not None and not isinstance(executor, cf.Executor):
         raise TypeError(f"executor must be a concurrent.futures.Executor, got "
                         f"{type(executor).__name__}")
+    if not isinstance(progress, (bool, np.bool_)):
+        raise TypeError(f"progress must be a bool, got {type(progress).__name__} {progress!r}")
 
-    chunks = _chunks(scs, chunk_size) if scs else []
+    runs = common_modes(scs) if eng.batched else scs
+    chunks = _chunks(runs, chunk_size, eng) if runs else []
     tasks = [(c, idx, part) for c in ctrls for idx, part in chunks]
-    results = {c: [None] * len(scs) for c in ctrls}
+    results = {c: SweepResults([None] * len(scs)) for c in ctrls}
     bar = None
     if progress and scs:
-        from tqdm import tqdm
+        from tqdm.auto import tqdm
 
         bar = tqdm(total=len(scs) * len(ctrls), desc="sweep", unit="run")
 
@@ -237,14 +320,14 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
     try:
         if executor is None:
             for c, idx, part in tasks:
-                store(c, idx, part, _run_chunk(idx, part, c, engine, engine_options, keep))
+                store(c, idx, part, _run_chunk(idx, part, c, eng.name, options, keep))
         else:
             pending = {}
 
             def submit(task):
                 c, idx, part = task
                 try:
-                    fut = executor.submit(_run_chunk, idx, part, c, engine, engine_options, keep)
+                    fut = executor.submit(_run_chunk, idx, part, c, eng.name, options, keep)
                 except Exception as exc:  # e.g. the executor is shut down or broken
                     lost(task, exc)
                 else:
