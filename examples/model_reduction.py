@@ -18,7 +18,8 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 
 import polyctl as pc  # noqa: E402
-from polyctl import analysis  # noqa: E402
+from polyctl import plotting  # noqa: E402
+from polyctl.model import analysis  # noqa: E402
 
 
 def main(argv=None):
@@ -32,10 +33,10 @@ def main(argv=None):
     print(pc.error_table(pc.error_report(p)))
 
     models = analysis.default_models(p)
-    fig = analysis.bode_comparison_plot(analysis.bode_comparison_response(p, models))
-    fig.savefig(out / "bode_full_vs_reduced.png", dpi=120)
-    fig = analysis.step_comparison_plot(analysis.step_comparison_response(p, models, t_end=20.0))
-    fig.savefig(out / "step_full_vs_reduced.png", dpi=120)
+    cplt = plotting.bode_comparison_plot(analysis.bode_comparison_response(p, models))
+    cplt.figure.savefig(out / "bode_full_vs_reduced.png", dpi=120)
+    cplt = plotting.step_comparison_plot(analysis.step_comparison_response(p, models, t_end=20.0))
+    cplt.figure.savefig(out / "step_full_vs_reduced.png", dpi=120)
     plt.close("all")
     print(f"\nfigures written to {out.resolve()}")
 

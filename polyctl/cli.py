@@ -5,6 +5,9 @@ from __future__ import annotations
 import argparse
 import sys
 
+from .model.params import ActuatorParams
+from .paper.figures import reproduce
+
 __all__ = ["main"]
 
 
@@ -35,13 +38,9 @@ def main(argv=None) -> int:
     args = parser.parse_args(argv)
 
     if args.command == "reproduce":
-        from .paper.figures import reproduce
-
         reproduce(args.out, t_end=args.t_end, engine=args.engine, verbose=not args.quiet)
         return 0
     if args.command == "params":
-        from .model.params import ActuatorParams
-
         p = ActuatorParams.paper()
         print(p.describe())
         print(f"DC gain Cm C (1 + h/delta) = {p.dc_gain:.4g} m/V")

@@ -2,6 +2,7 @@
 
 import json
 
+import matplotlib.pyplot as plt
 import pytest
 
 from polyctl.cli import main
@@ -19,6 +20,9 @@ def test_reproduce_writes_every_artifact(tmp_path, capsys):
     assert data["comparison"]["estimates_within_bounds"] is True
     printed = capsys.readouterr().out
     assert "RMS t>=15s" in printed and "reduced paper" in printed
+    # the table's note names the cases by their scenarios
+    assert "'nominal': nominal plant; 'changed': paper: D x 0.8 from t = 10 s" in printed
+    assert plt.get_fignums() == []  # every figure written is closed
 
 
 def test_params_command(capsys):

@@ -2,11 +2,12 @@
 
 import math
 
-import matplotlib.figure
+import control as ct
 import numpy as np
 import pytest
 
 import polyctl as pc
+from polyctl import plotting
 from polyctl.sim import montecarlo as mc
 from polyctl.sim.sweeps import SweepFailure, SweepWarning
 
@@ -128,16 +129,16 @@ def test_failed_runs_are_nan_and_listed(monkeypatch):
 
 def test_plot_draws_an_ecdf_per_controller_and_the_ratio():
     res = mc.monte_carlo(seed=0, controllers=("str", "fixed", "oracle"), **SMALL)
-    fig = mc.monte_carlo_plot(res)
-    assert isinstance(fig, matplotlib.figure.Figure)
-    ax0, ax1 = fig.axes
+    cplt = plotting.monte_carlo_plot(res)
+    assert isinstance(cplt, ct.ControlPlot)
+    ax0, ax1 = cplt.axes[0, 0], cplt.axes[0, 1]
     assert len(ax0.get_lines()) == 3
     assert [t.get_text() for t in ax0.get_legend().get_texts()] == ["str", "fixed", "oracle"]
     assert sum(p.get_height() for p in ax1.patches) == 6  # every run in the histogram
     with pytest.raises(ValueError, match="unknown metric"):
-        mc.monte_carlo_plot(res, metric="nope")
+        plotting.monte_carlo_plot(res, metric="nope")
     with pytest.raises(TypeError, match="MonteCarloResult"):
-        mc.monte_carlo_plot({"str": {}})
+        plotting.monte_carlo_plot({"str": {}})
 
 
 def test_arguments_are_checked():

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
+from polyctl import plotting
 from polyctl.model import analysis, exact, plant, reduction
 from polyctl.model import symbolic as sy
 from polyctl.regulator import blocks
@@ -153,8 +154,8 @@ def test_balanced_truncation_sys_contents(forbid):
     with pytest.raises(ValueError, match=r"sys must be continuous-time, got dt=0.1 s"):
         pc.model.reduction.balanced_truncation(ct.c2d(stable, 0.1), 1)
     with pytest.raises(ValueError, match="stable"):
-        pc.model.reduction.balanced_truncation(ct.ss(np.diag([-1.0, 2.0]), [[1.0], [1.0]], [[1.0, 1.0]], [[0.0]]),
-                               1)
+        reduction.balanced_truncation(ct.ss(np.diag([-1.0, 2.0]), [[1.0], [1.0]], [[1.0, 1.0]],
+                                            [[0.0]]), 1)
 
 
 def test_balanced_truncation_refuses_more_than_the_nonzero_hankel_values():
@@ -364,18 +365,16 @@ def test_default_models_methods(p, forbid):
 
 
 def test_comparison_plots_check_their_data(p):
-    with pytest.raises(TypeError, match="data must be a ComparisonBode"):
-        analysis.bode_comparison_plot({"omega": [1.0]})
-    with pytest.raises(TypeError, match="data must be a ComparisonStep"):
-        analysis.step_comparison_plot(None)
-    bode = analysis.ComparisonBode(np.array([1.0, 2.0]), np.array([1.0, 1.0]))
+    with pytest.raises(TypeError, match="data must be a"):
+        plotting.bode_comparison_plot({"omega": [1.0]})
+    with pytest.raises(TypeError, match="data must be a"):
+        plotting.step_comparison_plot(None)
+    bode = analysis.bode_comparison_response(p, {"dc": pc.reduced_tf(p, "dc")}, omega=[1.0, 2.0])
     with pytest.raises(TypeError, match=r"ax must be two matplotlib Axes \(magnitude, phase\)"):
-        analysis.bode_comparison_plot(bode, ax="axes")
-    with pytest.raises(TypeError, match="title must be a str, got int"):
-        analysis.bode_comparison_plot(bode, title=5)
-    step = analysis.ComparisonStep(np.array([0.0, 1.0]), np.zeros(2), 1.0)
+        plotting.bode_comparison_plot(bode, ax="axes")
+    step = analysis.step_comparison_response(p, {"dc": pc.reduced_tf(p, "dc")}, t_end=2.0)
     with pytest.raises(TypeError, match="ax must be a matplotlib Axes, got list"):
-        analysis.step_comparison_plot(step, ax=[1, 2])
+        plotting.step_comparison_plot(step, ax=[1, 2])
 
 
 # -- design ----------------------------------------------------------------------------------------
@@ -492,16 +491,16 @@ def test_scaled_ss_system_and_name():
         blocks.scaled_ss(pc.reference_model(), 1.0, 7, ["r"], ["y"])
 
 
-@pytest.mark.parametrize("fn", [pc.regulator.blocks.estimator_block, pc.regulator.blocks.sensor_block, pc.regulator.blocks.reference_block,
-                                pc.regulator.blocks.controller_block, blocks.estimator_initial_state],
+@pytest.mark.parametrize("fn", [blocks.estimator_block, blocks.sensor_block, blocks.reference_block,
+                                blocks.controller_block, blocks.estimator_initial_state],
                          ids=lambda f: f.__name__)
 def test_blocks_check_settings(fn):
     with pytest.raises(TypeError, match="settings must be an STRSettings, got dict"):
         fn({"beta": 0.5})
 
 
-@pytest.mark.parametrize("fn", [pc.regulator.blocks.estimator_block, pc.regulator.blocks.sensor_block, pc.regulator.blocks.reference_block,
-                                pc.regulator.blocks.controller_block], ids=lambda f: f.__name__)
+@pytest.mark.parametrize("fn", [blocks.estimator_block, blocks.sensor_block, blocks.reference_block,
+                                blocks.controller_block], ids=lambda f: f.__name__)
 def test_blocks_check_name(st, fn):
     with pytest.raises(TypeError, match="name must be a str, got int 3"):
         fn(st, name=3)
@@ -549,3 +548,25 @@ def test_symbolic_valid_arguments_unchanged():
         sy.coefficient_function("series", 2, False)
     assert sy.pole(sy._n) == sy.pole(sy._n)  # a symbolic index is still accepted
     assert sy.remainder(0) == sy.h / sy.delta
+
+
+@pytest.mark.parametrize("lower, upper, match", [
+    ([1.0, 1.0, -1.0, 1.0], [2.0, 2.0, 1.0, 2.0],
+     r"the bounds of b1 must not contain 0 \(the sign of b1 must be known\), got "
+     r"lower\[2\]=-1.0, upper\[2\]=1.0 \[m/\(V s\)\]"),
+    ([1.0, 1.0, 0.0, 1.0], [2.0, 2.0, 1.0, 2.0], r"the bounds of b1 must not contain 0"),
+    ([1.0, 1.0, 0.5, -1.0], [2.0, 2.0, 1.0, 2.0],
+     r"b2/b1 must be > 0 \[1/s\] on the whole box \(minimum phase.*\+\); got lower\[3\]=-1.0, "
+     r"upper\[3\]=2.0 \[m/\(V s\^2\)\]"),
+    ([1.0, 1.0, -1.0, 0.5], [2.0, 2.0, -0.5, 1.0], r"b2 must have the sign of b1 \(-\)"),
+])
+def test_str_settings_bounds_keep_the_sign_of_b1_and_the_zero_stable(lower, upper, match):
+    theta0 = (np.array(lower) + np.array(upper)) / 2
+    with pytest.raises(ValueError, match=match):
+        pc.STRSettings(theta0=theta0, lower=lower, upper=upper)
+
+
+def test_str_settings_admit_zero_and_negative_a_bounds_and_a_negative_b1():
+    st = pc.STRSettings(theta0=[1.0, 0.0, -1.0, -2.0], lower=[-1.0, -1.0, -2.0, -4.0],
+                        upper=[2.0, 1.0, -0.5, -1.0], y_scale=1.0)
+    assert st.law_floors == (-0.5, -1.0)  # the bounds nearest zero, with their sign

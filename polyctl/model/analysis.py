@@ -1,33 +1,47 @@
-"""Bode and step comparison of reduced models against the exact model.
+"""Bode and step comparison of the rational models against the exact model.
 
-Following python-control's habit, ``*_response`` functions return data objects and ``*_plot``
-functions draw them.
+Following python-control's habit, the ``*_response`` functions return python-control response
+objects: :func:`bode_comparison_response` a list of :class:`control.FrequencyResponseData`,
+:func:`step_comparison_response` a list of :class:`control.TimeResponseData`, the exact (or
+high-order) model first and each rational model after it, each labelled by its ``sysname``. They
+plot with python-control (``ct.bode_plot(resp)``, ``resp.plot()``) or with the comparison figures
+of :mod:`polyctl.plotting`.
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-
 import control as ct
 import numpy as np
 
-from .._validate import check_choice, check_float, check_int, check_omega, check_str
+from .._validate import check_choice, check_float, check_int, check_omega
 from .exact import displacement_response
 from .params import ActuatorParams, check_params
 from .plant import modal_plant, mode_count_for_accuracy
-from .reduction import REDUCTION_METHODS, _check_models, series_tf
+from .reduction import REDUCTION_METHODS, _check_models, reduced_tf, series_tf
 
-__all__ = ["ComparisonBode", "ComparisonStep", "default_models", "bode_comparison_response",
-           "bode_comparison_plot", "step_comparison_response", "step_comparison_plot"]
+__all__ = ["ComparisonBode", "ComparisonStep", "EXACT_LABEL", "default_models",
+           "bode_comparison_response", "step_comparison_response"]
+
+#: ``sysname`` of the exact model's response in :func:`bode_comparison_response`.
+EXACT_LABEL = "exact (eq. 14)"
 
 
 def default_models(p: ActuatorParams, methods=("paper", "dc", "fit")) -> dict:
     """Series N = 1, 2, 3 and the second-order reductions named in ``methods``.
 
-    ``methods`` is a sequence of names from :data:`polyctl.REDUCTION_METHODS`.
-    """
-    from .reduction import reduced_tf
+    Parameters
+    ----------
+    p : ActuatorParams
+        Plant parameters.
+    methods : sequence of str
+        Names from :data:`polyctl.model.reduction.REDUCTION_METHODS`.
 
+    Returns
+    -------
+    dict
+        ``{label: control.TransferFunction}`` of ``y/V`` [m/V], labels ``"series N=1"`` ...
+        ``"reduced (paper)"`` ...
+    """
     check_params(p, "p")
     if isinstance(methods, (str, bytes)) or not hasattr(methods, "__iter__"):
         raise TypeError(f"methods must be a sequence of method names, got "
@@ -40,93 +54,165 @@ def default_models(p: ActuatorParams, methods=("paper", "dc", "fit")) -> dict:
     return models
 
 
-@dataclass
-class ComparisonBode:
-    """Frequency responses on ``omega`` [rad/s]: ``exact`` and each model's, complex [m/V]."""
+class ComparisonBode(ct.FrequencyResponseList):
+    """Frequency responses of ``y/V`` [m/V]: the exact model first, then each rational model.
 
-    omega: np.ndarray
-    exact: np.ndarray
-    models: dict = field(default_factory=dict)
+    A list of :class:`control.FrequencyResponseData` (``sysname`` is each model's label), so
+    ``ct.bode_plot(resp)`` and ``resp.plot()`` work as for any python-control frequency response
+    list. The attributes below are views kept for older code.
 
-    def magnitude_db(self, name=None):
-        r = self.exact if name is None else self.models[name]
-        return 20 * np.log10(np.abs(r))
+    Attributes
+    ----------
+    omega : ndarray
+        Frequencies [rad/s].
+    exact : ndarray
+        Complex response of the exact model [m/V].
+    models : dict
+        ``{label: complex ndarray}`` [m/V] of the rational models.
+    """
 
-    def phase_deg(self, name=None):
-        r = self.exact if name is None else self.models[name]
-        return np.degrees(np.unwrap(np.angle(r)))
+    @property
+    def omega(self) -> np.ndarray:
+        return self[0].omega
+
+    @property
+    def exact(self) -> np.ndarray:
+        return _frd_values(self[0])
+
+    @property
+    def models(self) -> dict:
+        return {r.sysname: _frd_values(r) for r in self[1:]}
+
+    def _values(self, name):
+        return self.exact if name is None else self.models[name]
+
+    def magnitude_db(self, name: str | None = None) -> np.ndarray:
+        """``20 log10 |y/V|`` [dB re 1 m/V] of the exact model (``name=None``) or of a model."""
+        return 20 * np.log10(np.abs(self._values(name)))
+
+    def phase_deg(self, name: str | None = None) -> np.ndarray:
+        """Unwrapped phase [deg] of the exact model (``name=None``) or of a model."""
+        return np.degrees(np.unwrap(np.angle(self._values(name))))
+
+
+def _frd_values(frd: ct.FrequencyResponseData) -> np.ndarray:
+    return frd.frdata[0, 0, :]
 
 
 def bode_comparison_response(p: ActuatorParams, models: dict | None = None,
                              omega=None) -> ComparisonBode:
-    """Exact and rational frequency responses of ``y/V``.
+    """Frequency responses of the exact model and of rational models of ``y/V``.
 
-    ``omega`` defaults to 500 points over 1e-3..1e4 rad/s; ``models`` (a dict of str -> SISO
-    continuous-time TransferFunction or StateSpace) to :func:`default_models`.
+    Parameters
+    ----------
+    p : ActuatorParams
+        Plant parameters.
+    models : dict, optional
+        ``{label: SISO continuous-time control.TransferFunction or StateSpace}``; default
+        :func:`default_models`.
+    omega : array_like, optional
+        Frequencies [rad/s], strictly increasing; default 500 points over 1e-3..1e4 rad/s.
+
+    Returns
+    -------
+    ComparisonBode
+        A list of :class:`control.FrequencyResponseData` [m/V]: first the exact model
+        (``sysname`` :data:`EXACT_LABEL`), then one per model (``sysname`` its label).
+
+    Examples
+    --------
+    >>> import control as ct, polyctl as pc
+    >>> resp = bode_comparison_response(pc.ActuatorParams.paper())
+    >>> [r.sysname for r in resp][:2]
+    ['exact (eq. 14)', 'series N=1']
+    >>> cplt = ct.bode_plot(resp)                        # doctest: +SKIP
     """
     check_params(p, "p")
     w = np.logspace(-3, 4, 500) if omega is None else check_omega(omega)
     models = default_models(p) if models is None else _check_models(models, "models", frd=False)
-    out = ComparisonBode(w, displacement_response(p, 1j * w))
-    for name, m in models.items():
-        out.models[name] = np.asarray(m(1j * w)).reshape(-1)
+    out = ComparisonBode([ct.frd(displacement_response(p, 1j * w), w, name="actuator",
+                                 sysname=EXACT_LABEL, inputs="V", outputs="y")])
+    for label, m in models.items():
+        out.append(ct.frd(np.asarray(m(1j * w)).reshape(-1), w, name=m.name, sysname=label,
+                          inputs=m.input_labels, outputs=m.output_labels))
     return out
 
 
-def bode_comparison_plot(data: ComparisonBode, ax=None, title="Exact model against rational models"):
-    """Magnitude [m/V, dB] and phase [deg] of :class:`ComparisonBode`; returns the figure."""
-    import matplotlib.pyplot as plt
-    from matplotlib.axes import Axes
+class ComparisonStep(ct.TimeResponseList):
+    """Step responses [m] to a voltage step: the modal plant first, then each rational model.
 
-    if not isinstance(data, ComparisonBode):
-        raise TypeError(f"data must be a ComparisonBode (from bode_comparison_response), got "
-                        f"{type(data).__name__}")
-    if ax is not None and not (isinstance(ax, (list, tuple, np.ndarray)) and len(ax) == 2
-                               and all(isinstance(a, Axes) for a in ax)):
-        raise TypeError(f"ax must be two matplotlib Axes (magnitude, phase), got "
-                        f"{type(ax).__name__} {ax!r}")
-    check_str(title, "title")
+    A list of :class:`control.TimeResponseData` (``sysname`` is each model's label, the input
+    ``V`` [V] holds the step), so ``resp.plot()``, ``ct.time_response_plot(resp[k])`` and
+    ``ct.combine_time_responses(resp)`` work as for any python-control time response list.
 
-    if ax is None:
-        fig, ax = plt.subplots(2, 1, sharex=True, figsize=(7.5, 6.5))
-    else:
-        fig = ax[0].figure
-    ax[0].semilogx(data.omega, data.magnitude_db(), "k", lw=2.5, label="exact (eq. 14)")
-    ax[1].semilogx(data.omega, data.phase_deg(), "k", lw=2.5)
-    for name in data.models:
-        ax[0].semilogx(data.omega, data.magnitude_db(name), "--", lw=1.3, label=name)
-        ax[1].semilogx(data.omega, data.phase_deg(name), "--", lw=1.3)
-    ax[0].set_ylabel("|y/V| [dB re 1 m/V]")
-    ax[1].set_ylabel("phase [deg]")
-    ax[1].set_xlabel("frequency [rad/s]")
-    ax[0].legend(fontsize=8)
-    for a in ax:
-        a.grid(True, which="both", alpha=0.3)
-    ax[0].set_title(title)
-    fig.tight_layout()
-    return fig
+    Attributes
+    ----------
+    amplitude : float
+        Step height [V].
+    n_modes : int
+        Diffusion modes of the modal plant used as the truth.
+    time : ndarray
+        Time points [s] (shared by every response).
+    truth : ndarray
+        Output of the modal plant [m].
+    models : dict
+        ``{label: ndarray}`` outputs [m] of the rational models.
+    """
+
+    def __init__(self, responses=(), amplitude: float = 1.0, n_modes: int = 0):
+        super().__init__(responses)
+        self.amplitude = amplitude
+        self.n_modes = n_modes
+
+    @property
+    def time(self) -> np.ndarray:
+        return self[0].time
+
+    @property
+    def truth(self) -> np.ndarray:
+        return self[0].outputs
+
+    @property
+    def models(self) -> dict:
+        return {r.sysname: r.outputs for r in self[1:]}
 
 
-@dataclass
-class ComparisonStep:
-    """Step responses [m] to ``amplitude`` [V] on ``time`` [s]: ``truth`` (modal plant) and models."""
-
-    time: np.ndarray
-    truth: np.ndarray
-    amplitude: float
-    models: dict = field(default_factory=dict)
-    n_modes: int = 0
+def _step_data(sys, t: np.ndarray, amplitude: float, label: str) -> ct.TimeResponseData:
+    """Response of ``sys`` to a step of ``amplitude`` [V] at ``t = 0`` on ``t`` [s], labelled."""
+    y = ct.step_response(sys, t).outputs.reshape(-1) * amplitude
+    return ct.TimeResponseData(t, y, inputs=np.full(t.shape, amplitude), issiso=True,
+                               output_labels=["y"], input_labels=["V"], sysname=label,
+                               title=f"Step response for {label}", trace_types=["step"],
+                               plot_inputs=False)
 
 
 def step_comparison_response(p: ActuatorParams, models: dict | None = None, t_end: float = 20.0,
                              amplitude: float = 1.0, n_modes: int | None = None,
                              n_points: int = 2001) -> ComparisonStep:
-    """Step responses of the modal plant (as truth) and of the models to a voltage step.
+    """Step responses of the modal plant (the truth) and of rational models to a voltage step.
 
-    ``models`` is a dict of str -> SISO continuous-time TransferFunction or StateSpace (default
-    :func:`default_models`); ``t_end`` [s] > 0; ``amplitude`` [V] finite; ``n_modes`` (an integer
-    >= 1) defaults to the smallest count within 0.1% of the exact model over 0.01-100 rad/s;
-    ``n_points`` (an integer >= 2) samples ``0..t_end``.
+    Parameters
+    ----------
+    p : ActuatorParams
+        Plant parameters.
+    models : dict, optional
+        ``{label: SISO continuous-time control.TransferFunction or StateSpace}``; default
+        :func:`default_models`.
+    t_end : float
+        Duration [s], > 0.
+    amplitude : float
+        Step height [V], finite.
+    n_modes : int, optional
+        Diffusion modes of :func:`~polyctl.model.plant.modal_plant` (>= 1); default the smallest
+        count within 0.1% of the exact model over 0.01-100 rad/s.
+    n_points : int
+        Samples over ``0..t_end`` (>= 2).
+
+    Returns
+    -------
+    ComparisonStep
+        A list of :class:`control.TimeResponseData` (output ``y`` [m], input ``V`` [V]): first
+        the modal plant (``sysname`` ``"modal plant (<n> modes)"``), then one per model.
     """
     check_params(p, "p")
     t_end = check_float(t_end, "t_end", "s", positive=True)
@@ -139,38 +225,8 @@ def step_comparison_response(p: ActuatorParams, models: dict | None = None, t_en
     models = default_models(p) if models is None else models
     n = mode_count_for_accuracy(p, 1e-3) if n_modes is None else n_modes
     t = np.linspace(0.0, t_end, n_points)
-    truth = ct.step_response(modal_plant(p, n), t).outputs.reshape(-1) * amplitude
-    out = ComparisonStep(t, truth, amplitude, n_modes=n)
-    for name, m in models.items():
-        out.models[name] = ct.step_response(m, t).outputs.reshape(-1) * amplitude
+    out = ComparisonStep([_step_data(modal_plant(p, n), t, amplitude, f"modal plant ({n} modes)")],
+                         amplitude=amplitude, n_modes=n)
+    for label, m in models.items():
+        out.append(_step_data(m, t, amplitude, label))
     return out
-
-
-def step_comparison_plot(data: ComparisonStep, ax=None,
-                         title="Step response: modal plant against rational models"):
-    """Plot :class:`ComparisonStep` in millimetres; returns the figure."""
-    import matplotlib.pyplot as plt
-    from matplotlib.axes import Axes
-
-    if not isinstance(data, ComparisonStep):
-        raise TypeError(f"data must be a ComparisonStep (from step_comparison_response), got "
-                        f"{type(data).__name__}")
-    if ax is not None and not isinstance(ax, Axes):
-        raise TypeError(f"ax must be a matplotlib Axes, got {type(ax).__name__}")
-    check_str(title, "title")
-
-    if ax is None:
-        fig, ax = plt.subplots(figsize=(7.5, 4.5))
-    else:
-        fig = ax.figure
-    ax.plot(data.time, 1e3 * data.truth, "k", lw=2.5,
-            label=f"modal plant ({data.n_modes} modes)")
-    for name, y in data.models.items():
-        ax.plot(data.time, 1e3 * y, "--", lw=1.3, label=name)
-    ax.set_xlabel("time [s]")
-    ax.set_ylabel(f"tip displacement [mm] for {data.amplitude:g} V")
-    ax.grid(True, alpha=0.3)
-    ax.legend(fontsize=8)
-    ax.set_title(title)
-    fig.tight_layout()
-    return fig

@@ -1,10 +1,14 @@
-"""The paper's figures: functions that return data, and separate functions that draw it.
+"""The paper's figures: functions that return data, and separate functions that draw them.
 
-- Fig. 5: the self-tuning regulator on the nominal plant and with D dropping 20% at t = 10 s.
-- Fig. 6: STR against the fixed model-following controller (and the oracle redesign) on both.
+- Fig. 5: the self-tuning regulator on the nominal plant and with D dropping 20% at t = 10 s
+  (:func:`fig5_data`, :func:`fig5_plot`).
+- Fig. 6: STR against the fixed model-following controller (and the oracle redesign) on both
+  (:func:`fig6_data`, :func:`fig6_plot`: :func:`polyctl.plotting.controllers_plot`).
 - Bode and step comparison of the reduced models against the exact model
-  (:mod:`polyctl.analysis`).
+  (:mod:`polyctl.model.analysis`, drawn by :mod:`polyctl.plotting`).
 
+The plot functions take ``ax=`` and return a :class:`control.ControlPlot`; their titles and labels
+come from the scenarios of the results, so they draw other scenarios correctly too.
 :func:`reproduce` writes all of them and ``metrics.json``; it is what ``polyctl reproduce`` runs.
 """
 
@@ -18,111 +22,142 @@ import time
 import numpy as np
 
 from .._validate import check_float
-from ..model.analysis import (
-    bode_comparison_plot,
-    bode_comparison_response,
-    step_comparison_plot,
-    step_comparison_response,
-)
+from ..model.analysis import bode_comparison_response, step_comparison_response
 from ..model.params import ActuatorParams
 from ..model.reduction import error_report, error_table
+from ..plotting import (
+    bode_comparison_plot,
+    controller_label,
+    controllers_plot,
+    scenario_title,
+    step_comparison_plot,
+)
 from ..sim import scenarios
 from ..sim.simulation import simulate
 
-__all__ = ["fig5_data", "fig5_plot", "fig6_data", "fig6_plot", "reproduce", "metrics_table"]
+__all__ = ["fig5_data", "fig5_plot", "fig6_data", "fig6_plot", "reproduce", "metrics_table",
+           "window_rms", "FIG5_CASES", "FIG6_CASES"]
 
 #: Shortest horizon [s] for which the paper comparison has an "after" window.
 MIN_T_END = 15.0
 
-_MM = 1e3
-_UM = 1e6
+#: Cases of :func:`fig5_data`, in drawing order.
+FIG5_CASES = ("nominal", "changed")
+#: Cases of :func:`fig6_data` (the first item of each key), in drawing order.
+FIG6_CASES = ("nominal", "changed")
+
+
+def _cases(t_end: float) -> dict:
+    return {"nominal": scenarios.paper_nominal(t_end=t_end), "changed": scenarios.paper(t_end=t_end)}
 
 
 def fig5_data(t_end: float = 30.0, engine: str | None = None) -> dict:
-    """STR runs: ``{"nominal": SimulationResult, "changed": SimulationResult}`` (paper scenario)."""
-    return {
-        "nominal": simulate(scenarios.paper_nominal(t_end=t_end), "str", engine=engine),
-        "changed": simulate(scenarios.paper(t_end=t_end), "str", engine=engine),
-    }
+    """STR runs of Fig. 5 on the paper's nominal plant and on the paper's scenario.
+
+    Parameters
+    ----------
+    t_end : float
+        Duration [s].
+    engine : str, optional
+        Engine of :func:`polyctl.simulate`.
+
+    Returns
+    -------
+    dict
+        ``{"nominal": result, "changed": result}`` (see :data:`FIG5_CASES`).
+    """
+    return {case: simulate(sc, "str", engine=engine) for case, sc in _cases(t_end).items()}
 
 
-def fig5_plot(data: dict):
-    """Output, tracking error and estimates of the STR, nominal and with the D change."""
-    import matplotlib.pyplot as plt
+def fig5_plot(data: dict, ax=None, title=None):
+    """Fig. 5: output, tracking error and estimates of one controller on several scenarios.
 
-    nom, chg = data["nominal"], data["changed"]
-    fig, ax = plt.subplots(3, 1, sharex=True, figsize=(8, 8.5))
-    ax[0].plot(chg.time, _MM * chg.r, color="0.6", lw=1, label="reference r")
-    ax[0].plot(chg.time, _MM * chg.y_model, "k", lw=2, label="reference model $G_m r$")
-    ax[0].plot(nom.time, _MM * nom.y, "C0--", lw=1.3, label="STR, nominal plant")
-    ax[0].plot(chg.time, _MM * chg.y, "C3", lw=1.3, label="STR, D x 0.8 from t = 10 s")
-    ax[0].set_ylabel("tip displacement [mm]")
-    ax[0].legend(fontsize=8, loc="upper right", ncol=2)
-    ax[1].plot(nom.time, _UM * nom.error, "C0--", lw=1.2, label="nominal")
-    ax[1].plot(chg.time, _UM * chg.error, "C3", lw=1.2, label="D change")
-    ax[1].set_ylabel("$y - G_m r$ [um]")
-    ax[1].legend(fontsize=8)
-    for tc in chg.scenario.change_times:
-        for a in ax:
-            a.axvline(tc, color="k", ls=":", lw=1)
-    names = ("$\\hat a_1$", "$\\hat a_2$", "$\\hat b_1$", "$\\hat b_2$")
-    th0 = chg.theta[:, :1]
-    for i, n in enumerate(names):
-        ax[2].plot(chg.time, chg.theta[i] / th0[i], f"C{i}", lw=1.3, label=f"{n} (D change)")
-        ax[2].plot(nom.time, nom.theta[i] / th0[i], f"C{i}--", lw=0.8)
-    ax[2].set_ylabel("estimate / initial")
-    ax[2].set_xlabel("time [s]")
-    ax[2].legend(fontsize=8, ncol=4)
-    for a in ax:
-        a.grid(True, alpha=0.3)
-    ax[0].set_title("Fig. 5: self-tuning regulator, nominal and with a 20% drop of D")
-    fig.tight_layout()
-    return fig
+    Parameters
+    ----------
+    data : dict
+        ``{case: result}`` as :func:`fig5_data` returns; cases missing from
+        :data:`FIG5_CASES` are skipped, other keys are drawn after them.
+    ax : array of three matplotlib Axes, optional
+        Output, error and estimates rows (two if no estimate moves); default a new figure.
+    title : str or False, optional
+        Default (on a new figure) from the controllers and scenarios drawn.
+
+    Returns
+    -------
+    control.ControlPlot
+        As :func:`polyctl.plotting.controllers_plot` (one column, results overlaid).
+    """
+    runs = _ordered(data, FIG5_CASES, "fig5_plot", "case")
+    if title is None and ax is None:
+        ctrl = dict.fromkeys(controller_label(r.controller) for r in runs)
+        title = (f"Fig. 5: {' and '.join(ctrl)} on "
+                 + " and on ".join(dict.fromkeys(scenario_title(r.scenario) for r in runs)))
+    return controllers_plot(runs, ax=ax, signals=("output", "error", "estimates"), overlay=True,
+                            title=title)
 
 
 def fig6_data(t_end: float = 30.0, engine: str | None = None,
               controllers=("str", "fixed", "oracle")) -> dict:
-    """``{(case, controller): SimulationResult}`` for case in ("nominal", "changed")."""
-    out = {}
-    for case, sc in (("nominal", scenarios.paper_nominal(t_end=t_end)),
-                     ("changed", scenarios.paper(t_end=t_end))):
-        for c in controllers:
-            out[(case, c)] = simulate(sc, c, engine=engine)
-    return out
+    """Runs of Fig. 6: each controller on the paper's nominal plant and on the paper's scenario.
+
+    Parameters
+    ----------
+    t_end : float
+        Duration [s].
+    engine : str, optional
+        Engine of :func:`polyctl.simulate`.
+    controllers : sequence of str
+        Controller names.
+
+    Returns
+    -------
+    dict
+        ``{(case, controller): result}`` for case in :data:`FIG6_CASES`.
+    """
+    return {(case, c): simulate(sc, c, engine=engine)
+            for case, sc in _cases(t_end).items() for c in controllers}
 
 
-def fig6_plot(data: dict):
-    """STR against the fixed model-following controller: outputs and errors, both cases."""
-    import matplotlib.pyplot as plt
+def fig6_plot(data: dict, ax=None, title=None, signals=("output", "error", "voltage", "estimates")):
+    """Fig. 6: the controllers side by side, one column per scenario.
 
-    fig, ax = plt.subplots(2, 2, sharex=True, figsize=(11, 7))
-    styles = {"str": ("C3", "-", "STR"), "fixed": ("C0", "--", "fixed model following"),
-              "oracle": ("C2", ":", "oracle redesign")}
-    for j, case in enumerate(("nominal", "changed")):
-        ref = None
-        for (cs, c), res in data.items():
-            if cs != case:
-                continue
-            ref = res
-            col, ls, lab = styles.get(c, ("C4", "-", c))
-            ax[0, j].plot(res.time, _MM * res.y, color=col, ls=ls, lw=1.3, label=lab)
-            ax[1, j].plot(res.time, _UM * res.error, color=col, ls=ls, lw=1.3,
-                          label=f"{lab}: RMS {_UM * res.metrics['rms_err_all']:.2f} um")
-        ax[0, j].plot(ref.time, _MM * ref.y_model, "k", lw=2, alpha=0.5, label="$G_m r$")
-        for tc in ref.scenario.change_times:
-            ax[0, j].axvline(tc, color="k", ls=":", lw=1)
-            ax[1, j].axvline(tc, color="k", ls=":", lw=1)
-        ax[0, j].set_title("nominal plant" if case == "nominal" else "D x 0.8 from t = 10 s")
-        ax[1, j].set_xlabel("time [s]")
-        ax[0, j].legend(fontsize=8)
-        ax[1, j].legend(fontsize=8)
-    ax[0, 0].set_ylabel("tip displacement [mm]")
-    ax[1, 0].set_ylabel("$y - G_m r$ [um]")
-    for a in ax.ravel():
-        a.grid(True, alpha=0.3)
-    fig.suptitle("Fig. 6: self-tuning regulator against the fixed model-following controller")
-    fig.tight_layout()
-    return fig
+    Parameters
+    ----------
+    data : dict
+        ``{(case, controller): result}`` as :func:`fig6_data` returns; any case or controller
+        may be missing (its column or lines are left out).
+    ax : array of matplotlib Axes, optional
+        Of shape (rows, scenarios); default a new figure.
+    title : str or False, optional
+        Default (on a new figure) from the controllers drawn.
+    signals : sequence of str
+        Rows, from :data:`polyctl.plotting.SIGNALS`.
+
+    Returns
+    -------
+    control.ControlPlot
+        As :func:`polyctl.plotting.controllers_plot`.
+    """
+    runs = _ordered(data, FIG6_CASES, "fig6_plot", "(case, controller)",
+                    key=lambda k: k[0] if isinstance(k, tuple) else k)
+    if title is None and ax is None:
+        ctrl = list(dict.fromkeys(controller_label(r.controller) for r in runs))
+        title = "Fig. 6: " + (ctrl[0] if len(ctrl) == 1 else
+                              ", ".join(ctrl[:-1]) + " and " + ctrl[-1])
+    return controllers_plot(runs, ax=ax, signals=signals, title=title)
+
+
+def _ordered(data, cases, where: str, what: str, key=lambda k: k) -> list:
+    """The results of ``data`` with those of ``cases`` first, in that order."""
+    if not isinstance(data, dict):
+        raise TypeError(f"{where}: data must be a dict of {what} -> result, got "
+                        f"{type(data).__name__}")
+    if not data:
+        raise ValueError(f"{where}: data is empty; expected results for the cases "
+                         f"{list(cases)}")
+    rank = {c: i for i, c in enumerate(cases)}
+    keys = sorted(data, key=lambda k: rank.get(key(k), len(rank)))  # stable: keeps the rest
+    return [data[k] for k in keys]
 
 
 def _jsonable(x):
@@ -138,9 +173,12 @@ def _jsonable(x):
 
 
 def window_rms(res, t_start: float, t_stop: float = math.inf) -> float:
-    """RMS of the tracking error ``y - G_m r`` [m] over ``t_start <= t < t_stop`` [s]."""
-    sel = (res.time >= t_start) & (res.time < t_stop)
-    return float(np.sqrt(np.mean(res.error[sel] ** 2)))
+    """RMS of the tracking error ``y - y_model`` [m] of a result over ``t_start <= t < t_stop``
+    [s] (NaN for an empty window)."""
+    t = np.asarray(res.time)
+    sel = (t >= t_start) & (t < t_stop)
+    err = (np.asarray(res.y) - np.asarray(res.y_model))[sel]
+    return float(np.sqrt(np.mean(err ** 2))) if err.size else math.nan
 
 
 def metrics_table(runs: dict, change_at: float = 10.0, settle: float = 5.0) -> str:
@@ -150,14 +188,17 @@ def metrics_table(runs: dict, change_at: float = 10.0, settle: float = 5.0) -> s
     head = (f"{'case':<9}{'controller':<11}{'RMS t<' + format(change_at, 'g') + 's':>13}"
             f"{'RMS t>=' + format(change_at + settle, 'g') + 's':>14}{'max |V|':>10}")
     lines = [head, "-" * len(head)]
+    cases, amps = {}, {}
     for (case, c), res in runs.items():
         amp = res.scenario.reference_amplitude
         before = window_rms(res, 0.0, change_at) / amp
         after = window_rms(res, change_at + settle) / amp
         lines.append(f"{case:<9}{c:<11}{100 * before:>12.2f}%{100 * after:>13.2f}%"
                      f"{res.metrics['max_abs_V']:>9.3f}V")
-    lines.append("errors relative to the reference amplitude "
-                 f"({1e6 * amp:.0f} um); 'changed': D x 0.8 from t = {change_at:g} s")
+        cases.setdefault(case, scenario_title(res.scenario))
+        amps[f"{1e6 * amp:.3g} um"] = None
+    lines.append(f"errors relative to the reference amplitude ({', '.join(amps)}); "
+                 + "; ".join(f"{case!r}: {what}" for case, what in cases.items()))
     return "\n".join(lines)
 
 
@@ -165,7 +206,23 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
               dpi: int = 120, verbose: bool = True) -> dict:
     """Write fig5.png, fig6.png, bode_full_vs_reduced.png, step_full_vs_reduced.png, metrics.json.
 
-    Returns the metrics dict written to ``metrics.json``.
+    Parameters
+    ----------
+    out_dir : str
+        Folder to write into (made if missing).
+    t_end : float
+        Closed-loop horizon [s], > :data:`MIN_T_END`.
+    engine : str, optional
+        Engine of :func:`polyctl.simulate`; None is the sampled engine.
+    dpi : int
+        Resolution of the PNG files [dots per inch].
+    verbose : bool
+        Print the error table, the metrics table and the comparison.
+
+    Returns
+    -------
+    dict
+        The metrics written to ``metrics.json``.
     """
     import matplotlib
 
@@ -187,22 +244,18 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
     say("model reduction: errors against the exact model over 0.01-100 rad/s")
     red = error_report(p)
     say(error_table(red))
-    fig = bode_comparison_plot(bode_comparison_response(p))
-    fig.savefig(os.path.join(out_dir, "bode_full_vs_reduced.png"), dpi=dpi)
-    plt.close(fig)
-    fig = step_comparison_plot(step_comparison_response(p))
-    fig.savefig(os.path.join(out_dir, "step_full_vs_reduced.png"), dpi=dpi)
-    plt.close(fig)
+    for name, cplt in (
+            ("bode_full_vs_reduced.png", bode_comparison_plot(bode_comparison_response(p))),
+            ("step_full_vs_reduced.png", step_comparison_plot(step_comparison_response(p)))):
+        cplt.figure.savefig(os.path.join(out_dir, name), dpi=dpi)
+        plt.close(cplt.figure)
 
     say(f"\nclosed loop: paper scenario, {t_end:g} s, engine {engine or 'sampled'}")
     runs = fig6_data(t_end=t_end, engine=engine)
     f5 = {"nominal": runs[("nominal", "str")], "changed": runs[("changed", "str")]}
-    fig = fig5_plot(f5)
-    fig.savefig(os.path.join(out_dir, "fig5.png"), dpi=dpi)
-    plt.close(fig)
-    fig = fig6_plot(runs)
-    fig.savefig(os.path.join(out_dir, "fig6.png"), dpi=dpi)
-    plt.close(fig)
+    for name, cplt in (("fig5.png", fig5_plot(f5)), ("fig6.png", fig6_plot(runs))):
+        cplt.figure.savefig(os.path.join(out_dir, name), dpi=dpi)
+        plt.close(cplt.figure)
     say(metrics_table(runs))
 
     s, f = runs[("changed", "str")].metrics, runs[("changed", "fixed")].metrics

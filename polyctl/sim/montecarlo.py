@@ -6,7 +6,7 @@ A study draws factors on the plant's D, R, C and Cm (:func:`draw_factors`), turn
 end, or an off-nominal plant from the start), runs every controller on every scenario with
 :func:`polyctl.sweep` and collects the tracking metrics (:func:`monte_carlo`). The result
 summarises the distributions (:meth:`MonteCarloResult.summary`, :meth:`~MonteCarloResult.table`)
-and :func:`monte_carlo_plot` draws them.
+and :func:`polyctl.plotting.monte_carlo_plot` draws them.
 
 Everything is reproducible from ``seed``: the factors and the noise seeds of the scenarios come
 from one :class:`numpy.random.Generator`, and the engine is deterministic.
@@ -32,7 +32,7 @@ from .schedules import CHANGEABLE, LinearDrift, Steps
 from .sweeps import SweepFailure, metrics_only, sweep
 
 __all__ = ["DEFAULT_SPREAD", "DISTRIBUTIONS", "CHANGES", "DEFAULT_METRICS", "draw_factors",
-           "variation_scenarios", "monte_carlo", "MonteCarloResult", "monte_carlo_plot"]
+           "variation_scenarios", "monte_carlo", "MonteCarloResult"]
 
 #: Spread of each factor: standard deviation of ``ln(factor)`` (log-normal) or half-width (uniform).
 DEFAULT_SPREAD = {"D": 0.25, "R": 0.2, "C": 0.15, "Cm": 0.15}
@@ -251,7 +251,7 @@ def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
     --------
     >>> mc = monte_carlo(n=100, seed=1)                  # doctest: +SKIP
     >>> print(mc.table())                                # doctest: +SKIP
-    >>> monte_carlo_plot(mc)                             # doctest: +SKIP
+    >>> pc.plotting.monte_carlo_plot(mc)                 # doctest: +SKIP
     """
     import time
     import warnings
@@ -294,60 +294,3 @@ def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
                                    f"(NaN in the metrics); first: {failed[0]}"), stacklevel=2)
     return MonteCarloResult(factors=factors, metrics=metrics, failures=failed, config=config,
                             wall_time=wall)
-
-
-def monte_carlo_plot(result: MonteCarloResult, metric: str = "rms_err_after_rel",
-                     baseline: str = "fixed", challenger: str = "str", axes=None):
-    """Empirical CDFs of ``metric`` per controller, and a histogram of challenger / baseline.
-
-    Parameters
-    ----------
-    result : MonteCarloResult
-    metric : str
-        A metric name (errors relative to the reference amplitude are shown in %).
-    axes : sequence of two matplotlib Axes, optional
-        Default: a new figure with two panels.
-
-    Returns
-    -------
-    matplotlib.figure.Figure
-    """
-    if not isinstance(result, MonteCarloResult):
-        raise TypeError(f"result must be a MonteCarloResult, got {type(result).__name__}")
-    if axes is None:
-        import matplotlib.pyplot as plt
-
-        fig, axes = plt.subplots(1, 2, figsize=(10, 3.8))
-    else:
-        fig = axes[0].figure
-    scale, unit = (100.0, "% of ref.") if metric.endswith("_rel") else (1.0, "")
-    ax = axes[0]
-    for c, ms in result.metrics.items():
-        if metric not in ms:
-            raise ValueError(f"unknown metric {metric!r}; valid: {sorted(ms)}")
-        v = np.sort(ms[metric][np.isfinite(ms[metric])]) * scale
-        ax.step(v, np.arange(1, v.size + 1) / max(v.size, 1), where="post", label=c)
-    ax.set_xlabel(f"{metric} [{unit}]" if unit else metric)
-    ax.set_ylabel("fraction of runs")
-    ax.set_title(f"ECDF over {result.n} draws")
-    ax.grid(True, alpha=0.3)
-    ax.legend()
-    ax = axes[1]
-    if baseline in result.metrics and challenger in result.metrics:
-        a, b = result.metrics[challenger][metric], result.metrics[baseline][metric]
-        ok = np.isfinite(a) & np.isfinite(b) & (b > 0)
-        ratio = a[ok] / b[ok]
-        if ratio.size:
-            lo, hi = np.log10(ratio.min()), np.log10(ratio.max())
-            bins = np.logspace(lo - 0.05, hi + 0.05, 30)
-            ax.hist(ratio, bins=bins, color="C2", alpha=0.8)
-            ax.set_xscale("log")
-        ax.axvline(1.0, color="k", lw=1)
-        ax.set_xlabel(f"{metric}: {challenger} / {baseline}")
-        ax.set_ylabel("runs")
-        wins = float(np.mean(ratio < 1)) if ratio.size else math.nan
-        ax.set_title(f"{challenger} better in {100 * wins:.0f}% of runs")
-    else:
-        ax.set_axis_off()
-    fig.tight_layout()
-    return fig

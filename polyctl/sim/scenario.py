@@ -12,6 +12,7 @@ import numpy as np
 
 from .._validate import check_float, check_int, check_sample_time
 from ..model.params import ActuatorParams
+from ..model.plant import mode_count_for_accuracy
 from ..regulator.settings import STRSettings
 from .references import paper_reference
 from .schedules import SCHEDULE_DT, held_schedule
@@ -303,8 +304,6 @@ def _default_settings(p: ActuatorParams) -> STRSettings:
 
 @functools.lru_cache(maxsize=128)
 def _default_modes(p: ActuatorParams) -> int:
-    from ..model.plant import mode_count_for_accuracy
-
     return mode_count_for_accuracy(p, 0.01)
 
 

@@ -248,6 +248,13 @@ class HeldSchedule(Schedule):
                                        np.asarray(t, float) + self._tol, side="right") - 1,
                        0, len(self.levels) - 1)
 
+    def describe(self) -> str:
+        """The source schedule's label and the hold, e.g. ``"D x 0.7 drifting over 0-30 s, held
+        per 0.05 s"``."""
+        inner = getattr(self.source, "describe", None)
+        label = inner() if callable(inner) else type(self.source).__name__
+        return f"{label}, held per {self.period:g} s"
+
     def __repr__(self):
         return f"HeldSchedule({self.source!r}, period={self.period})"
 
