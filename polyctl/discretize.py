@@ -1,9 +1,10 @@
 """Exact discretisation of linear systems: the one place every engine, the digital controller and
 the identification code take their sampled models from.
 
-- :func:`expm`: matrix exponential. One matrix goes to :func:`scipy.linalg.expm` (Padé, the
-  fastest here); a stack of matrices to a Taylor polynomial of products only, which treats the stack
-  in one go and is 1.7x faster than SciPy's stacked expm on the sampled engine's 21 x 21 blocks
+- :func:`expm`: matrix exponential. One matrix goes to :func:`scipy.linalg.expm` (Padé: 2.2x
+  faster than the Taylor routine on the sampled engine's 19 x 19 block); a stack of matrices to
+  :func:`taylor_expm`, a Taylor polynomial of matrix products that treats the stack in one go:
+  1.2-2.8x faster than SciPy's stacked expm on 8-512 blocks of 19 x 19 and 48 x 48
   (``benchmarks/bench_discretize.py``).
 - :func:`zoh`: ``(Phi, Gamma)`` for an input held over the sample (zero-order hold).
 - :func:`foh`: ``(Phi, G_prev, G_now)`` for an input linear between samples (first-order hold,
@@ -22,7 +23,7 @@ import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ss
 
-__all__ = ["expm", "zoh", "foh", "foh_filter", "foh_lsim", "diagonal_zoh_response"]
+__all__ = ["expm", "taylor_expm", "zoh", "foh", "foh_filter", "foh_lsim", "diagonal_zoh_response"]
 
 
 def expm(M) -> np.ndarray:
