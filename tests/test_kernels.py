@@ -188,3 +188,37 @@ def test_back_calculation_pulls_the_state_towards_the_limit():
     aw = K.control_derivative(*args, 1.0, (3.0, 2.25), (0.0, 2.25), 1e-3, V=3.0, b1_min=1e-3)
     # - rate (V - Va) b1 = -50 * 2 * 1.6
     assert aw - plain == pytest.approx(-K.ANTI_WINDUP_RATE * 2.0 * 1.6)
+
+
+def test_signed_floor_is_max_for_a_positive_floor_bit_for_bit():
+    rng = np.random.default_rng(7)
+    x = rng.standard_normal(1000) * 10.0 ** rng.uniform(-12, 3, 1000)
+    for floor in (1e-9, 0.0746, 3.0):
+        np.testing.assert_array_equal(K.signed_floor(x, floor), np.maximum(x, floor))
+    np.testing.assert_array_equal(K.signed_floor(x, -0.5), np.minimum(x, -0.5))
+    # batched floors, one per loop
+    out = K.signed_floor(np.array([0.0, 0.0]), np.array([0.2, -0.3]))
+    np.testing.assert_array_equal(out, [0.2, -0.3])
+
+
+def test_law_with_a_negative_b1_mirrors_the_positive_one():
+    # b -> -b maps the law onto itself with V -> -V and the same state xc: B_hat V is unchanged
+    theta = np.array([4.0, 1.5, 1.6, 4.5])
+    mirror = theta * [1, 1, -1, -1]
+    am, bm = (3.0, 2.25), (0.0, 2.25)
+    V, Va = K.control_output(5.0, 5.0, 0.3, theta, am, bm, 1e-3, 1.0)
+    Vn, Van = K.control_output(5.0, 5.0, 0.3, mirror, am, bm, -1e-3, 1.0)
+    assert (Vn, Van) == (-V, -Va)
+    d = K.control_derivative(5.0, 0.3, theta, Va, am, bm, 1e-3, V=V, b1_min=1e-3)
+    dn = K.control_derivative(5.0, 0.3, mirror, Van, am, bm, -1e-3, V=Vn, b1_min=-1e-3)
+    assert dn == d  # the same products, two signs flipped in each: exact
+    # the clamp anti-windup holds the command at the limit whatever the sign of b1
+    xn = K.control_step(5.0, 5.0, 0.3, mirror, Vn, Van, am, bm, -1e-3, -1e-3, 0.01, v_limit=1.0)
+    assert Vn < -1.0 and Van == -1.0  # limited
+    assert K.control_output(xn, 5.0, 0.3, mirror, am, bm, -1e-3)[0] == pytest.approx(-1.0,
+                                                                                      rel=1e-12)
+    assert xn == K.control_step(5.0, 5.0, 0.3, theta, V, Va, am, bm, 1e-3, 1e-3, 0.01,
+                                v_limit=1.0)
+    # an estimate of the wrong sign is held at the floor: the law stays defined
+    Vz, _ = K.control_output(1.0, 0.0, 0.0, np.array([0.0, 0.0, 0.5, 0.5]), am, bm, -0.25)
+    assert Vz == pytest.approx(-4.0)

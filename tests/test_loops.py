@@ -45,12 +45,20 @@ def test_estimator_block_derivative_matches_kernel(table1):
     x = blocks.estimator_initial_state(st)
     x[:4] = rng.standard_normal(4) * 0.1
     u = [3e-5, 0.2]
-    dx = est._rhs(0.0, x, np.array(u))
     l1, l2 = st.filter_coefficients
+    x[4:8] = rng.standard_normal(4) * 0.01  # estimates off theta0
+    x[8:] = pc.regulator.kernels.pack_sym(np.diag(rng.uniform(-10.0, 10.0, 4)))  # P off P0
+    dx = est._rhs(0.0, x, np.array(u))
     phi, z = pc.regulator.kernels.regressor(x[:4], u[0] / st.y_scale, l1, l2)
-    dth, _, _ = pc.regulator.kernels.rls_derivative(x[4:8], pc.regulator.kernels.unpack_sym(x[8:]), phi, z, st.beta,
-                                          st.p_max, st.scaled(st.lower), st.scaled(st.upper))
+    # the states hold deviations from theta0 and P0
+    theta = st.scaled(st.theta0) + x[4:8]
+    P = pc.regulator.kernels.unpack_sym(x[8:]) + st.p0 * np.eye(4)
+    np.testing.assert_array_equal(blocks.estimator_covariance(x, st), P)
+    dth, dP, _ = pc.regulator.kernels.rls_derivative(theta, P, phi, z, st.beta, st.p_max,
+                                                     st.scaled(st.lower), st.scaled(st.upper))
+    # the same arithmetic on the same numbers: equal to rounding
     np.testing.assert_allclose(dx[4:8], dth, rtol=1e-12)
+    np.testing.assert_allclose(dx[8:], pc.regulator.kernels.pack_sym(dP), rtol=1e-12)
 
 
 def test_closed_loop_is_wired_by_name():
@@ -129,3 +137,66 @@ def test_interconnect_and_sampled_engines_agree():
     yi = np.interp(b.time, a.time, a.y)
     # target: RMS difference below 1% of the reference amplitude (measured 0.29% at dt=10 ms)
     assert np.sqrt(np.mean((b.y - yi) ** 2)) < 0.01 * sc.reference_amplitude
+
+
+def _absolute_state_estimator(st):
+    """The estimator as it was: estimates and covariance stored as they are (not as deviations),
+    so that it needs the explicit initial state ``[0, theta0_scaled, triu(P0)]``."""
+    K = pc.regulator.kernels
+    l1, l2 = st.filter_coefficients
+    ys = st.y_scale
+    lo, up = st.scaled(st.lower), st.scaled(st.upper)
+
+    def updfcn(t, x, u, params):
+        yn = u[0] / ys
+        phi, z = K.regressor(x[0:4], yn, l1, l2)
+        dth, dP, _ = K.rls_derivative(x[4:8], K.unpack_sym(x[8:]), phi, z, st.beta, st.p_max,
+                                      lo, up, st.normalize)
+        return np.concatenate([K.filter_derivative(x[0:2], yn, l1, l2),
+                               K.filter_derivative(x[2:4], u[1], l1, l2), dth, K.pack_sym(dP)])
+
+    def outfcn(t, x, u, params):
+        th = np.clip(x[4:8], lo, up)
+        phi, z = K.regressor(x[0:4], u[0] / ys, l1, l2)
+        return np.concatenate([th * st.scale_vector, [(z - phi @ th) * ys]])
+
+    x0 = np.concatenate([np.zeros(4), st.scaled(st.theta0), K.pack_sym(st.p0 * np.eye(4))])
+    return ct.nlsys(updfcn, outfcn, name="estimator", inputs=["y_f", "V"],
+                    outputs=list(blocks.THETA_NAMES) + ["e"], states=18), x0
+
+
+def test_zero_state_of_the_loop_is_its_initial_state():
+    sc = pc.scenarios.paper(t_end=4.0)
+    st = sc.str_settings
+    loop = pc.closed_loop(sc, "str")
+    assert np.array_equal(pc.sim.loops.loop_initial_state(loop, st), np.zeros(loop.nstates))
+    t = np.arange(0.0, 4.0 + 1e-9, 0.01)
+    U = [sc.reference_samples(t), np.zeros_like(t)]
+    opts = dict(solve_ivp_method="BDF", solve_ivp_kwargs={"rtol": 1e-6, "atol": 1e-8})
+    new = ct.input_output_response(loop, t, U, **opts)  # no X0
+    # the same loop with the old estimator started from the old explicit state
+    old_est, x0_est = _absolute_state_estimator(st)
+    syslist = [old_est if s.name == "estimator" else s for s in loop.syslist]
+    old_loop = ct.interconnect(syslist, inplist=["r", "noise"], inputs=["r", "noise"],
+                               outlist=[f"{s}" for s in ("plant.y", "reference_model.y_model",
+                                                         "estimator.a1_hat", "estimator.a2_hat",
+                                                         "estimator.b1_hat", "estimator.b2_hat")],
+                               outputs=["y", "y_model", *blocks.THETA_NAMES],
+                               ignore_outputs=["plant.I", "controller.V_cmd", "estimator.e"])
+    x0 = np.zeros(old_loop.nstates)
+    i = list(old_loop.state_labels).index("estimator_x[0]")
+    x0[i:i + 18] = x0_est
+    old = ct.input_output_response(old_loop, t, U, x0, **opts)
+    y_new, y_old = new.outputs[loop.output_labels.index("y")], old.outputs[0]
+    th_new = np.vstack([new.outputs[loop.output_labels.index(n)] for n in blocks.THETA_NAMES])
+    th_old = old.outputs[2:6]
+    amp = sc.reference_amplitude
+    # the two integrate the same equations in shifted states: they differ by the solver's error
+    # control (rtol 1e-6 weighs |P| ~ 1e3 differently from |P - P0| ~ 0). Measured: y within
+    # 4.6e-7 of the amplitude, estimates within 6.1e-7 relative; bounds with a margin of ~10
+    assert np.max(np.abs(y_new - y_old)) < 5e-6 * amp
+    np.testing.assert_allclose(th_new, th_old, rtol=1e-5)
+    # the trap of the absolute states: the zero state started them at theta = 0, P = 0, the
+    # estimates stuck at their lower bounds. Now they start at theta0
+    np.testing.assert_allclose(th_new[:, 0], st.theta0, rtol=1e-12)
+    assert np.all(th_new[:, -1] > st.lower)

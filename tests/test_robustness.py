@@ -12,9 +12,9 @@ from hypothesis import strategies as hst
 
 import polyctl as pc
 from polyctl.regulator.digital import DigitalSTR
-from polyctl.sim.simulation import simulate_digital
 from polyctl.sim.references import ConstantReference
 from polyctl.sim.schedules import CHANGEABLE, LinearDrift, StepChange, Steps
+from polyctl.sim.simulation import simulate_digital
 
 P = pc.ActuatorParams.paper()
 EVAPORATION = dict(R=1.5, C=0.7, Cm=0.6, D=0.7)  # solvent loss in air: R up, C, Cm, D down

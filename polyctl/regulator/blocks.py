@@ -14,6 +14,10 @@ block                      inputs                                 outputs
 
 Internally the states are scaled by ``settings.y_scale`` so that every state is of order one and
 the default solver tolerances mean what they say.
+
+Every block's zero state is its correct initial state: the estimator stores its estimates and its
+covariance as deviations from ``theta0`` and ``P0`` (see :func:`estimator_block`), so
+``control.input_output_response`` of any loop built from these blocks needs no ``X0``.
 """
 
 from __future__ import annotations
@@ -25,10 +29,16 @@ from .._validate import check_float, check_str
 from . import kernels as K
 from .settings import STRSettings
 
-__all__ = ["THETA_NAMES", "estimator_block", "controller_block", "sensor_block",
-           "reference_block", "estimator_initial_state", "scaled_ss"]
+__all__ = ["THETA_NAMES", "ESTIMATOR_STATES", "estimator_block", "controller_block",
+           "sensor_block", "reference_block", "estimator_initial_state", "estimator_covariance",
+           "scaled_ss"]
 
 THETA_NAMES = ("a1_hat", "a2_hat", "b1_hat", "b2_hat")
+#: State names of :func:`estimator_block` (estimates and covariance as deviations from their
+#: initial values).
+ESTIMATOR_STATES = (("wy0", "wy1", "wv0", "wv1") + tuple(f"theta{i}" for i in range(4))
+                    + tuple(f"P{i}{j}" for i, j in zip(*K.TRIU)))
+N_ESTIMATOR_STATES = len(ESTIMATOR_STATES)  # 18
 
 
 def _check_settings(settings):
@@ -54,18 +64,45 @@ def scaled_ss(G, scale: float, name: str, inputs, outputs) -> ct.StateSpace:
 
 
 def estimator_initial_state(settings: STRSettings) -> np.ndarray:
-    """``[wy(2), wv(2), theta_scaled(4), triu(P0)(10)]``."""
-    settings = _check_settings(settings)
-    P0 = settings.p0 * np.eye(K.N_THETA)
-    return np.concatenate([np.zeros(4), settings.scaled(settings.theta0), K.pack_sym(P0)])
+    """The initial state of :func:`estimator_block`: zeros (18).
+
+    The states are ``[wy(2), wv(2), theta_scaled - theta0_scaled (4), triu(P - P0) (10)]``, so the
+    estimator starts at ``theta0``, ``P0 = p0 I`` and rest filters from the zero state. Kept for
+    callers that assembled an ``X0`` by hand; they need none now.
+    """
+    _check_settings(settings)
+    return np.zeros(N_ESTIMATOR_STATES)
+
+
+def estimator_covariance(x, settings: STRSettings) -> np.ndarray:
+    """Covariance ``P`` of the estimator from its states.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., 18)
+        States of :func:`estimator_block` (the last 10 hold ``triu(P - P0)``).
+    settings : STRSettings
+
+    Returns
+    -------
+    ndarray, shape (..., 4, 4)
+        ``P`` in the estimator's scaled units [1].
+    """
+    st = _check_settings(settings)
+    x = np.asarray(x, float)
+    return K.unpack_sym(x[..., 8:]) + st.p0 * np.eye(K.N_THETA)
 
 
 def estimator_block(settings: STRSettings, name: str = "estimator") -> ct.NonlinearIOSystem:
     """Continuous-time RLS estimator (eqs. 18-21, 24) with forgetting, projection and bounded P.
 
-    States: the regressor filters of ``y`` and ``V`` (4), the scaled estimates (4) and the upper
-    triangle of the covariance (10). Outputs: the estimates ``[a1, a2, b1, b2]`` in SI units
-    (clipped to the projection bounds) and the prediction error ``e`` [m].
+    States (18): the regressor filters of ``y`` and ``V`` (``wy0 wy1 wv0 wv1``), the scaled
+    estimates as deviations from ``theta0`` (``theta0`` ... ``theta3`` hold
+    ``theta_scaled - settings.scaled(settings.theta0)``) and the upper triangle of the covariance
+    as its deviation from ``P0 = p0 I`` (``P00`` ... ``P33`` hold ``P - P0``; see
+    :func:`estimator_covariance`). The zero state is therefore the correct initial state.
+    Outputs: the estimates ``[a1, a2, b1, b2]`` in SI units (clipped to the projection bounds) and
+    the prediction error ``e`` [m].
     """
     st = _check_settings(settings)
     check_str(name, "name")
@@ -74,11 +111,13 @@ def estimator_block(settings: STRSettings, name: str = "estimator") -> ct.Nonlin
     lo, up = st.scaled(st.lower), st.scaled(st.upper)
     dz = st.dead_zone / ys if st.dead_zone > 0 else None
     scale = st.scale_vector
+    th0 = st.scaled(st.theta0)
+    P0 = st.p0 * np.eye(K.N_THETA)
 
     def updfcn(t, x, u, params):
         yn = u[0] / ys
-        wy, wv, th = x[0:2], x[2:4], x[4:8]
-        P = K.unpack_sym(x[8:])
+        wy, wv, th = x[0:2], x[2:4], th0 + x[4:8]
+        P = K.unpack_sym(x[8:]) + P0
         phi, z = K.regressor(x[0:4], yn, l1, l2)
         dth, dP, _ = K.rls_derivative(th, P, phi, z, st.beta, st.p_max, lo, up, st.normalize,
                                       dead_zone=dz)
@@ -86,20 +125,20 @@ def estimator_block(settings: STRSettings, name: str = "estimator") -> ct.Nonlin
                                K.filter_derivative(wv, u[1], l1, l2), dth, K.pack_sym(dP)])
 
     def outfcn(t, x, u, params):
-        th = np.clip(x[4:8], lo, up)
+        th = np.clip(th0 + x[4:8], lo, up)
         phi, z = K.regressor(x[0:4], u[0] / ys, l1, l2)
         e = z - phi @ th
         return np.concatenate([th * scale, [e * ys]])
 
-    states = (["wy0", "wy1", "wv0", "wv1"] + [f"theta{i}" for i in range(4)]
-              + [f"P{i}{j}" for i, j in zip(*K.TRIU)])
     return ct.nlsys(updfcn, outfcn, name=name, inputs=["y_f", "V"],
-                    outputs=list(THETA_NAMES) + ["e"], states=states)
+                    outputs=list(THETA_NAMES) + ["e"], states=list(ESTIMATOR_STATES))
 
 
 def controller_block(settings: STRSettings, mode: str = "adaptive", theta_fn=None,
                      name: str = "controller") -> ct.NonlinearIOSystem:
     """Model-following law (eq. 23) in state form, with optional saturation and anti-windup.
+
+    One state ``xc`` (scaled), zero at rest: the zero state is the correct initial state.
 
     Parameters
     ----------
@@ -121,7 +160,7 @@ def controller_block(settings: STRSettings, mode: str = "adaptive", theta_fn=Non
     check_str(name, "name")
     ys = st.y_scale
     am, bm = st.model_coefficients
-    b1_min, b2_min = st.lower[2] / ys, st.lower[3] / ys
+    b1_min, b2_min = st.law_floors
     vlim = st.v_limit
     # back-calculation: the continuous counterpart of the sampled engine's clamp
     clamp = vlim is not None and st.anti_windup == "clamp"

@@ -71,6 +71,12 @@ def _lambda_matrices(l1: float, l2: float):
     return np.array([[0.0, 1.0], [-l2, -l1]]), np.array([[0.0], [1.0]])
 
 
+def _grid(lo: float, hi: float, n: int = 7) -> np.ndarray:
+    """``n`` points over ``[lo, hi]``: geometric for positive bounds (the actuator's coefficients
+    span decades), linear where the bounds admit zero or negative values."""
+    return np.geomspace(lo, hi, n) if lo > 0 else np.linspace(lo, hi, n)
+
+
 def _rows(M) -> tuple:
     return tuple(tuple(float(v) for v in row) for row in np.atleast_2d(M))
 
@@ -166,7 +172,7 @@ class DigitalSTR:
         self._am, self._bm = st.model_coefficients
         self._lo = st.scaled(st.lower)
         self._up = st.scaled(st.upper)
-        self._b1_min, self._b2_min = float(self._lo[2]), float(self._lo[3])
+        self._b1_min, self._b2_min = st.law_floors  # signed floors of b1_hat, b2_hat
         self._vlim = st.v_limit
         self._vclamp = st.v_limit if st.anti_windup == "clamp" else None
         self._scale = st.scale_vector
@@ -216,8 +222,8 @@ class DigitalSTR:
         l1, l2 = self._l1, self._l2
         F = np.array(self._Fv)
         G = np.array(self._Gv)[:, None]
-        for a1 in np.geomspace(self._lo[0], self._up[0], 7):
-            for a2 in np.geomspace(self._lo[1], self._up[1], 7):
+        for a1 in _grid(self._lo[0], self._up[0]):
+            for a2 in _grid(self._lo[1], self._up[1]):
                 # y_f = -a1 wy1 - a2 wy0 + l1 wy1 + l2 wy0 (+ terms in wv, not in the loop)
                 c = np.array([[l2 - a2, l1 - a1]])
                 if np.max(np.abs(np.linalg.eigvals(F + G @ c))) >= _PREDICTOR_RADIUS:

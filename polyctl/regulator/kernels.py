@@ -26,6 +26,7 @@ __all__ = [
     "filter_derivative",
     "regressor",
     "dead_zone_factor",
+    "signed_floor",
     "rls_derivative",
     "project",
     "rls_step",
@@ -156,6 +157,17 @@ def rls_step(theta, P, phi, z, dt: float, beta: float, p_max: float, lower, uppe
     return th, Pn, e
 
 
+def signed_floor(x, floor):
+    """``x`` kept at least ``|floor|`` away from zero on the side of ``floor`` (``floor != 0``).
+
+    ``max(x, floor)`` for ``floor > 0`` and ``min(x, floor)`` for ``floor < 0``, written as
+    ``s max(s x, s floor)`` with ``s = sign(floor)``: multiplying by ``s = 1`` is exact, so for a
+    positive floor the result is bit for bit ``max(x, floor)``. Any array shapes that broadcast.
+    """
+    s = np.sign(floor)
+    return s * np.maximum(s * x, s * floor)
+
+
 def control_output(xc, r, y, theta, am, bm, b1_min: float, v_limit=None):
     """Model-following law (eq. 23) as a causal filter: the voltage ``V`` [V].
 
@@ -164,12 +176,15 @@ def control_output(xc, r, y, theta, am, bm, b1_min: float, v_limit=None):
     ``dxc/dt = u2 - b2_hat V_applied``, ``u2 = b2m r - (a2m - a2_hat) y``.
 
     ``theta`` here is in the units of ``y`` (``[a1, a2, b1, b2]``), ``am = (a1m, a2m)``,
-    ``bm = (b1m, b2m)``. ``b1_hat`` is floored at ``b1_min > 0``, so the law is defined for any
-    estimate (including the all-zero inputs of the first fixed-point pass of ``interconnect``).
+    ``bm = (b1m, b2m)``. ``b1_hat`` is kept at ``|b1_hat| >= |b1_min|`` on the side of the known
+    sign of ``b1``, the sign of ``b1_min != 0`` (:func:`signed_floor`; for ``b1_min > 0`` simply
+    ``max(b1_hat, b1_min)``), so the law is defined for any estimate (including the all-zero
+    inputs of the first fixed-point pass of ``interconnect``). :attr:`STRSettings.law_floors
+    <polyctl.regulator.settings.STRSettings.law_floors>` gives ``(b1_min, b2_min)``.
     Returns ``(V_unsaturated, V_applied)``.
     """
     a1h = theta[..., 0]
-    b1h = np.maximum(theta[..., 2], b1_min)
+    b1h = signed_floor(theta[..., 2], b1_min)
     u1 = bm[0] * r - (am[0] - a1h) * y
     V = (xc + u1) / b1h
     Va = V if v_limit is None else np.minimum(np.maximum(V, -v_limit), v_limit)
@@ -189,12 +204,14 @@ def control_derivative(r, y, theta, V_applied, am, bm, b2_min: float, V=None, b1
     ``b1_min``) adds back-calculation: ``- aw_rate (V - V_applied) b1_hat`` pulls ``xc`` towards the
     state whose command is exactly at the limit (``V = (xc + u1)/b1_hat``), smoothly, so a stiff
     solver is not faced with a switching right-hand side. :func:`control_step` is its sampled limit.
+    ``b2_hat`` and ``b1_hat`` are floored as in :func:`control_output` (:func:`signed_floor`,
+    ``b2_min`` of the sign of ``b1_min``).
     """
     a2h = theta[..., 1]
-    b2h = np.maximum(theta[..., 3], b2_min)
+    b2h = signed_floor(theta[..., 3], b2_min)
     d = bm[1] * r - (am[1] - a2h) * y - b2h * V_applied
     if V is not None:
-        d = d - aw_rate * (V - V_applied) * np.maximum(theta[..., 2], b1_min)
+        d = d - aw_rate * (V - V_applied) * signed_floor(theta[..., 2], b1_min)
     return d
 
 
@@ -213,8 +230,9 @@ def control_step(xc, r, y, theta, V, V_applied, am, bm, b1_min: float, b2_min: f
     back-calculation in :func:`control_derivative`): the law leaves the limit as soon as the demand
     falls back instead of first unwinding an integrated excess.
     """
-    # z > 0 always (b1_min, b2_min, dt > 0), and expm1 is accurate down to the smallest z
-    z = dt * np.maximum(theta[..., 3], b2_min) / np.maximum(theta[..., 2], b1_min)
+    # z > 0 always (dt > 0; b1_min, b2_min nonzero of one sign), and expm1 is accurate down to
+    # the smallest z
+    z = dt * signed_floor(theta[..., 3], b2_min) / signed_floor(theta[..., 2], b1_min)
     length = -np.expm1(-z) / z * dt
     free = np.equal(V, V_applied)
     limited = not free.all()
@@ -222,8 +240,8 @@ def control_step(xc, r, y, theta, V, V_applied, am, bm, b1_min: float, b2_min: f
         length = np.where(free, length, dt)
     xn = xc + length * control_derivative(r, y, theta, V_applied, am, bm, b2_min)
     if v_limit is not None and limited:
-        b1 = np.maximum(theta[..., 2], b1_min)
-        u1 = V * b1 - xc          # V = (xc + u1) / b1
-        lim = v_limit * b1
+        b1 = signed_floor(theta[..., 2], b1_min)
+        u1 = V * b1 - xc          # V = (xc + u1) / b1: |V| <= v_limit <=> |xc + u1| <= v_limit |b1|
+        lim = v_limit * np.abs(b1)
         xn = np.where(free, xn, np.minimum(np.maximum(xn, -lim - u1), lim - u1))
     return xn

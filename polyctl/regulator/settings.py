@@ -20,6 +20,12 @@ Defaults, and why:
 - Initial estimates: the nominal ``"paper"`` reduction. Projection bounds: each coefficient between
   the extremes it takes when D, R, C and Cm each range over 0.4x..2x (corners of that box), widened
   by a factor 2 each way.
+
+Any other SISO plant: :meth:`STRSettings.for_plant` derives the initial estimates, the bounds and
+the output scale from a python-control model of order 1 or 2 (see there for the rules), and the
+reference model may be of order 1 or 2 (:attr:`STRSettings.model_coefficients`). A first-order
+model, of the plant or of ``G_m``, enters the second-order law multiplied by ``(s + c)/(s + c)``
+with ``c = filter_pole``.
 """
 
 from __future__ import annotations
@@ -37,7 +43,7 @@ from ..model.params import ActuatorParams, check_params
 from ..model.reduction import REDUCTION_METHODS, reduced_coefficients_numeric
 
 __all__ = ["reference_model", "regressor_filter", "output_filter", "STRSettings",
-           "projection_bounds"]
+           "projection_bounds", "check_siso_lti", "plant_coefficients", "plant_bounds"]
 
 
 def reference_model(omega_m: float = 1.5, zeta: float = 1.0, zero: float | None = None
@@ -76,14 +82,135 @@ def output_filter(cutoff: float = 20.0) -> ct.TransferFunction:
     return ct.tf([cutoff], [1.0, cutoff], name="lowpass", inputs="y_meas", outputs="y_f")
 
 
-def _tf_coeffs(G: ct.TransferFunction, name: str):
-    num = np.atleast_1d(np.squeeze(np.asarray(G.num[0][0], float)))
-    den = np.atleast_1d(np.squeeze(np.asarray(G.den[0][0], float)))
-    if den.size != 3 or num.size > 2:
-        raise ValueError(f"{name} must be (b1 s + b2)/(s^2 + a1 s + a2), got num={num}, den={den}")
-    num = np.r_[np.zeros(2 - num.size), num] / den[0]
-    den = den / den[0]
-    return num, den
+def _poly(coeffs) -> np.ndarray:
+    """A polynomial's coefficients, highest power first, without leading zeros."""
+    c = np.atleast_1d(np.squeeze(np.asarray(coeffs, float)))
+    nz = np.flatnonzero(c)
+    return c[nz[0]:] if nz.size else c[:0]
+
+
+def _reference_coeffs(Gm) -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)`` of a valid reference model, ``den`` monic: checks every rule of ``G_m``."""
+    if not isinstance(Gm, ct.TransferFunction):
+        raise TypeError(f"reference_model must be a control.TransferFunction b2m/(s + a1m) or "
+                        f"(b1m s + b2m)/(s^2 + a1m s + a2m), got {type(Gm).__name__}")
+    if Gm.ninputs != 1 or Gm.noutputs != 1:
+        raise ValueError(f"reference_model must be SISO, got {Gm.ninputs} inputs and "
+                         f"{Gm.noutputs} outputs")
+    if Gm.isdtime(strict=True):
+        raise ValueError(f"reference_model must be continuous-time, got dt={Gm.dt!r} s")
+    num, den = _poly(Gm.num[0][0]), _poly(Gm.den[0][0])
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+        raise ValueError(f"reference_model must have finite coefficients, got num={num}, "
+                         f"den={den}")
+    if den.size not in (2, 3) or num.size == 0 or num.size >= den.size:
+        raise ValueError(f"reference_model must be of order 1 or 2 with relative degree >= 1, "
+                         f"b2m/(s + a1m) or (b1m s + b2m)/(s^2 + a1m s + a2m), not zero, got "
+                         f"num={num}, den={den}")
+    num, den = num / den[0], den / den[0]
+    if den.size == 2 and not den[1] > 0:
+        raise ValueError(f"reference_model must be stable (a1m > 0 [1/s], pole at -a1m), got "
+                         f"a1m={float(den[1])!r}")
+    if den.size == 3 and not (den[1] > 0 and den[2] > 0):
+        raise ValueError(f"reference_model must be stable (a1m > 0 [1/s], a2m > 0 [1/s^2]), "
+                         f"got a1m={float(den[1])!r}, a2m={float(den[2])!r}")
+    return np.r_[np.zeros(den.size - 1 - num.size), num], den
+
+
+def check_siso_lti(plant, name: str = "plant"):
+    """``plant`` if it is a continuous-time SISO :class:`control.TransferFunction` or
+    :class:`control.StateSpace`.
+
+    Parameters
+    ----------
+    plant : object
+        The model to check (any order).
+    name : str
+        Its name in the error messages.
+
+    Raises
+    ------
+    TypeError
+        Not a TransferFunction or StateSpace.
+    ValueError
+        MIMO, or discrete-time (``dt`` other than 0 or None) [s].
+    """
+    if not isinstance(plant, (ct.TransferFunction, ct.StateSpace)):
+        raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got "
+                        f"{type(plant).__name__}")
+    if plant.ninputs != 1 or plant.noutputs != 1:
+        raise ValueError(f"{name} must be SISO, got {plant.ninputs} inputs and {plant.noutputs} "
+                         f"outputs")
+    if plant.isdtime(strict=True):
+        raise ValueError(f"{name} must be continuous-time, got dt={plant.dt!r} s")
+    return plant
+
+
+def plant_coefficients(plant, name: str = "plant") -> tuple[np.ndarray, np.ndarray]:
+    """``(num, den)`` of a SISO plant model of order 1 or 2 with relative degree one.
+
+    Parameters
+    ----------
+    plant : control.TransferFunction or control.StateSpace
+        Continuous-time SISO model.
+    name : str
+        Its name in the error messages.
+
+    Returns
+    -------
+    num, den : ndarray
+        ``den = [1, a1]`` or ``[1, a1, a2]`` (monic) [1, 1/s, 1/s^2], ``num = [b]`` or
+        ``[b1, b2]`` with ``b, b1 != 0`` [output unit / (input unit s), .../s^2].
+
+    Notes
+    -----
+    A :class:`control.StateSpace` is read without conversion round-off: ``den`` is the
+    characteristic polynomial of ``A``, ``b1 = C B`` and, for two states,
+    ``b2 = C (A - tr(A) I) B`` (``adj(sI - A) = s I + A - tr(A) I``). No pole-zero cancellation is
+    attempted: reduce a model with :func:`control.minreal` first.
+
+    Raises
+    ------
+    TypeError
+        Not a TransferFunction or StateSpace.
+    ValueError
+        MIMO, discrete-time, order not 1 or 2, relative degree not one (``b1 = 0`` or a
+        feedthrough), non-finite coefficients.
+    """
+    check_siso_lti(plant, name)
+    if isinstance(plant, ct.StateSpace):
+        A, B = np.asarray(plant.A, float), np.asarray(plant.B, float)
+        C, D = np.asarray(plant.C, float), np.asarray(plant.D, float)
+        n = A.shape[0]
+        if n not in (1, 2):
+            raise ValueError(f"{name} must be of order 1 or 2, got order {n} (states)")
+        if not all(np.all(np.isfinite(M)) for M in (A, B, C, D)):
+            raise ValueError(f"{name} must have finite matrices")
+        if D[0, 0] != 0:
+            raise ValueError(f"{name} must have relative degree 1 (b1 != 0, no feedthrough), got "
+                             f"relative degree 0: D={float(D[0, 0])!r}")
+        den = np.poly(A) if n == 2 else np.array([1.0, -A[0, 0]])
+        b1 = float((C @ B)[0, 0])
+        num = np.array([b1] if n == 1 else
+                       [b1, float((C @ (A - np.trace(A) * np.eye(2)) @ B)[0, 0])])
+        if b1 == 0:
+            raise ValueError(f"{name} must have relative degree 1 (b1 != 0), got b1 = C B = 0 "
+                             f"(relative degree > 1)")
+        return num, np.real(den)
+    num, den = _poly(plant.num[0][0]), _poly(plant.den[0][0])
+    if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
+        raise ValueError(f"{name} must have finite coefficients, got num={num}, den={den}")
+    n = den.size - 1
+    if n not in (1, 2):
+        raise ValueError(f"{name} must be of order 1 or 2, got order {n}: num={num}, den={den}")
+    if num.size == 0:
+        raise ValueError(f"{name} must have relative degree 1 (b1 != 0), got a zero numerator")
+    if num.size != n:
+        rd = n - (num.size - 1)
+        extra = " (b1 = 0)" if rd > 1 else " (feedthrough)"
+        raise ValueError(f"{name} must have relative degree 1 (b1 != 0), got relative degree "
+                         f"{rd}{extra}: num={num}, den={den}")
+    return num / den[0], den / den[0]
 
 
 def projection_bounds(p: ActuatorParams, method: str = "paper", span=(0.4, 2.0),
@@ -109,6 +236,49 @@ def projection_bounds(p: ActuatorParams, method: str = "paper", span=(0.4, 2.0),
     return corners.min(axis=0) / widen, corners.max(axis=0) * widen
 
 
+def plant_bounds(theta, widen: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+    """Projection bounds ``(lower, upper)`` around the coefficients ``[a1, a2, b1, b2]`` of a model.
+
+    The rule (used by :meth:`STRSettings.for_plant`):
+
+    - ``b1`` and ``b2`` between ``x / widen`` and ``x * widen``: the box keeps their sign, so the
+      law never divides by an estimate near zero and the estimated zero ``-b2/b1`` stays in the
+      left half plane;
+    - ``a1`` within ``a1 +- (widen - 1) max(|a1|, w)`` and ``a2`` within
+      ``a2 +- (widen - 1) max(|a2|, w^2)``, where ``w`` [rad/s] is the model's own frequency
+      scale: the magnitude of its fastest pole, or of its zero when every pole is at the origin.
+      The floor lets the box cross zero, so an integrator (``a2 = 0``) or an unstable plant (a
+      negative coefficient) lies inside it, with room to move of the size of the model's dynamics.
+
+    Parameters
+    ----------
+    theta : array_like, shape (4,)
+        ``[a1, a2, b1, b2]`` [1/s, 1/s^2, y/(u s), y/(u s^2)] with ``b1 != 0`` and ``b2/b1 > 0``.
+    widen : float
+        Factor ``> 1`` [1]; 2 is the default path's factor (:func:`projection_bounds`).
+
+    Returns
+    -------
+    lower, upper : ndarray, shape (4,)
+    """
+    a1, a2, b1, b2 = _coeff_array(theta, "theta")
+    widen = check_float(widen, "widen", "1")
+    if not widen > 1.0:
+        raise ValueError(f"widen must be > 1 [1], got {widen!r}")
+    if b1 == 0 or not b2 / b1 > 0:
+        raise ValueError(f"theta must have b1 != 0 and b2/b1 > 0 [1/s] (minimum phase), got "
+                         f"b1={float(b1)!r}, b2={float(b2)!r}")
+    w = float(np.max(np.abs(np.roots([1.0, a1, a2]))))
+    if w == 0.0:
+        w = b2 / b1
+    half = (widen - 1.0) * np.array([max(abs(a1), w), max(abs(a2), w * w)])
+    lo_b = np.array([b1, b2]) / widen
+    up_b = np.array([b1, b2]) * widen
+    lower = np.r_[np.array([a1, a2]) - half, np.minimum(lo_b, up_b)]
+    upper = np.r_[np.array([a1, a2]) + half, np.maximum(lo_b, up_b)]
+    return lower, upper
+
+
 _COEFF_UNITS = "[1/s, 1/s^2, m/(V s), m/(V s^2)]"
 
 
@@ -131,9 +301,16 @@ def _coeff_array(value, name: str) -> np.ndarray:
 class STRSettings:
     """Every setting of the estimator and the model-following law.
 
-    Build with :meth:`default` (derived from the nominal parameters) and change fields with
-    :meth:`replace`. Coefficient arrays are ``[a1, a2, b1, b2]`` in SI units ([1/s], [1/s^2],
-    [m/(V s)], [m/(V s^2)]).
+    Build with :meth:`default` (the actuator, derived from its nominal parameters) or
+    :meth:`for_plant` (any SISO model of order 1 or 2), and change fields with :meth:`replace`.
+    Coefficient arrays are ``[a1, a2, b1, b2]`` of ``(b1 s + b2)/(s^2 + a1 s + a2)`` in SI units
+    ([1/s], [1/s^2], [m/(V s)], [m/(V s^2)] for the actuator; the plant's own units otherwise).
+
+    Checked on creation: ``lower < upper``, ``theta0`` within them; the ``a`` bounds may have any
+    sign, but the ``b1`` bounds must not contain zero (its sign is known) and ``b2`` must have the
+    sign of ``b1`` on the whole box (``b2/b1 > 0``: the law cancels the plant zero, which must be
+    stable). ``reference_model`` is a stable ``G_m`` of order 1 or 2 with relative degree >= 1
+    and any DC gain (see :attr:`model_coefficients`).
     """
 
     theta0: np.ndarray
@@ -155,33 +332,26 @@ class STRSettings:
         th = _coeff_array(self.theta0, "theta0")
         lo = _coeff_array(self.lower, "lower")
         up = _coeff_array(self.upper, "upper")
-        if np.any(lo <= 0):
-            raise ValueError(f"lower bounds must be > 0 (the reduced model's coefficients are "
-                             f"positive), got {lo}")
         if np.any(up <= lo):
             i = int(np.nonzero(up <= lo)[0][0])
-            raise ValueError(f"upper[{i}]={up[i]!r} must exceed lower[{i}]={lo[i]!r}")
+            raise ValueError(f"upper[{i}]={float(up[i])!r} must exceed "
+                             f"lower[{i}]={float(lo[i])!r}")
         if np.any(th < lo) or np.any(th > up):
             raise ValueError(f"theta0 {th} must lie within [lower, upper] = [{lo}, {up}]")
+        if lo[2] <= 0.0 <= up[2]:
+            raise ValueError(f"the bounds of b1 must not contain 0 (the sign of b1 must be known), "
+                             f"got lower[2]={float(lo[2])!r}, upper[2]={float(up[2])!r} "
+                             f"[m/(V s)]")
+        sign = 1.0 if lo[2] > 0 else -1.0
+        if not (sign * lo[3] > 0 and sign * up[3] > 0):
+            raise ValueError(f"b2/b1 must be > 0 [1/s] on the whole box (minimum phase: the law "
+                             f"cancels the plant zero -b2/b1), so b2 must have the sign of b1 "
+                             f"({'+' if sign > 0 else '-'}); got lower[3]={float(lo[3])!r}, "
+                             f"upper[3]={float(up[3])!r} [m/(V s^2)]")
         object.__setattr__(self, "theta0", th)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", up)
-        Gm = self.reference_model
-        if not isinstance(Gm, ct.TransferFunction):
-            raise TypeError(f"reference_model must be a control.TransferFunction "
-                            f"(b1m s + b2m)/(s^2 + a1m s + a2m), got {type(Gm).__name__}")
-        if Gm.ninputs != 1 or Gm.noutputs != 1:
-            raise ValueError(f"reference_model must be SISO, got {Gm.ninputs} inputs and "
-                             f"{Gm.noutputs} outputs")
-        if Gm.isdtime(strict=True):
-            raise ValueError(f"reference_model must be continuous-time, got dt={Gm.dt!r} s")
-        num, den = _tf_coeffs(Gm, "reference_model")
-        if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
-            raise ValueError(f"reference_model must have finite coefficients, got num={num}, "
-                             f"den={den}")
-        if not (den[1] > 0 and den[2] > 0):
-            raise ValueError(f"reference_model must be stable (a1m > 0 [1/s], a2m > 0 [1/s^2]), "
-                             f"got a1m={float(den[1])!r}, a2m={float(den[2])!r}")
+        _reference_coeffs(self.reference_model)
         check_float(self.filter_pole, "filter_pole", "rad/s", positive=True)
         lc = self.lowpass_cutoff
         if isinstance(lc, bool) or not isinstance(lc, numbers.Real):
@@ -215,6 +385,92 @@ class STRSettings:
                    y_scale=p.dc_gain * 0.3)
         return base.replace(**changes) if changes else base
 
+    @classmethod
+    def for_plant(cls, plant, reference_model=None, *, widen: float = 2.0, **changes
+                  ) -> STRSettings:
+        """Settings for any SISO plant model of order 1 or 2 with relative degree one.
+
+        Parameters
+        ----------
+        plant : control.TransferFunction or control.StateSpace
+            Continuous-time SISO model ``(b1 s + b2)/(s^2 + a1 s + a2)`` or ``b/(s + a)`` of the
+            plant (input ``u``, output ``y`` in any units; the units below read [m] and [V] for
+            the actuator). Only the sign of ``b1`` needs to be right; the plant must be minimum
+            phase, ``b2/b1 > 0``, because the law cancels the plant zero. ``a1``, ``a2`` may be
+            zero or negative (integrators, unstable plants).
+        reference_model : control.TransferFunction, optional
+            ``G_m`` of order 1 or 2 (see :attr:`model_coefficients`); None is the default of the
+            field (:func:`reference_model`: 1.5 rad/s, unit DC gain), rarely right for another
+            plant.
+        widen : float
+            Margin factor ``> 1`` [1] of the projection bounds (:func:`plant_bounds`).
+        **changes
+            Any other field; ``theta0``, ``lower``, ``upper`` or ``y_scale`` given here replace
+            the derived ones.
+
+        Notes
+        -----
+        ``theta0`` is the model's ``[a1, a2, b1, b2]``. A first-order model ``b/(s + a)`` is put in
+        the second-order form multiplied by ``(s + c)/(s + c)``, ``c = filter_pole`` [rad/s]:
+        ``b1 = b``, ``b2 = b c``, ``a1 = a + c``, ``a2 = a c``. That adds a stable zero the law
+        cancels (a controller pole at ``-c``); the estimator, fitting four coefficients to a
+        first-order plant, may move along ``[a + c', a c', b, b c']`` without harm: for every
+        ``c' > 0`` on that line the loop is again ``y = G_m r`` (see
+        :attr:`model_coefficients`). The bounds follow :func:`plant_bounds`. ``y_scale`` is
+        ``|G(0)|`` times 1 input unit when the DC gain is finite, else the high-frequency
+        asymptote ``|b1| / w`` at the model's frequency scale ``w`` (:func:`plant_bounds`): the
+        output for an input of order one, so the estimator's signals are of order one.
+
+        ``lowpass_cutoff`` defaults to ``inf`` (no output filter) here: the estimator's
+        second-order model has no room for the filter's lag, and the actuator's 20 rad/s is not
+        far enough above a faster plant. Measured on python-control's MRAC example (plant
+        ``0.5/(s + 1)``, ``G_m = 2/(s + 2)``, square-wave reference, started from the exact model):
+        RMS tracking error 25% of the amplitude with the 20 rad/s filter, 1% at 50 rad/s, 1e-11
+        without. For noisy measurements, give ``lowpass_cutoff`` at least ~20 times the fastest
+        pole of the plant, of ``G_m`` and of ``Lambda``. The other fields (``filter_pole``,
+        ``beta``, ``p0``, ...) keep their defaults, tuned for dynamics near 1 rad/s.
+
+        Raises
+        ------
+        TypeError
+            ``plant`` is not a TransferFunction / StateSpace, or an unknown field is given.
+        ValueError
+            MIMO, discrete-time, order not 1 or 2, relative degree not 1 (``b1 = 0``), a zero
+            ``-b2/b1`` not in the open left half plane, or an invalid field.
+        """
+        _check_field_names(changes)
+        if reference_model is not None and "reference_model" in changes:
+            raise TypeError("reference_model given twice (argument and change)")
+        num, den = plant_coefficients(plant)
+        widen = check_float(widen, "widen", "1")
+        if not widen > 1.0:
+            raise ValueError(f"widen must be > 1 [1], got {widen!r}")
+        c = check_float(changes.get("filter_pole", _FIELD_DEFAULTS["filter_pole"]),
+                        "filter_pole", "rad/s", positive=True)
+        if den.size == 2:
+            a, b = float(den[1]), float(num[0])
+            theta0 = np.array([a + c, a * c, b, b * c])
+        else:
+            theta0 = np.array([den[1], den[2], num[0], num[1]], float)
+            if not theta0[3] / theta0[2] > 0:
+                raise ValueError(f"plant must be minimum phase (b2/b1 > 0 [1/s]: the law cancels "
+                                 f"the plant zero), got its zero at s = -b2/b1 = "
+                                 f"{float(-theta0[3] / theta0[2])!r} rad/s "
+                                 f"(b1={float(theta0[2])!r}, b2={float(theta0[3])!r})")
+        lower, upper = plant_bounds(theta0, widen)
+        a1, a2, b1, b2 = theta0
+        if a2 != 0:
+            y_scale = abs(b2 / a2)
+        else:
+            w = float(np.max(np.abs(np.roots([1.0, a1, a2])))) or b2 / b1
+            y_scale = abs(b1) / w
+        fields = dict(theta0=theta0, lower=lower, upper=upper, y_scale=y_scale,
+                      lowpass_cutoff=np.inf)
+        if reference_model is not None:
+            fields["reference_model"] = reference_model
+        fields.update(changes)
+        return cls(**fields)
+
     def replace(self, **changes) -> STRSettings:
         """A new validated instance with some fields changed."""
         _check_field_names(changes)
@@ -223,9 +479,33 @@ class STRSettings:
     # -- derived ------------------------------------------------------------------------------
     @property
     def model_coefficients(self):
-        """``(am, bm)``: ``(a1m, a2m)`` and ``(b1m, b2m)`` of the reference model."""
-        num, den = _tf_coeffs(self.reference_model, "reference_model")
+        """``(am, bm)``: ``(a1m, a2m)`` [1/s, 1/s^2] and ``(b1m, b2m)`` [1/s, 1/s^2] of ``G_m``.
+
+        A second-order ``G_m = (b1m s + b2m)/(s^2 + a1m s + a2m)`` is read as it is. A first-order
+        ``G_m = k/(s + a)`` is embedded like a first-order plant in :meth:`for_plant`, multiplied
+        by ``(s + c)/(s + c)`` with ``c = filter_pole``: ``am = (a + c, a c)``, ``bm = (k, k c)``.
+        The law ``B_hat V = B_m r - (A_m - A_hat) y`` then places the closed-loop poles at the
+        roots of ``A_m``; the extra root ``-c`` is cancelled by the zero of ``B_m``, so ``y = G_m r``
+        still holds exactly for a matched plant, whatever ``c > 0``.
+        """
+        num, den = _reference_coeffs(self.reference_model)
+        if den.size == 2:
+            a, k, c = float(den[1]), float(num[0]), float(self.filter_pole)
+            return (a + c, a * c), (k, k * c)
         return (float(den[1]), float(den[2])), (float(num[0]), float(num[1]))
+
+    @property
+    def law_floors(self) -> tuple[float, float]:
+        """``(b1_min, b2_min)``: the floors of ``b1_hat`` and ``b2_hat`` in the law, scaled units.
+
+        The bounds of ``b1`` and ``b2`` nearest zero, with their sign (the sign of ``b1``): the
+        kernels keep ``|b1_hat| >= |b1_min|`` and ``|b2_hat| >= |b2_min|`` (see
+        :func:`polyctl.regulator.kernels.control_output`). For positive coefficients (the
+        actuator) they are ``lower[2] / y_scale`` and ``lower[3] / y_scale``.
+        """
+        lo, up = self.scaled(self.lower), self.scaled(self.upper)
+        near = lo if lo[2] > 0 else up
+        return float(near[2]), float(near[3])
 
     @property
     def filter_coefficients(self):
@@ -243,6 +523,7 @@ class STRSettings:
 
 
 N_P0 = 4
+_FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(STRSettings)}
 
 
 def _check_field_names(changes: dict) -> None:
