@@ -43,8 +43,8 @@ def main():
         for stack in (1, 8, 64, 512):
             X = M if stack == 1 else np.repeat(M[None], stack, axis=0) * np.linspace(
                 0.5, 1.5, stack)[:, None, None]
-            ts = best(lambda: sla.expm(X), repeat=max(1, 40 // stack))
-            tt = best(lambda: discretize.taylor_expm(X), repeat=max(1, 40 // stack))
+            ts = best(lambda X=X: sla.expm(X), repeat=max(1, 40 // stack))
+            tt = best(lambda X=X: discretize.taylor_expm(X), repeat=max(1, 40 // stack))
             label = f"{n + 2}x{n + 2}" + (f" x{stack}" if stack > 1 else "")
             print(f"{label:>28} {1e6 * ts:>15.1f} us {1e6 * tt:>9.1f} us {ts / tt:>12.2f}x")
 
