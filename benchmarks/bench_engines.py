@@ -54,7 +54,7 @@ def stock_loop(sc: pc.Scenario, method: str = "BDF", t_end: float | None = None)
     st = sc.str_settings
     syslist = [pc.scheduled_plant(sc.params, sc.schedule, sc.plant_modes, name="plant"),
                blocks.sensor_block(st), blocks.reference_block(st), blocks.estimator_block(st),
-               blocks.controller_block(st, "adaptive")]
+               blocks.controller_block(st, "str")]
     loop = ct.interconnect(syslist, inplist=["r", "noise"], inputs=["r", "noise"],
                            outlist=["plant.y", "reference_model.y_model", "controller.V",
                                     "controller.V_cmd", "estimator.e"],

@@ -20,7 +20,7 @@ def test_blocks_have_named_signals(table1):
     assert est.input_labels == ["y_f", "V"]
     assert est.output_labels == ["a1_hat", "a2_hat", "b1_hat", "b2_hat", "e"]
     assert est.nstates == 4 + 4 + 10  # filters, estimates, upper triangle of P
-    ctrl = pc.regulator.blocks.controller_block(st, "adaptive")
+    ctrl = pc.regulator.blocks.controller_block(st, "str")
     assert ctrl.input_labels == ["r", "y_f", "a1_hat", "a2_hat", "b1_hat", "b2_hat"]
     assert ctrl.output_labels == ["V", "V_cmd"]
     assert pc.regulator.blocks.sensor_block(st).output_labels == ["y_f"]
@@ -29,7 +29,7 @@ def test_blocks_have_named_signals(table1):
 
 def test_blocks_survive_the_all_zero_first_pass(table1):
     st = pc.STRSettings.default(table1)
-    ctrl = pc.regulator.blocks.controller_block(st, "adaptive")
+    ctrl = pc.regulator.blocks.controller_block(st, "str")
     out = ctrl.output(0.0, [0.0], np.zeros(6))
     assert np.all(np.isfinite(out))
     est = pc.regulator.blocks.estimator_block(st)

@@ -507,14 +507,17 @@ def test_blocks_check_name(st, fn):
 
 
 def test_controller_block_mode_and_theta_fn(st):
-    with pytest.raises(ValueError, match=r"unknown mode \['fixed'\]"):
-        pc.regulator.blocks.controller_block(st, ["fixed"])
-    with pytest.raises(TypeError, match=r"mode='scheduled' needs theta_fn, a callable .* got "
+    with pytest.raises(ValueError, match=r"unknown controller \['fixed'\]"):
+        blocks.controller_block(st, ["fixed"])
+    with pytest.raises(TypeError, match=r"controller='oracle' needs theta_fn, a callable .* got "
                                         r"NoneType"):
-        pc.regulator.blocks.controller_block(st, "scheduled")
-    with pytest.raises(ValueError, match=r"theta_fn is only used with mode='scheduled', not "
-                                         r"mode='fixed'"):
-        pc.regulator.blocks.controller_block(st, "fixed", theta_fn=lambda t: st.theta0)
+        blocks.controller_block(st, "oracle")
+    with pytest.raises(ValueError, match=r"theta_fn is only used with controller='oracle', not "
+                                         r"controller='fixed'"):
+        blocks.controller_block(st, "fixed", theta_fn=lambda t: st.theta0)
+    with pytest.warns(DeprecationWarning, match="'adaptive' is now called 'str'"):
+        blk = blocks.controller_block(st, "adaptive")
+    assert "a1_hat" in blk.input_labels
 
 
 # -- symbolic --------------------------------------------------------------------------------------

@@ -22,6 +22,8 @@ covariance as deviations from ``theta0`` and ``P0`` (see :func:`estimator_block`
 
 from __future__ import annotations
 
+import warnings
+
 import control as ct
 import numpy as np
 
@@ -29,11 +31,20 @@ from .._validate import check_float, check_str
 from . import kernels as K
 from .settings import STRSettings
 
-__all__ = ["THETA_NAMES", "ESTIMATOR_STATES", "estimator_block", "controller_block",
+__all__ = ["THETA_NAMES", "CONTROLLERS", "ESTIMATOR_STATES", "estimator_block", "controller_block",
            "sensor_block", "reference_block", "estimator_initial_state", "estimator_covariance",
            "scaled_ss"]
 
 THETA_NAMES = ("a1_hat", "a2_hat", "b1_hat", "b2_hat")
+
+#: The controllers of polyctl, one vocabulary for blocks, loops and engines: ``"str"`` (the
+#: self-tuning regulator: estimator + law on the estimates), ``"fixed"`` (the law frozen at
+#: ``settings.theta0``), ``"oracle"`` (the law on coefficients given as a function of time, e.g.
+#: redesigned from the true plant at every change).
+CONTROLLERS = ("str", "fixed", "oracle")
+
+#: Names the modes of :func:`controller_block` had before.
+_OLD_MODES = {"adaptive": "str", "scheduled": "oracle"}
 #: State names of :func:`estimator_block` (estimates and covariance as deviations from their
 #: initial values).
 ESTIMATOR_STATES = (("wy0", "wy1", "wv0", "wv1") + tuple(f"theta{i}" for i in range(4))
@@ -134,7 +145,7 @@ def estimator_block(settings: STRSettings, name: str = "estimator") -> ct.Nonlin
                     outputs=list(THETA_NAMES) + ["e"], states=list(ESTIMATOR_STATES))
 
 
-def controller_block(settings: STRSettings, mode: str = "adaptive", theta_fn=None,
+def controller_block(settings: STRSettings, controller: str = "str", theta_fn=None,
                      name: str = "controller") -> ct.NonlinearIOSystem:
     """Model-following law (eq. 23) in state form, with optional saturation and anti-windup.
 
@@ -143,20 +154,28 @@ def controller_block(settings: STRSettings, mode: str = "adaptive", theta_fn=Non
     Parameters
     ----------
     settings : STRSettings
-    mode : {"adaptive", "fixed", "scheduled"}
-        ``"adaptive"`` takes the estimates as inputs ``a1_hat ... b2_hat``; ``"fixed"`` freezes them
-        at ``settings.theta0``; ``"scheduled"`` uses ``theta_fn(t) -> [a1, a2, b1, b2]``.
-    theta_fn : callable, only with ``mode="scheduled"``
+    controller : {"str", "fixed", "oracle"}
+        Where the law's coefficients come from (:data:`CONTROLLERS`): ``"str"`` takes the
+        estimates as inputs ``a1_hat ... b2_hat`` (wire an :func:`estimator_block`); ``"fixed"``
+        freezes them at ``settings.theta0``; ``"oracle"`` reads ``theta_fn(t) -> [a1, a2, b1, b2]``
+        (SI units), e.g. :class:`~polyctl.regulator.oracle.OracleTheta` or any gain schedule.
+    theta_fn : callable, only with ``controller="oracle"``
     name : str
     """
     st = _check_settings(settings)
-    if not isinstance(mode, str) or mode not in ("adaptive", "fixed", "scheduled"):
-        raise ValueError(f"unknown mode {mode!r}; valid: ['adaptive', 'fixed', 'scheduled']")
-    if mode == "scheduled" and not callable(theta_fn):
-        raise TypeError(f"mode='scheduled' needs theta_fn, a callable t -> [a1, a2, b1, b2], got "
-                        f"{type(theta_fn).__name__}")
-    if mode != "scheduled" and theta_fn is not None:
-        raise ValueError(f"theta_fn is only used with mode='scheduled', not mode={mode!r}")
+    if isinstance(controller, str) and controller in _OLD_MODES:
+        warnings.warn(f"controller_block mode {controller!r} is now called "
+                      f"{_OLD_MODES[controller]!r}", DeprecationWarning, stacklevel=2)
+        controller = _OLD_MODES[controller]
+    if not isinstance(controller, str) or controller not in CONTROLLERS:
+        raise ValueError(f"unknown controller {controller!r}; valid: {list(CONTROLLERS)}")
+    if controller == "oracle" and not callable(theta_fn):
+        raise TypeError(f"controller='oracle' needs theta_fn, a callable t -> [a1, a2, b1, b2], "
+                        f"got {type(theta_fn).__name__}")
+    if controller != "oracle" and theta_fn is not None:
+        raise ValueError(f"theta_fn is only used with controller='oracle', not "
+                         f"controller={controller!r}")
+    mode = controller
     check_str(name, "name")
     ys = st.y_scale
     am, bm = st.model_coefficients
@@ -166,7 +185,7 @@ def controller_block(settings: STRSettings, mode: str = "adaptive", theta_fn=Non
     clamp = vlim is not None and st.anti_windup == "clamp"
     theta0 = st.scaled(st.theta0)
 
-    if mode == "adaptive":
+    if mode == "str":
         def theta_of(t, u):
             return st.scaled(u[2:6])
         inputs = ["r", "y_f"] + list(THETA_NAMES)

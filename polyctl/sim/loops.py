@@ -20,12 +20,9 @@ from .scenario import Scenario, check_scenario
 
 __all__ = ["CONTROLLERS", "LTI_CONTROLLERS", "closed_loop", "loop_initial_state"]
 
-#: Controllers every loop builder and engine understands.
-#:
-#: ``"str"``: self-tuning regulator (RLS estimator + model-following law on the estimates);
-#: ``"fixed"``: the same law frozen at ``settings.theta0``; ``"oracle"``: the law redesigned at every
-#: change from the true plant's ``"dc"`` reduction (:class:`~polyctl.regulator.oracle.OracleTheta`).
-CONTROLLERS = ("str", "fixed", "oracle")
+#: The controllers (one vocabulary for blocks, loops and engines; see
+#: :data:`polyctl.regulator.blocks.CONTROLLERS`).
+CONTROLLERS = blocks.CONTROLLERS
 #: Controllers of a loop around an LTI plant model (the oracle needs a Scenario's true plant).
 LTI_CONTROLLERS = ("str", "fixed")
 
@@ -130,13 +127,13 @@ def _assemble(plant, st, controller, name, theta_fn=None, ignore=()):
                "controller.V_cmd"]
     outputs = ["y", "y_model", "y_f", "V", "V_cmd"]
     if controller == "str":
-        syslist += [blocks.estimator_block(st), blocks.controller_block(st, "adaptive")]
+        syslist += [blocks.estimator_block(st), blocks.controller_block(st, "str")]
         outlist += [f"estimator.{n}" for n in (*blocks.THETA_NAMES, "e")]
         outputs += [*blocks.THETA_NAMES, "e"]
     elif controller == "fixed":
         syslist.append(blocks.controller_block(st, "fixed"))
     else:
-        syslist.append(blocks.controller_block(st, "scheduled", theta_fn=theta_fn))
+        syslist.append(blocks.controller_block(st, "oracle", theta_fn=theta_fn))
     return ct.interconnect(syslist, inplist=["r", "noise"], inputs=["r", "noise"],
                            outlist=outlist, outputs=outputs, name=name,
                            ignore_outputs=list(ignore))

@@ -37,12 +37,12 @@ from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
 from ..regulator.oracle import ORACLE_METHOD
-from .scenario import Scenario
+from .loops import check_controller
+from .scenario import Scenario, check_scenario
 
 __all__ = ["simulate_batch", "linear_block", "batch_key"]
 
 
-_MODES = {"str": "adaptive", "fixed": "fixed", "oracle": "scheduled"}
 
 #: Plant parameters an engine reports per sample.
 _FIELDS = ("D", "R", "C", "Cm")
@@ -278,11 +278,9 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
     scs = list(scenarios)
     if not scs:
         return []
-    for sc in scs:
-        if not isinstance(sc, Scenario):
-            raise TypeError(f"scenarios must be polyctl.Scenario objects, got {type(sc).__name__}")
-    if controller not in _MODES:
-        raise ValueError(f"unknown controller {controller!r}; valid: {list(_MODES)}")
+    for i, sc in enumerate(scs):
+        check_scenario(sc, f"scenarios[{i}]")
+    check_controller(controller)
     for sc in scs[1:]:
         if batch_key(sc) != batch_key(scs[0]):
             raise ValueError("scenarios in one batch must share t_end, dt and n_modes; "
@@ -301,7 +299,7 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
                 out[i] = d
         return out
     dt = scs[0].dt if dt is None else float(dt)
-    return _run(scs, sts, _MODES[controller], dt, progress)
+    return _run(scs, sts, controller, dt, progress)
 
 
 def _run(scs, sts, mode, dt, progress):
@@ -359,9 +357,9 @@ def _run(scs, sts, mode, dt, progress):
     b1_min, b2_min = (floors[0], floors[1]) if single else (floors[:, 0], floors[:, 1])
     th = per([st.scaled(st.theta0) for st in sts])
     P = per([st.p0 * np.eye(4) for st in sts])
-    adaptive = mode == "adaptive"
+    adaptive = mode == "str"
     oracle_at = {}
-    if mode == "scheduled":
+    if mode == "oracle":
         for b, (st, (idx, lev)) in enumerate(zip(sts, levels)):
             for k, p in zip(idx, lev):
                 oracle_at.setdefault(k, []).append(
