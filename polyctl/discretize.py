@@ -17,8 +17,10 @@ the identification code take their sampled models from.
 
 from __future__ import annotations
 
+import functools
 import math
 
+import control as ct
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ss
@@ -116,10 +118,18 @@ def foh(A, B, dt: float):
 def foh_filter(G, dt: float):
     """``(b, a)`` of the exact discretisation of the SISO system ``G`` (python-control) for inputs
     linear between samples; with :func:`scipy.signal.lfilter` the output equals the continuous
-    response to the linearly interpolated input at the sample instants."""
-    import control as ct
+    response to the linearly interpolated input at the sample instants. Cached per transfer
+    function and ``dt`` (every run of a sweep filters its reference through the same ``G_m``)."""
+    tf = ct.tf(G)
+    num = tuple(float(v) for v in np.atleast_1d(np.squeeze(tf.num[0][0])))
+    den = tuple(float(v) for v in np.atleast_1d(np.squeeze(tf.den[0][0])))
+    b, a = _foh_tf(num, den, float(dt))
+    return b.copy(), a.copy()
 
-    sys = ct.ss(G)
+
+@functools.lru_cache(maxsize=256)
+def _foh_tf(num: tuple, den: tuple, dt: float):
+    sys = ct.ss(ct.tf(list(num), list(den)))
     A, B, C, D = (np.asarray(m, float) for m in (sys.A, sys.B, sys.C, sys.D))
     Phi, Gp, Gn = foh(A, B, dt)
     # x_k = Phi x_{k-1} + Gp u_{k-1} + Gn u_k; with w_k = x_k - Gn u_k:

@@ -27,3 +27,17 @@ def _close_figures():
     plt = sys.modules.get("matplotlib.pyplot")
     if plt is not None:
         plt.close("all")
+
+
+def pytest_addoption(parser):
+    parser.addoption("--without-numba", action="store_true", default=False,
+                     help="run as if numba were not installed: the sampled engine's default "
+                          "backend is then the NumPy loop")
+
+
+def pytest_configure(config):
+    if config.getoption("--without-numba"):
+        from polyctl.sim import compiled
+
+        compiled.AVAILABLE = False
+        compiled.TURNED_OFF = True

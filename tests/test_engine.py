@@ -242,7 +242,7 @@ def test_batch_arguments_are_checked():
     with pytest.raises(TypeError, match="Scenario"):
         E.simulate_batch([a, "paper"])
     assert E.simulate_batch([]) == []
-    assert E.batch_key(a) == (5.0, 0.01, a.plant_modes)
+    assert E.batch_key(a) == (5.0, 0.01, a.plant_modes, True)
 
 
 @pytest.mark.parametrize("dt, match", [(-1.0, "dt"), (float("nan"), "dt"), (5.0, "t_end/10"),

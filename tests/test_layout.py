@@ -71,12 +71,10 @@ def test_imports_go_one_way_and_none_hides_in_a_function():
             continue
         own = _layer(parts[0])
         for target, at_top, line in _imported(path, parts):
-            if target == parts[0]:
-                continue
-            if _layer(target) > own:
-                bad.append(f"{path.relative_to(ROOT)}:{line} imports polyctl.{target} (a layer above)")
             if not at_top:
                 bad.append(f"{path.relative_to(ROOT)}:{line} imports polyctl.{target} inside a function")
+            if target != parts[0] and _layer(target) > own:
+                bad.append(f"{path.relative_to(ROOT)}:{line} imports polyctl.{target} (a layer above)")
     assert not bad, "\n".join(bad)
 
 

@@ -25,6 +25,7 @@ import numpy as np
 
 from .._validate import check_bool, check_float, check_int, check_pair, check_str, check_time_grid
 from ..discretize import diagonal_zoh_response
+from .exact import displacement_response
 from .params import ActuatorParams, check_params
 
 __all__ = ["ModalMatrices", "modal_matrices", "modal_plant", "scheduled_plant",
@@ -129,30 +130,45 @@ def mode_count_for_accuracy(p: ActuatorParams, rel_tol: float = 0.01,
     [rad/s] and ``max_modes`` an integer >= 1; ValueError if no count up to ``max_modes`` reaches
     ``rel_tol``.
     """
-    from .exact import displacement_response
-
     check_params(p, "p")
     rel_tol = check_float(rel_tol, "rel_tol", "1", positive=True)
     lo_w, hi_w = check_pair(omega, "omega", "rad/s", "frequencies")
     remainder = check_bool(remainder, "remainder")
     max_modes = check_int(max_modes, "max_modes", 1)
     w = np.logspace(np.log10(lo_w), np.log10(hi_w), 200)
-    exact = displacement_response(p, 1j * w)
+    n = min(32, max_modes)
+    while True:  # a few modes are usually enough: look there first, then up to max_modes
+        err = _modal_errors(p, w, n, remainder)
+        ok = np.nonzero(err < rel_tol)[0]
+        if ok.size:
+            return int(ok[0]) + 1
+        if n == max_modes:
+            raise ValueError(f"no modal plant with <= {max_modes} modes reaches "
+                             f"rel_tol={rel_tol} (best {float(err.min()):.3g} at "
+                             f"{int(np.argmin(err)) + 1} modes)")
+        n = min(4 * n, max_modes)
 
-    def ok(n):
-        m = modal_matrices(p, n, remainder)
-        return np.max(np.abs(_ss_freq(m.A, m.B, m.Cy, w) / exact - 1.0)) < rel_tol
 
-    lo, n = 0, 1  # lo: largest count known to fail
-    while n <= max_modes:
-        if ok(n):
-            while n - lo > 1:  # the coarse steps may overshoot: bisect back to the smallest
-                mid = (lo + n) // 2
-                lo, n = (lo, mid) if ok(mid) else (mid, n)
-            return n
-        lo = n
-        n += 1 if n < 8 else max(1, n // 4)
-    raise ValueError(f"no modal plant with <= {max_modes} modes reaches rel_tol={rel_tol}")
+def _modal_errors(p: ActuatorParams, w: np.ndarray, max_modes: int, remainder: bool) -> np.ndarray:
+    """Peak relative error on ``w`` [rad/s] of the modal plant of every order ``1..max_modes``.
+
+    The modal plant's transfer function is the exact one with ``g`` replaced by its truncated
+    series (plus the constant remainder): ``Cm / (s R + 1/(C (1 + g_N(s))))``,
+    ``g_N = r_N + k sum_{n<N} 1/(s + p_n)`` (:func:`modal_matrices` realises it), so all orders
+    come from one cumulative sum, in milliseconds.
+    """
+    s = 1j * np.asarray(w, float)
+    exact = displacement_response(p, s)
+    n = np.arange(max_modes)
+    poles = np.pi**2 * (2 * n + 1) ** 2 * p.D / (4 * p.h**2)
+    terms = p.diffusion_gain / (s[None, :] + poles[:, None])
+    g = np.cumsum(terms, axis=0)
+    if remainder:
+        partial = np.cumsum(1.0 / (2 * n + 1.0) ** 2)
+        r = (p.h / p.delta) * np.maximum(0.0, 1.0 - 8.0 / np.pi**2 * partial)
+        g = g + r[:, None]
+    model = p.Cm / (s[None, :] * p.R + 1.0 / (p.C * (1.0 + g)))
+    return np.max(np.abs(model / exact[None, :] - 1.0), axis=1)
 
 
 def _ss_freq(A, B, Cy, w):

@@ -37,7 +37,8 @@ from .params import FIELDS, ActuatorParams, check_params
 from .plant import modal_plant
 
 __all__ = ["series_tf", "reduced_tf", "REDUCTION_METHODS", "balanced_truncation",
-           "error_report", "error_table", "reduced_coefficients_numeric"]
+           "error_report", "error_table", "reduced_coefficients_numeric",
+           "reduced_coefficients_batch", "reduced_coefficient_rows"]
 
 REDUCTION_METHODS = ("paper", "closed_form", "dc", "balanced", "fit")
 DEFAULT_BAND = (1e-2, 1e2)
@@ -65,17 +66,68 @@ def _drop_far_pair(G3: ct.TransferFunction) -> tuple[np.ndarray, np.ndarray]:
     """Drop the far-left pole and far-left zero of a 3rd-order model, keep its DC gain."""
     num = np.atleast_1d(np.squeeze(G3.num[0][0]))
     den = np.atleast_1d(np.squeeze(G3.den[0][0]))
-    zeros = np.roots(num)
-    poles = np.roots(den)
-    zeros = zeros[np.argsort(zeros.real)]
-    poles = poles[np.argsort(poles.real)]
-    z_keep = zeros[1:]
-    p_keep = poles[1:]
-    dc3 = np.polyval(num, 0.0) / np.polyval(den, 0.0)
-    den2 = np.real(np.poly(p_keep))
-    num2 = np.real(np.poly(z_keep))
-    gain = dc3 * np.polyval(den2, 0.0) / np.polyval(num2, 0.0)
-    return gain * num2, den2
+    c = _drop_far_pairs(num[None, :], den[None, :])[0]
+    return np.array([c[2], c[3]]), np.array([1.0, c[0], c[1]])
+
+
+def _companion_roots(c: np.ndarray) -> np.ndarray:
+    """Roots of the polynomials in the rows of ``c`` (leading coefficient first, nonzero), by the
+    eigenvalues of the companion matrix as :func:`numpy.roots` builds it, sorted by real part."""
+    n = c.shape[1] - 1
+    A = np.zeros((c.shape[0], n, n))
+    A[:, 0, :] = -c[:, 1:] / c[:, :1]
+    if n > 1:
+        A[:, np.arange(1, n), np.arange(n - 1)] = 1.0
+    r = np.linalg.eigvals(A)
+    return np.take_along_axis(r, np.argsort(r.real, axis=1), axis=1)
+
+
+def _drop_far_pairs(num: np.ndarray, den: np.ndarray) -> np.ndarray:
+    """``[a1, a2, b1, b2]`` per row: the 3rd-order models ``num/den`` (rows of coefficients, a
+    quadratic over a cubic) with the far-left pole and zero dropped and the DC gain kept."""
+    zeros = _companion_roots(num)[:, 1:]
+    poles = _companion_roots(den)[:, 1:]
+    dc3 = num[:, -1] / den[:, -1]
+    a1 = np.real(-(poles[:, 0] + poles[:, 1]))
+    a2 = np.real(poles[:, 0] * poles[:, 1])
+    z = np.real(-zeros[:, 0])  # num2 = s + z
+    gain = dc3 * a2 / z
+    return np.stack([a1, a2, gain, gain * z], axis=1)
+
+
+def _series_rows(rows: np.ndarray, with_remainder: bool) -> tuple[np.ndarray, np.ndarray]:
+    """Eq. (16) numerators and denominators for parameter sets in the rows of ``rows``
+    (columns :data:`~polyctl.model.params.FIELDS`), from the lambdified SymPy coefficients."""
+    fn = symbolic.coefficient_function("series", 2, with_remainder)
+    num, den = fn(*rows.T)
+    B = rows.shape[0]
+    num = np.stack([np.broadcast_to(np.asarray(c, float), (B,)) for c in num], axis=1)
+    den = np.stack([np.broadcast_to(np.asarray(c, float), (B,)) for c in den], axis=1)
+    return num, den
+
+
+def reduced_coefficients_batch(params, method: str = "paper") -> np.ndarray:
+    """``[a1, a2, b1, b2]`` of :func:`reduced_tf` for many parameter sets at once, shape (n, 4).
+
+    ``"paper"`` and ``"dc"`` are computed in one vectorised pass (the same arithmetic as
+    :func:`reduced_tf`); the other methods one set at a time.
+    """
+    check_choice(method, "method", REDUCTION_METHODS)
+    params = [check_params(q, f"params[{i}]") for i, q in enumerate(params)]
+    if not params:
+        return np.zeros((0, 4))
+    if method in ("paper", "dc"):
+        return reduced_coefficient_rows(np.array([_args(q) for q in params], float), method)
+    return np.array([reduced_coefficients_numeric(q, method) for q in params])
+
+
+def reduced_coefficient_rows(rows: np.ndarray, method: str = "paper") -> np.ndarray:
+    """``[a1, a2, b1, b2]`` of the ``"paper"`` or ``"dc"`` reduction for parameter sets given as
+    rows of :data:`~polyctl.model.params.FIELDS` values (SI), shape (n, 6) -> (n, 4); no checks
+    (the caller's values come from validated parameters)."""
+    if method not in ("paper", "dc"):
+        raise ValueError(f"method must be 'paper' or 'dc' here, got {method!r}")
+    return _drop_far_pairs(*_series_rows(np.asarray(rows, float), method == "dc"))
 
 
 def balanced_truncation(sys: ct.StateSpace, order: int) -> tuple[ct.StateSpace, np.ndarray]:
@@ -163,13 +215,12 @@ def reduced_tf(p: ActuatorParams, method: str = "paper", *, n_modes: int = 60,
     check_choice(method, "method", REDUCTION_METHODS)
     n_modes = check_int(n_modes, "n_modes", 2)
     band = check_pair(band, "band", "rad/s", "frequencies")
-    if method == "paper":
-        num, den = _drop_far_pair(series_tf(p, 2))
+    if method in ("paper", "dc"):
+        a1, a2, b1, b2 = reduced_coefficients_batch([p], method)[0]
+        num, den = np.array([b1, b2]), np.array([1.0, a1, a2])
     elif method == "closed_form":
         n, d = symbolic.coefficient_function("reduced", 2, False)(*_args(p))
         num, den = np.array(n, float), np.array(d, float)
-    elif method == "dc":
-        num, den = _drop_far_pair(series_tf(p, 2, with_remainder=True))
     elif method == "balanced":
         red, _ = balanced_truncation(modal_plant(p, n_modes), 2)
         G = ct.ss2tf(red)
@@ -183,9 +234,11 @@ def reduced_tf(p: ActuatorParams, method: str = "paper", *, n_modes: int = 60,
     return ct.tf(num, den, name=f"reduced_{method}", inputs="V", outputs="y")
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=4096)
 def _coeffs_cached(args: tuple, method: str) -> tuple:
     p = ActuatorParams(*args)
+    if method in ("paper", "dc"):
+        return tuple(float(v) for v in reduced_coefficients_batch([p], method)[0])
     G = reduced_tf(p, method)
     num = np.atleast_1d(np.squeeze(G.num[0][0]))
     den = np.atleast_1d(np.squeeze(G.den[0][0]))

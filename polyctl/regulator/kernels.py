@@ -93,10 +93,18 @@ def dead_zone_factor(e, dead_zone):
     ``|e| > 4 dead_zone``. Updates scaled by it ignore errors within the noise. It is smooth on
     purpose: a hard threshold makes the continuous estimator's right-hand side switch, and the stiff
     solver then steps into an indefinite covariance and diverges.
+    A ``dead_zone`` of 0 (an entry of a batch without one) gives the factor 1: no dead zone.
     """
-    q = (e / dead_zone) ** 2
-    q4 = q * q * q * q
-    return q4 / (1.0 + q4)
+    dz = np.asarray(dead_zone)
+    if np.all(dz > 0):
+        q = (e / dead_zone) ** 2
+        q4 = q * q * q * q
+        return q4 / (1.0 + q4)
+    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
+        q = (e / dz) ** 2
+        q4 = q * q * q * q
+        f = q4 / (1.0 + q4)
+    return np.where(dz > 0, f, 1.0)
 
 
 def rls_derivative(theta, P, phi, z, beta: float, p_max: float, lower, upper,

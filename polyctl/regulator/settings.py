@@ -39,8 +39,13 @@ import control as ct
 import numpy as np
 
 from .._validate import check_bool, check_choice, check_float, check_pair
-from ..model.params import ActuatorParams, check_params
-from ..model.reduction import REDUCTION_METHODS, reduced_coefficients_numeric
+from ..model.params import FIELDS, ActuatorParams, check_params
+from ..model.reduction import (
+    REDUCTION_METHODS,
+    reduced_coefficient_rows,
+    reduced_coefficients_batch,
+    reduced_coefficients_numeric,
+)
 
 __all__ = ["reference_model", "regressor_filter", "output_filter", "STRSettings",
            "projection_bounds", "check_siso_lti", "plant_coefficients", "plant_bounds"]
@@ -228,11 +233,17 @@ def projection_bounds(p: ActuatorParams, method: str = "paper", span=(0.4, 2.0),
     widen = check_float(widen, "widen", "1")
     if widen < 1.0:
         raise ValueError(f"widen must be >= 1 [1], got {widen!r}")
-    corners = []
-    for f in itertools.product(span, repeat=4):
-        q = p.scaled(D=f[0], R=f[1], C=f[2], Cm=f[3])
-        corners.append(reduced_coefficients_numeric(q, method))
-    corners = np.array(corners)
+    if method in ("paper", "dc"):  # vectorised over the corners, no ActuatorParams per corner
+        f = np.array(list(itertools.product(span, repeat=4)))
+        base = np.array([getattr(p, k) for k in FIELDS], float)
+        rows = np.repeat(base[None, :], len(f), axis=0)
+        for col, name in enumerate(("D", "R", "C", "Cm")):
+            rows[:, FIELDS.index(name)] *= f[:, col]
+        corners = reduced_coefficient_rows(rows, method)
+    else:
+        corners = reduced_coefficients_batch(
+            [p.scaled(D=f[0], R=f[1], C=f[2], Cm=f[3]) for f in itertools.product(span, repeat=4)],
+            method)
     return corners.min(axis=0) / widen, corners.max(axis=0) * widen
 
 

@@ -30,7 +30,7 @@ from .._validate import check_choice, check_float
 from ..regulator import blocks
 from ..regulator.digital import DigitalSTR
 from ..regulator.oracle import OracleTheta
-from . import digital_loop, sampled
+from . import compiled, digital_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, loop_initial_state
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
@@ -114,7 +114,9 @@ class Engine:
 
 class SampledEngine(Engine):
     """The loop at the sample time ``dt`` with exact discretisation of every linear part; batched
-    over scenarios that share ``t_end``, ``dt`` and the plant's mode count."""
+    over scenarios that share ``t_end``, ``dt`` and the plant's mode count. The per-sample loop is
+    compiled with numba when it is installed (``backend="numba"``, :mod:`polyctl.sim.compiled`),
+    else the NumPy reference (``backend="numpy"``); both give the same numbers to 1e-12."""
 
     name = "sampled"
     batched = True
@@ -123,6 +125,8 @@ class SampledEngine(Engine):
                _optional_positive("dt", "s")),
         Option("progress", None, "", "callable wrapping the iterator over samples (e.g. tqdm)",
                _progress),
+        Option("backend", None, "", "per-sample loop: 'numba' (compiled) or 'numpy'; None is "
+               "numba when it is installed", compiled.resolve_backend),
     )
 
     def batch_key(self, scenario) -> tuple:

@@ -21,6 +21,8 @@ projection bounds are built from (:func:`polyctl.design.projection_bounds`).
 from __future__ import annotations
 
 import math
+import time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -29,7 +31,7 @@ from .._validate import check_float, check_int
 from ..model.params import ActuatorParams
 from .scenario import Scenario
 from .schedules import CHANGEABLE, LinearDrift, Steps
-from .sweeps import SweepFailure, metrics_only, sweep
+from .sweeps import SweepFailure, SweepWarning, metrics_only, sweep
 
 __all__ = ["DEFAULT_SPREAD", "DISTRIBUTIONS", "CHANGES", "DEFAULT_METRICS", "draw_factors",
            "variation_scenarios", "monte_carlo", "MonteCarloResult"]
@@ -239,7 +241,7 @@ def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
                 change: str = "step", change_at: float = 10.0, t_end: float = 30.0,
                 nominal: ActuatorParams | None = None, noise_std: float = 0.0,
                 executor=None, progress: bool = True, chunk_size: int = 64,
-                **scenario_options) -> MonteCarloResult:
+                backend: str | None = None, **scenario_options) -> MonteCarloResult:
     """Draw ``n`` plant variations, run every controller on each, collect the metrics.
 
     Parameters are those of :func:`draw_factors` and :func:`variation_scenarios`;
@@ -253,11 +255,6 @@ def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
     >>> print(mc.table())                                # doctest: +SKIP
     >>> pc.plotting.monte_carlo_plot(mc)                 # doctest: +SKIP
     """
-    import time
-    import warnings
-
-    from .sweeps import SweepWarning
-
     n = check_int(n, "n", 1)
     ctrls = [controllers] if isinstance(controllers, str) else list(controllers)
     factors, noise_seeds = _draw(n, seed, spread, distribution)
@@ -269,7 +266,7 @@ def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
         # failures are collected in the result (and reported by table()) instead
         warnings.simplefilter("ignore", SweepWarning)
         runs = sweep(scs, ctrls, executor=executor, progress=progress, chunk_size=chunk_size,
-                     keep=metrics_only)
+                     keep=metrics_only, backend=backend)
     wall = time.perf_counter() - t0
     metrics, failed = {}, []
     for c in ctrls:

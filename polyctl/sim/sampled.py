@@ -37,6 +37,7 @@ from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
 from ..regulator.oracle import ORACLE_METHOD
+from . import compiled
 from .loops import check_controller
 from .scenario import Scenario, check_scenario
 
@@ -52,8 +53,10 @@ _CHUNK = 512
 
 
 def batch_key(scenario: Scenario) -> tuple:
-    """``(t_end, dt, n_modes)``: scenarios with equal keys can run as one batch."""
-    return (scenario.t_end, scenario.dt, scenario.plant_modes)
+    """``(t_end, dt, n_modes, low-pass)``: scenarios with equal keys can run as one batch (the last
+    entry says whether the output low-pass filter adds a state)."""
+    return (scenario.t_end, scenario.dt, scenario.plant_modes,
+            bool(np.isfinite(scenario.str_settings.lowpass_cutoff)))
 
 
 # -- the linear block ------------------------------------------------------------------------------
@@ -255,7 +258,7 @@ class _Discretisation:
 # -- the loop ---------------------------------------------------------------------------------------
 
 def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
-                   progress=None) -> list[dict]:
+                   progress=None, backend: str | None = None) -> list[dict]:
     """Simulate scenarios that share ``t_end``, ``dt`` and mode count as one batch.
 
     Parameters
@@ -268,6 +271,9 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
         Sample time [s]; default the scenarios' ``dt``.
     progress : callable, optional
         Wraps the iterator over samples (e.g. ``tqdm.tqdm``).
+    backend : {None, "numba", "numpy"}
+        The per-sample loop: compiled (:mod:`polyctl.sim.compiled`) or the NumPy reference. None
+        is numba when it is importable.
 
     Returns
     -------
@@ -283,8 +289,9 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
     check_controller(controller)
     for sc in scs[1:]:
         if batch_key(sc) != batch_key(scs[0]):
-            raise ValueError("scenarios in one batch must share t_end, dt and n_modes; "
-                             "use polyctl.sweep to group them")
+            raise ValueError("scenarios in one batch must share t_end, dt, n_modes and whether "
+                             "they have an output low-pass filter; use polyctl.sweep to group "
+                             "them")
     if dt is not None:
         check_sample_time(dt, scs[0].t_end)
     sts = [sc.str_settings for sc in scs]  # built on demand by Scenario: once here
@@ -295,14 +302,14 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
         for flag in set(flags):
             sel = [i for i, f in enumerate(flags) if f == flag]
             for i, d in zip(sel, simulate_batch([scs[i] for i in sel], controller, dt,
-                                                progress)):
+                                                progress, backend)):
                 out[i] = d
         return out
     dt = scs[0].dt if dt is None else float(dt)
-    return _run(scs, sts, controller, dt, progress)
+    return _run(scs, sts, controller, dt, progress, compiled.resolve_backend(backend))
 
 
-def _run(scs, sts, mode, dt, progress):
+def _run(scs, sts, mode, dt, progress, backend):
     t_end = scs[0].t_end
     n_modes = scs[0].plant_modes
     nsteps = int(round(t_end / dt))
@@ -386,71 +393,77 @@ def _run(scs, sts, mode, dt, progress):
     L_o, L_V, L_Vc, L_th, L_e, L_P = [], [], [], [], [], []
     rec_Pd = np.empty((N, B, 4)) if adaptive and not single else None
 
-    steps = range(N)
-    if progress is not None:
-        steps = progress(steps)
-    next_switch = switches[0] if switches else -1
-    si = 0
-    for k in steps:
-        if k == next_switch:
-            if k in disc.events:
-                for b, Mb, Cb in disc.at(k):
-                    if single:
-                        M, C = Mb, Cb
-                    else:
-                        M[b], C[b] = Mb, Cb
-            if k in oracle_at:
-                th = th.copy()  # earlier samples keep their estimates
-                for b, v in oracle_at[k]:
-                    if single:
-                        th = v
-                    else:
-                        th[b] = v
-            si += 1
-            next_switch = switches[si] if si < len(switches) else -1
-        if single:
-            o = C @ s
-            yn = o[1]
-        else:
-            o = (C @ s[:, :, None])[:, :, 0]
-            yn = o[:, 1]
-        rk = rn[k]
-        if adaptive:
-            phi, z = K.regressor(s[..., j:j + 4], yn, l1, l2)
-            th_new, P_new, e = K.rls_step(th, P, phi, z, dt, beta, pmax, lo, up, norm, dz)
-            L_e.append(e)
+    if backend == "numba":
+        rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd = _loop_compiled(
+            B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn, noise,
+            dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min, b2_min,
+            progress)
+    else:
+        steps = range(N)
+        if progress is not None:
+            steps = progress(steps)
+        next_switch = switches[0] if switches else -1
+        si = 0
+        for k in steps:
+            if k == next_switch:
+                if k in disc.events:
+                    for b, Mb, Cb in disc.at(k):
+                        if single:
+                            M, C = Mb, Cb
+                        else:
+                            M[b], C[b] = Mb, Cb
+                if k in oracle_at:
+                    th = th.copy()  # earlier samples keep their estimates
+                    for b, v in oracle_at[k]:
+                        if single:
+                            th = v
+                        else:
+                            th[b] = v
+                si += 1
+                next_switch = switches[si] if si < len(switches) else -1
             if single:
-                L_P.append(P)
+                o = C @ s
+                yn = o[1]
             else:
-                rec_Pd[k] = P.diagonal(0, -2, -1)
-        V, Va = K.control_output(xc, rk, yn, th, am, bm, b1_min, vlim)
-        L_o.append(o)
-        L_V.append(Va)
-        L_Vc.append(V)
-        L_th.append(th)
-        if k == nsteps:
-            break
-        xc = K.control_step(xc, rk, yn, th, V, Va, am, bm, b1_min, b2_min, dt, vclamp)
-        if single:
-            s[nl] = Va
-            np.dot(M, s, out=nxt[:nl])
-            nxt[nl + 1] = noise[k + 1]
-        else:
-            s[:, nl] = Va
-            nxt[:, :nl] = (M @ s[:, :, None])[:, :, 0]
-            nxt[:, nl + 1] = noise[k + 1]
-        s, nxt = nxt, s
-        if adaptive:
-            th, P = th_new, P_new
+                o = (C @ s[:, :, None])[:, :, 0]
+                yn = o[:, 1]
+            rk = rn[k]
+            if adaptive:
+                phi, z = K.regressor(s[..., j:j + 4], yn, l1, l2)
+                th_new, P_new, e = K.rls_step(th, P, phi, z, dt, beta, pmax, lo, up, norm, dz)
+                L_e.append(e)
+                if single:
+                    L_P.append(P)
+                else:
+                    rec_Pd[k] = P.diagonal(0, -2, -1)
+            V, Va = K.control_output(xc, rk, yn, th, am, bm, b1_min, vlim)
+            L_o.append(o)
+            L_V.append(Va)
+            L_Vc.append(V)
+            L_th.append(th)
+            if k == nsteps:
+                break
+            xc = K.control_step(xc, rk, yn, th, V, Va, am, bm, b1_min, b2_min, dt, vclamp)
+            if single:
+                s[nl] = Va
+                np.dot(M, s, out=nxt[:nl])
+                nxt[nl + 1] = noise[k + 1]
+            else:
+                s[:, nl] = Va
+                nxt[:, :nl] = (M @ s[:, :, None])[:, :, 0]
+                nxt[:, nl + 1] = noise[k + 1]
+            s, nxt = nxt, s
+            if adaptive:
+                th, P = th_new, P_new
 
+        rec_o = np.array(L_o).reshape(N, B, 2)
+        rec_V = np.array(L_V, dtype=float).reshape(N, B)
+        rec_Vc = np.array(L_Vc, dtype=float).reshape(N, B)
+        rec_th = np.array(L_th).reshape(N, B, 4)
+        rec_e = np.array(L_e, dtype=float).reshape(N, B) if adaptive else np.zeros((N, B))
+        if adaptive and single:
+            rec_Pd = np.array(L_P).diagonal(0, -2, -1).reshape(N, 1, 4)
     # -- per scenario ---------------------------------------------------------------------------
-    rec_o = np.array(L_o).reshape(N, B, 2)
-    rec_V = np.array(L_V, dtype=float).reshape(N, B)
-    rec_Vc = np.array(L_Vc, dtype=float).reshape(N, B)
-    rec_th = np.array(L_th).reshape(N, B, 4)
-    rec_e = np.array(L_e, dtype=float).reshape(N, B) if adaptive else np.zeros((N, B))
-    if adaptive and single:
-        rec_Pd = np.array(L_P).diagonal(0, -2, -1).reshape(N, 1, 4)
     filters = {}
     out = []
     for b, st in enumerate(sts):
@@ -472,3 +485,82 @@ def _run(scs, sts, mode, dt, progress):
                         theta=np.ascontiguousarray(rec_th[:, b].T) * st.scale_vector[:, None],
                         e=rec_e[:, b] * st.y_scale, P_trace=tr))
     return out
+
+
+#: Events (a plant level, or an oracle redesign, of one scenario) discretised per call of the
+#: compiled kernel: bounds the memory of long drifts and large sweeps (about 4 kB each at 11 modes).
+_WINDOW_EVENTS = 2048
+
+
+def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn,
+                   noise, dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min,
+                   b2_min, progress):
+    """The per-sample loop on :func:`polyctl.sim.compiled.advance`, window by window of events.
+
+    Same state, inputs and constants as the NumPy loop (scalars of a single run broadcast to one
+    row); returns the records ``(o, V, V_cmd, theta, e, P_diag)`` of shapes ``(N, B, ...)``.
+    """
+    def rows(x, width=None):
+        a = np.asarray(x, float)
+        shape = (B,) if width is None else (B,) + width
+        return np.array(np.broadcast_to(a, shape), dtype=float, order="C")  # a writable copy
+
+    s = rows(s, (nl + 2,))
+    xc = rows(xc)
+    th = rows(th, (4,))
+    P = rows(P, (4, 4))
+    M = rows(M, (nl, nl + 2))
+    C = rows(C, (2, nl + 2))
+    rn2 = np.ascontiguousarray(np.asarray(rn, float).reshape(N, B).T)
+    noise2 = np.ascontiguousarray(np.asarray(noise, float).reshape(N, B).T)
+    inf = np.inf
+    consts = (dt, rows(am[0]), rows(am[1]), rows(bm[0]), rows(bm[1]), rows(lo, (4,)), rows(up, (4,)),
+              rows(beta), rows(pmax), bool(norm), rows(0.0 if dz is None else dz), rows(l1),
+              rows(l2), rows(inf if vlim is None else vlim), rows(inf if vclamp is None else vclamp),
+              rows(b1_min), rows(b2_min))
+    # scenario-major records: each thread of a batch writes its own rows
+    rec_o = np.zeros((B, N, 2))
+    rec_V = np.zeros((B, N))
+    rec_Vc = np.zeros((B, N))
+    rec_th = np.zeros((B, N, 4))
+    rec_e = np.zeros((B, N))
+    rec_Pd = np.zeros((B, N, 4))
+    ticks = iter(progress(range(N))) if progress is not None else None
+    k0, si = 0, 0
+    while k0 < N:
+        ev = []
+        while si < len(switches) and len(ev) < _WINDOW_EVENTS:
+            k = switches[si]
+            redesign = dict(oracle_at.get(k, ()))
+            if k in disc.events:
+                for b, Mb, Cb in disc.at(k):
+                    ev.append((b, k, Mb, Cb, redesign.pop(b, None)))
+            for b, v in redesign.items():  # a redesign without a new plant level
+                ev.append((b, k, None, None, v))
+            si += 1
+        k1 = switches[si] if si < len(switches) else N
+        ev.sort(key=lambda x: (x[0], x[1]))
+        E = len(ev)
+        ev_b = np.array([x[0] for x in ev], dtype=np.int64)
+        ev_k = np.array([x[1] for x in ev], dtype=np.int64)
+        ev_M = np.empty((E, nl, nl + 2))
+        ev_C = np.empty((E, 2, nl + 2))
+        ev_th = np.zeros((E, 4))
+        ev_has_th = np.zeros(E, dtype=np.bool_)
+        for q, (b, _, Mq, Cq, v) in enumerate(ev):
+            ev_M[q] = M[b] if Mq is None else Mq
+            ev_C[q] = C[b] if Cq is None else Cq
+            if v is not None:
+                ev_th[q] = v
+                ev_has_th[q] = True
+        ev_lo = np.searchsorted(ev_b, np.arange(B), side="left").astype(np.int64)
+        ev_hi = np.searchsorted(ev_b, np.arange(B), side="right").astype(np.int64)
+        compiled.advance(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C, ev_k, ev_M, ev_C,
+                         ev_th, ev_has_th, ev_lo, ev_hi, rn2, noise2, *consts, rec_o, rec_V,
+                         rec_Vc, rec_th, rec_e, rec_Pd)
+        if ticks is not None:
+            for _ in range(k1 - k0):
+                next(ticks, None)
+        k0 = k1
+    # (N, B, ...) views, the layout of the NumPy loop's records
+    return tuple(np.moveaxis(a, 0, 1) for a in (rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd))

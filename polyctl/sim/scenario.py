@@ -297,12 +297,12 @@ def check_reference(reference, times) -> None:
                              f"agree")
 
 
-@functools.lru_cache(maxsize=256)
+@functools.lru_cache(maxsize=4096)
 def _default_settings(p: ActuatorParams) -> STRSettings:
     return STRSettings.default(p)
 
 
-@functools.lru_cache(maxsize=128)
+@functools.lru_cache(maxsize=4096)
 def _default_modes(p: ActuatorParams) -> int:
     return mode_count_for_accuracy(p, 0.01)
 

@@ -146,8 +146,8 @@ def _chunks(scenarios, chunk_size: int, eng):
     for i, sc in enumerate(scenarios):
         groups.setdefault(eng.batch_key(sc) if eng.batched else ("one",), []).append(i)
     by_grid = {}
-    for key in groups if eng.batched else ():
-        by_grid.setdefault(key[:-1], []).append(key[-1])
+    for key in groups if eng.batched else ():  # (t_end, dt, n_modes, ...)
+        by_grid.setdefault(key[:2], []).append(key[2])
     split = {k: v for k, v in by_grid.items() if len(v) > 1}
     if split:
         warnings.warn(SweepWarning(

@@ -1,0 +1,236 @@
+"""The compiled backend of the sampled engine: the whole per-sample loop in one ``numba.njit``.
+
+The NumPy loop of :mod:`polyctl.sim.sampled` is the readable reference; this module runs the same
+arithmetic with explicit scalar loops over plain arrays (outputs, regressor, estimator step, law,
+anti-windup, dead zone, state update, records), one scenario per thread of a ``prange`` for a batch.
+The tests hold it equal to the reference to 1e-12 relative on every recorded signal. numba is an
+optional extra (``pip install polyctl[fast]``); without it :data:`AVAILABLE` is False and the
+engine runs the NumPy loop.
+
+Kernel formulas (see :mod:`polyctl.regulator.kernels` for their derivation):
+
+- regressor ``phi = [-wy1, -wy0, wv1, wv0]``, ``z = y - l1 wy1 - l2 wy0``;
+- :func:`~polyctl.regulator.kernels.rls_step`: ``e = z - phi.theta``,
+  ``den = m2 + dt phi.P phi``, ``theta+ = clip(theta + P phi dt e/den)``,
+  ``P+ = (1 + dt beta max(1 - tr P/p_max, 0)) P - (P phi)(P phi)^T dt/den``, blended by the dead
+  zone factor;
+- :func:`~polyctl.regulator.kernels.control_output` and
+  :func:`~polyctl.regulator.kernels.control_step` with signed floors of ``b1_hat`` and ``b2_hat``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import sys
+import time
+
+import numpy as np
+
+try:  # numba is optional
+    import numba
+    from numba import njit, prange
+
+    AVAILABLE = True
+except ImportError:  # pragma: no cover - exercised in CI without the extra
+    numba = None
+    AVAILABLE = False
+
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance"]
+
+#: Backends of the sampled engine.
+BACKENDS = ("numba", "numpy")
+
+
+def resolve_backend(backend) -> str:
+    """``"numba"`` or ``"numpy"``: None picks numba when it is importable; asking for numba without
+    it is an ImportError saying how to install it."""
+    if backend is None:
+        return "numba" if AVAILABLE else "numpy"
+    if not isinstance(backend, str) or backend not in BACKENDS:
+        raise ValueError(f"unknown backend {backend!r}; valid: {list(BACKENDS)} or None")
+    if backend == "numba" and not AVAILABLE:
+        raise ImportError("backend='numba' needs numba: pip install polyctl[fast] (or numba); "
+                          "backend='numpy' runs without it")
+    return backend
+
+
+def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
+            ev_k, ev_M, ev_C, ev_th, ev_has_th, ev_lo, ev_hi,
+            rn, noise, dt, am1, am2, bm1, bm2, lo, up, beta, pmax, normalize, dz,
+            l1, l2, vlim, vclamp, b1min, b2min,
+            rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd):
+    """Advance every scenario ``b`` from sample ``k0`` to ``k1`` (exclusive), recording each sample.
+
+    Inputs ``rn``, ``noise`` and the records are scenario-major (``[b, k, ...]``): each thread
+    writes its own contiguous rows.
+
+    State per scenario: ``s[b] = [x, V, noise]`` (plant, low-pass, filters; held voltage; noise),
+    the law's ``xc[b]``, the estimates ``th[b]`` and covariance ``P[b]`` (scaled units), the current
+    discretisation ``M[b] = [Ad | Bd]`` and output rows ``C[b]``. Events ``ev_lo[b] <= e <
+    ev_hi[b]`` (sorted by sample ``ev_k[e]``) replace ``M[b]``, ``C[b]`` and, for the oracle,
+    ``th[b]`` at their sample. ``dz[b] <= 0``, ``vlim[b] = inf`` and ``vclamp[b] = inf`` switch the
+    dead zone, the limit and the clamp off.
+    """
+    B = s.shape[0]
+    j = nl - 4
+    for b in prange(B):
+        e_i = ev_lo[b]
+        sb = s[b].copy()
+        nxt = np.empty(nl + 2)
+        Mb = M[b].copy()
+        Cb = C[b].copy()
+        thb = th[b].copy()
+        Pb = P[b].copy()
+        xcb = xc[b]
+        phi = np.empty(4)
+        Pphi = np.empty(4)
+        thn = np.empty(4)
+        Pn = np.empty((4, 4))
+        for k in range(k0, k1):
+            while e_i < ev_hi[b] and ev_k[e_i] == k:
+                Mb[:, :] = ev_M[e_i]
+                Cb[:, :] = ev_C[e_i]
+                if ev_has_th[e_i]:
+                    thb[:] = ev_th[e_i]
+                e_i += 1
+            y = 0.0
+            yn = 0.0
+            for i in range(nl + 2):
+                y += Cb[0, i] * sb[i]
+                yn += Cb[1, i] * sb[i]
+            rk = rn[b, k]
+            err = 0.0
+            if adaptive:
+                # regressor
+                wy0, wy1, wv0, wv1 = sb[j], sb[j + 1], sb[j + 2], sb[j + 3]
+                phi[0] = -wy1
+                phi[1] = -wy0
+                phi[2] = wv1
+                phi[3] = wv0
+                z = yn - l1[b] * wy1 - l2[b] * wy0
+                # rls_step
+                err = z - (phi[0] * thb[0] + phi[1] * thb[1] + phi[2] * thb[2] + phi[3] * thb[3])
+                m2 = 1.0
+                if normalize:
+                    m2 = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
+                                + phi[3] * phi[3])
+                for i in range(4):
+                    Pphi[i] = (Pb[i, 0] * phi[0] + Pb[i, 1] * phi[1] + Pb[i, 2] * phi[2]
+                               + Pb[i, 3] * phi[3])
+                den = m2 + dt * (phi[0] * Pphi[0] + phi[1] * Pphi[1] + phi[2] * Pphi[2]
+                                 + phi[3] * Pphi[3])
+                g = dt * err / den
+                for i in range(4):
+                    v = thb[i] + Pphi[i] * g
+                    v = max(v, lo[b, i])
+                    thn[i] = min(v, up[b, i])
+                tr = Pb[0, 0] + Pb[1, 1] + Pb[2, 2] + Pb[3, 3]
+                forget = 1.0 + dt * beta[b] * max(1.0 - tr / pmax[b], 0.0)
+                h = dt / den
+                for i in range(4):
+                    for q in range(4):
+                        Pn[i, q] = forget * Pb[i, q] - (Pphi[i] * Pphi[q]) * h
+                if dz[b] > 0.0:
+                    qq = (err / dz[b]) ** 2
+                    q4 = qq * qq * qq * qq
+                    f = q4 / (1.0 + q4)
+                    for i in range(4):
+                        thn[i] = thb[i] + f * (thn[i] - thb[i])
+                        for q in range(4):
+                            Pn[i, q] = Pb[i, q] + f * (Pn[i, q] - Pb[i, q])
+                rec_e[b, k] = err
+                for i in range(4):
+                    rec_Pd[b, k, i] = Pb[i, i]
+            # control_output: signed floor of b1_hat
+            sg1 = 1.0 if b1min[b] > 0 else (-1.0 if b1min[b] < 0 else 0.0)
+            b1h = sg1 * max(sg1 * thb[2], sg1 * b1min[b])
+            u1 = bm1[b] * rk - (am1[b] - thb[0]) * yn
+            V = (xcb + u1) / b1h
+            Va = min(max(V, -vlim[b]), vlim[b])
+            rec_o[b, k, 0] = y
+            rec_o[b, k, 1] = yn
+            rec_V[b, k] = Va
+            rec_Vc[b, k] = V
+            for i in range(4):
+                rec_th[b, k, i] = thb[i]
+            if k == nsteps:
+                break
+            # control_step
+            sg2 = 1.0 if b2min[b] > 0 else (-1.0 if b2min[b] < 0 else 0.0)
+            b2h = sg2 * max(sg2 * thb[3], sg2 * b2min[b])
+            zz = dt * b2h / b1h
+            length = -math.expm1(-zz) / zz * dt
+            free = V == Va
+            if not free:
+                length = dt
+            d = bm2[b] * rk - (am2[b] - thb[1]) * yn - b2h * Va
+            xn = xcb + length * d
+            if not free and vclamp[b] < np.inf:
+                u1c = V * b1h - xcb
+                lim = vclamp[b] * abs(b1h)
+                xn = min(max(xn, -lim - u1c), lim - u1c)
+            xcb = xn
+            # plant, filters: next state
+            sb[nl] = Va
+            for i in range(nl):
+                acc = 0.0
+                for q in range(nl + 2):
+                    acc += Mb[i, q] * sb[q]
+                nxt[i] = acc
+            nxt[nl] = Va
+            nxt[nl + 1] = noise[b, k + 1]
+            for i in range(nl + 2):
+                sb[i] = nxt[i]
+            if adaptive:
+                for i in range(4):
+                    thb[i] = thn[i]
+                    for q in range(4):
+                        Pb[i, q] = Pn[i, q]
+        s[b] = sb
+        xc[b] = xcb
+        th[b] = thb
+        P[b] = Pb
+        M[b] = Mb
+        C[b] = Cb
+
+
+if AVAILABLE:
+    # one run: a serial loop (no thread pool to start, nothing left spinning against BLAS);
+    # a batch: one scenario per thread
+    _serial = njit(cache=True, fastmath=False, nogil=True)(_kernel)
+    _parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True)(_kernel)
+else:  # pragma: no cover
+    _serial = _parallel = None
+
+_said = set()
+
+
+def advance(*args) -> None:
+    """Run :func:`_kernel` compiled (serial for one scenario, parallel for a batch). The first call
+    in a process that compiles says so once on stderr; later processes load numba's cache."""
+    fn = _serial if args[5].shape[0] == 1 else _parallel
+    if id(fn) in _said or fn.signatures:
+        fn(*args)
+        return
+    _said.add(id(fn))
+    if _cached(fn):
+        fn(*args)
+        return
+    print("polyctl: compiling the sampled engine with numba (once; later runs and processes "
+          "use the cache)...", file=sys.stderr, end="", flush=True)
+    t0 = time.perf_counter()
+    fn(*args)
+    print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+
+
+def _cached(fn) -> bool:
+    """Whether numba's on-disk cache already holds ``fn`` (then the first call only loads it)."""
+    try:
+        return os.path.exists(fn._cache._cache_file._index_path)
+    except AttributeError:  # another numba layout: say nothing rather than guess
+        return True
+
+
+def numba_version() -> str | None:
+    return None if numba is None else numba.__version__
