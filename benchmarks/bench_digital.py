@@ -3,7 +3,8 @@
 Run: ``python benchmarks/bench_digital.py [n_steps]``. Prints the median and the best of five
 repeats, in microseconds per call, for a 1 kHz controller on the Table 1 design:
 
-- ``step``: a valid sample (filters, one ``rls_step``, the law);
+- ``step``: a valid sample (filters, one ``rls_step``, the law), on the compiled kernel when numba
+  is installed and on the NumPy kernels (``backend="numpy"``);
 - ``step, saturated``: the same with the voltage at its limit (anti-windup clamp active);
 - ``step, dropout``: a NaN sample (prediction, no estimator update);
 - the kernels alone, called with the controller's own arrays.
@@ -40,7 +41,10 @@ def main(n: int = 20000) -> None:
     r = (1e-4 * np.sin(0.5 * 1e-3 * np.arange(n))).tolist()
 
     d = DigitalSTR(p, dt=1e-3)
-    rows = [("step", per_call(lambda i: d.step(y[i], r[i]), n))]
+    d.step(0.0, 0.0)  # compile / load the kernel
+    rows = [(f"step ({d.backend})", per_call(lambda i: d.step(y[i], r[i]), n))]
+    dn = DigitalSTR(p, dt=1e-3, backend="numpy")
+    rows.append(("step (backend='numpy')", per_call(lambda i: dn.step(y[i], r[i]), n)))
     ds = DigitalSTR(p, dt=1e-3, v_limit=1e-3)
     rows.append(("step, saturated", per_call(lambda i: ds.step(y[i], r[i]), n)))
     dd = DigitalSTR(p, dt=1e-3)
@@ -68,6 +72,7 @@ def main(n: int = 20000) -> None:
     print(f"{'what':<28} {'median [us]':>12} {'best [us]':>10}")
     for name, (med, best) in rows:
         print(f"{name:<28} {med:>12.2f} {best:>10.2f}")
+    print(f"compiled / NumPy step: {rows[1][1][1] / rows[0][1][1]:.1f}x faster")
 
 
 if __name__ == "__main__":

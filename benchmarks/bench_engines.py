@@ -5,7 +5,8 @@ Run: ``python benchmarks/bench_engines.py`` (a few minutes; ``--quick`` for a sm
 Everything is measured in one run, so that the ratios hold on a shared, busy machine: each time is
 the minimum over a few repeats (the least disturbed one). Rows:
 
-* ``sampled``: ``polyctl.simulate(scenario)``, the default engine (:mod:`polyctl.engine`);
+* ``sampled``: ``polyctl.simulate(scenario)``, the default engine (:mod:`polyctl.sim.sampled`),
+  compiled with numba when installed, and its NumPy reference loop (``backend="numpy"``);
 * ``interconnect``: ``polyctl.simulate(scenario, engine="interconnect")``;
 * ``stock BDF``: a hand-written python-control loop, the blocks of :mod:`polyctl.blocks` and
   :func:`polyctl.scheduled_plant` joined with ``ct.interconnect`` and integrated by
@@ -13,14 +14,20 @@ the minimum over a few repeats (the least disturbed one). Rows:
 * ``stock RK45``: the same with python-control's default solver, on a shorter horizon (the time for
   the full horizon is extrapolated linearly and labelled so).
 
-Then: time against the number of plant modes, time against the number of scenarios in one batch,
-and the RMS difference of ``y`` between the engines in % of the reference amplitude.
+Then: the RMS difference of ``y`` between the engines in % of the reference amplitude, time
+against the number of plant modes, against the number of scenarios in one batch (both backends),
+a sweep of 1,000 scenarios with different parameters, and the start-up of a fresh process with an
+empty and a filled numba cache.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import platform
+import subprocess
+import sys
+import tempfile
 import time
 
 import control as ct
@@ -71,6 +78,28 @@ def stock_loop(sc: pc.Scenario, method: str = "BDF", t_end: float | None = None)
     return resp.outputs[0]
 
 
+def flops_per_sample(sc: pc.Scenario) -> int:
+    """Floating-point operations of one sample of the sampled loop (multiply-adds count 2)."""
+    st = sc.str_settings
+    nl = sc.plant_modes + 1 + (1 if np.isfinite(st.lowpass_cutoff) else 0) + 4
+    state = 2 * nl * (nl + 2)          # M @ [x, V, noise]
+    outputs = 2 * 2 * (nl + 2)         # C @ s
+    rls = 8 + 8 + 32 + 8 + 16 + 48 + 10  # e, m2, P phi, den, update, P update, trace and clip
+    law = 30                            # output, exact state step, limit
+    return state + outputs + rls + law
+
+
+def start_up(cache_dir: str) -> float:
+    """Seconds of a fresh process from import to the first sampled run, numba cache in
+    ``cache_dir`` (empty: the run compiles)."""
+    code = ("import time; t0 = time.perf_counter(); import polyctl as pc; "
+            "pc.simulate(pc.scenarios.paper()); print(time.perf_counter() - t0)")
+    env = dict(os.environ, NUMBA_CACHE_DIR=cache_dir)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True,
+                         check=True)
+    return float(out.stdout.strip().splitlines()[-1])
+
+
 def rms_rel(a, b, amp) -> float:
     return 100.0 * float(np.sqrt(np.mean((np.asarray(a) - np.asarray(b)) ** 2))) / amp
 
@@ -87,18 +116,24 @@ def main(quick: bool = False):
           f"{sc.plant_modes} plant modes, STR\n")
 
     pc.simulate(sc)  # warm the caches (settings, mode count, linear-block family)
+    pc.simulate(sc, backend="numpy")
     t, res = best_of({"sampled": (lambda: pc.simulate(sc), R),
+                      "numpy": (lambda: pc.simulate(sc, backend="numpy"), 1),
                       "interconnect": (lambda: pc.simulate(sc, engine="interconnect"), 1),
                       "bdf": (lambda: stock_loop(sc, "BDF"), 1),
                       "bdf_short": (lambda: stock_loop(sc, "BDF", short), 1)}, RS)
     t_s, t_i, t_b, t_bs = t["sampled"], t["interconnect"], t["bdf"], t["bdf_short"]
+    t_np = t["numpy"]
     r_s, r_i, y_b = res["sampled"], res["interconnect"], res["bdf"]
     t_rk = best_of({"rk45": (lambda: stock_loop(sc, "RK45", short), 1)}, 1)[0]["rk45"]
     scale = sc.t_end / short
 
     print("1. One run of the paper scenario")
     print(f"{'engine':<34} {'horizon':>8} {'time [s]':>10} {'stock BDF / this':>17}")
-    rows = [("sampled (default)", sc.t_end, t_s), ("interconnect (BDF)", sc.t_end, t_i),
+    backend = pc.compiled.resolve_backend(None)
+    rows = [(f"sampled (default, {backend})", sc.t_end, t_s),
+            ("sampled, backend='numpy'", sc.t_end, t_np),
+            ("interconnect (BDF)", sc.t_end, t_i),
             ("stock python-control, BDF", sc.t_end, t_b),
             ("stock python-control, BDF", short, t_bs),
             ("stock python-control, RK45", short, t_rk),
@@ -109,7 +144,14 @@ def main(quick: bool = False):
     print(f"sampled is {t_b / t_s:.1f}x faster than the stock BDF loop, "
           f"{t_i / t_s:.1f}x faster than engine='interconnect'; "
           f"RK45 is {t_rk / t_bs:.1f}x slower than BDF on {short:g} s")
-    print(f"sampled: {1e6 * t_s / round(sc.t_end / sc.dt):.1f} us per sample\n")
+    n_samples = round(sc.t_end / sc.dt)
+    flops = flops_per_sample(sc)
+    print(f"sampled: {1e6 * t_s / n_samples:.2f} us per sample end to end ({backend}; NumPy loop "
+          f"{1e6 * t_np / n_samples:.1f} us, {t_np / t_s:.0f}x slower)")
+    print(f"flop count per sample: {flops} (state update, outputs, estimator, law); at 1-4 GFLOP/s "
+          f"of scalar code the limit is {flops / 4e3:.2f}-{flops / 1e3:.2f} us per sample, "
+          f"{n_samples * flops / 4e6:.1f}-{n_samples * flops / 1e6:.1f} ms per run; measured "
+          f"{t_s / (n_samples * flops / 4e9):.1f}x the 4 GFLOP/s limit\n")
 
     print("2. Agreement: RMS of y difference, % of the reference amplitude")
     print(f"   sampled vs interconnect  (paper, str): {rms_rel(r_s.y, r_i.y, amp):.4f}%")
@@ -146,16 +188,45 @@ def main(quick: bool = False):
     print()
 
     print("4. Time against the number of scenarios in one batch (simulate_batch, STR)")
-    sizes = (1, 8, 64) if quick else (1, 8, 64, 256)
-    print(f"{'batch':>6} {'time [s]':>10} {'per scenario [ms]':>18} {'speed-up per scenario':>22}")
+    sizes = (1, 8, 64) if quick else (1, 8, 256, 1000)
+    print(f"{'batch':>6} {'backend':>8} {'time [s]':>10} {'per scenario [ms]':>18} "
+          f"{'stock BDF / this':>17}")
     batches = {B: [sc.replace(schedule=pc.schedules.StepChange(p, at=sc.change_times[0], D=f))
                    for f in np.linspace(0.6, 1.0, B)] for B in sizes}
-    tb = best_of({B: (lambda scs=scs: simulate_batch(scs), 1) for B, scs in batches.items()},
-                 RS if quick else 3)[0]
-    for B in sizes:
-        print(f"{B:>6} {tb[B]:>10.3f} {1e3 * tb[B] / B:>18.2f} {tb[sizes[0]] / (tb[B] / B):>21.1f}x")
-    B = sizes[-1]
-    print(f"at the largest batch: {t_b / (tb[B] / B):.0f}x the stock BDF loop per scenario")
+    for be in ("numba", "numpy") if pc.compiled.AVAILABLE else ("numpy",):
+        simulate_batch(batches[sizes[1]], backend=be)
+        for B in sizes:
+            if be == "numpy" and B > 256:
+                continue
+            tb = best_of({B: (lambda scs=batches[B], be=be: simulate_batch(scs, backend=be), 1)},
+                         1 if B >= 256 else 3)[0][B]
+            print(f"{B:>6} {be:>8} {tb:>10.3f} {1e3 * tb / B:>18.3f} {t_b / (tb / B):>16.0f}x")
+    print()
+
+    print("5. A sweep of scenarios with different parameters (pc.sweep, in process, STR)")
+    rng = np.random.default_rng(0)
+    n_sweep = 64 if quick else 1000
+
+    def draws(n):
+        out = []
+        for i, (fd, fr, fc) in enumerate(np.exp(0.2 * rng.standard_normal((n, 3)))):
+            q = p.scaled(D=fd, R=fr, C=fc)
+            out.append(pc.Scenario(params=q, t_end=sc.t_end, name=f"draw {i}",
+                                   schedule=pc.schedules.StepChange(q, at=10.0, D=0.8)))
+        return out
+
+    pc.sweep(draws(8), progress=False)
+    scs = draws(n_sweep)  # new parameters: no cache helps
+    t0 = time.perf_counter()
+    pc.sweep(scs, progress=False, keep=pc.sim.sweeps.metrics_only)
+    ts = time.perf_counter() - t0
+    print(f"{n_sweep} scenarios: {ts:.2f} s ({1e3 * ts / n_sweep:.2f} ms each, setup included)\n")
+
+    print("6. Start-up of a fresh process (import + first paper run)")
+    with tempfile.TemporaryDirectory() as d:
+        cold = start_up(d)
+        warm = start_up(d)
+    print(f"   empty numba cache (compiles): {cold:.1f} s; cached: {warm:.1f} s")
 
 
 if __name__ == "__main__":

@@ -37,7 +37,7 @@ def pytest_addoption(parser):
 
 def pytest_configure(config):
     if config.getoption("--without-numba"):
-        from polyctl.sim import compiled
+        from polyctl import compiled
 
         compiled.AVAILABLE = False
         compiled.TURNED_OFF = True

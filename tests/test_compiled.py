@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
-from polyctl.sim import compiled
+from polyctl import compiled
 from polyctl.sim.references import ConstantReference, SquareWave
 from polyctl.sim.sampled import simulate_batch
 from polyctl.sim.schedules import LinearDrift, StepChange, Steps
@@ -111,3 +111,22 @@ def test_a_batch_mixing_dead_zones_equals_single_runs(backend):
     batch = simulate_batch(scs, "str", backend=backend)
     for sc, b in zip(scs, batch):
         assert_same(b, simulate_batch([sc], "str", backend=backend)[0], sc.name)
+
+
+@needs_numba
+def test_digital_str_compiled_equals_numpy():
+    from polyctl.sim.simulation import simulate_digital
+
+    cases = [s for s in family() if s.name in ("paper", "drift", "noise", "limit", "dead zone",
+                                               "no lowpass", "unreachable")]
+    for sc in cases:
+        t = np.arange(round(sc.t_end / sc.dt) + 1) * sc.dt
+        mask = (t > 2.0) & (t < 2.5)  # a dropout
+        runs = {}
+        for backend in ("numba", "numpy"):
+            d = pc.DigitalSTR(sc.params, sc.dt, sc.str_settings, backend=backend)
+            runs[backend] = simulate_digital(sc, controller=d, dropout_mask=mask)
+        a, b = runs["numba"], runs["numpy"]
+        for key in ("y", "V", "theta", "P_trace", "e"):
+            x, y = np.asarray(getattr(a, key)), np.asarray(getattr(b, key))
+            assert np.max(np.abs(x - y)) <= RTOL * max(np.max(np.abs(y)), 1e-300), (sc.name, key)

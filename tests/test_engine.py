@@ -72,7 +72,7 @@ def test_expm_matches_scipy_on_the_loop_block_and_on_a_stack():
 def test_levels_built_in_bulk_equal_linear_block(lowpass):
     st = pc.STRSettings.default(P, lowpass_cutoff=lowpass)
     sc = pc.Scenario(params=P, settings=st, n_modes=9)
-    fam = E._family(sc, st, 9)
+    fam = E._family(E._family_key(sc, st, 9), sc.params, st, 9)
     assert fam.affine
     rng = np.random.default_rng(3)
     ps = [P.scaled(**{k: float(v) for k, v in zip(("D", "R", "C", "Cm"),

@@ -15,7 +15,7 @@ ROOT = pathlib.Path(pc.__file__).resolve().parent
 
 #: Layers from the bottom up: a module may import from its own layer and those below it.
 LAYERS = [
-    {"_validate", "discretize"},
+    {"_validate", "discretize", "compiled"},
     {"model"},
     {"regulator"},
     {"sim"},

@@ -39,6 +39,7 @@ import math
 import control as ct
 import numpy as np
 
+from .. import compiled
 from .._validate import check_choice, check_float
 from ..discretize import foh as _foh
 from ..discretize import zoh as _zoh
@@ -126,6 +127,11 @@ class DigitalSTR:
         ``a1`` and ``b2`` lose 30% in ten minutes); a dead zone of about four standard deviations of
         ``e`` in the noise stops that, at the price of a small model error left uncorrected.
 
+    backend : {None, "numba", "numpy"}
+        The update of a measured sample: compiled (:func:`polyctl.compiled.digital_measured`, a few
+        microseconds a step) or the NumPy kernels (the reference, about 25 us); None is numba when
+        it is installed. Both give the same outputs to rounding.
+
     Attributes
     ----------
     dropouts : int
@@ -140,7 +146,8 @@ class DigitalSTR:
     def __init__(self, params: ActuatorParams, dt: float, settings: STRSettings | None = None,
                  v_limit: float | None = None, *, dropout: str | None = None,
                  recovery: float | None = None, adapt: bool = True,
-                 anti_windup: str | None = None, dead_zone: float | None = None):
+                 anti_windup: str | None = None, dead_zone: float | None = None,
+                 backend: str | None = None):
         self.params = check_params(params, "params")
         self.dt = dt = check_float(dt, "dt", "s", positive=True)
         if settings is None:
@@ -214,6 +221,15 @@ class DigitalSTR:
         self._n_recovery = int(math.ceil(recovery / dt - 1e-9)) if dropout == "hold" else 0
 
         self._w = np.zeros(4)  # regressor filter states, passed to the kernels
+        self.backend = compiled.resolve_backend(backend)
+        self._cvec = np.array(
+            [v for row in self._Fm for v in row] + list(self._Gp) + list(self._Gn)
+            + [l1, l2, float(self._lowpass), dt, self._beta, self._p_max, *self._lo, *self._up,
+               float(self._normalize), 0.0 if self._dead_zone is None else self._dead_zone,
+               *self._am, *self._bm, self._b1_min, self._b2_min,
+               np.inf if self._vlim is None else self._vlim,
+               np.inf if self._vclamp is None else self._vclamp,
+               *self._Fv[0], *self._Fv[1], *self._Gv], float)
         self.reset()
 
     # -- stability of the predictor ----------------------------------------------------------------
@@ -242,6 +258,8 @@ class DigitalSTR:
         self._recovery_left = 0
         self._theta = st.scaled(st.theta0).copy()
         self._P = st.p0 * np.eye(K.N_THETA)
+        self._thn = np.empty(K.N_THETA)           # buffers of the compiled update
+        self._Pn = np.empty((K.N_THETA, K.N_THETA))
         self.dropouts = 0
         self.rejected = 0
         self.saturated = False
@@ -299,19 +317,25 @@ class DigitalSTR:
     def step(self, y, r) -> float:
         """One sample: measured displacement ``y`` [m] (None/NaN/inf: dropout), reference ``r`` [m]
         -> applied voltage ``V`` [V] for the next ``dt`` (always finite)."""
-        try:
-            if isinstance(r, (str, bytes, bool, np.bool_)):
-                raise TypeError
-            rv = float(r)
-        except (TypeError, ValueError):
-            raise TypeError(f"r must be a real number [m], got {type(r).__name__} {r!r}") from None
+        if type(r) is float:  # the common case, checked first for speed
+            rv = r
+        else:
+            try:
+                if isinstance(r, (str, bytes, bool, np.bool_)):
+                    raise TypeError
+                rv = float(r)
+            except (TypeError, ValueError):
+                raise TypeError(f"r must be a real number [m], got {type(r).__name__} "
+                                f"{r!r}") from None
         if not math.isfinite(rv):
             raise ValueError(f"r must be finite [m], got {r!r}")
         if abs(rv) > Y_MAX_SCALED * self._ys:
             raise ValueError(f"r={rv!r} m is beyond the regulator's range "
                              f"+-{Y_MAX_SCALED * self._ys:.3g} m")
         yv = None
-        if y is not None:
+        if type(y) is float:
+            yv = y if math.isfinite(y) else None
+        elif y is not None:
             try:
                 if isinstance(y, (str, bytes, bool, np.bool_)):
                     raise TypeError
@@ -334,6 +358,8 @@ class DigitalSTR:
 
     def _measured(self, yn: float, rn: float):
         """The update for a valid sample; None (nothing changed) if it would be non-finite."""
+        if self.backend == "numba":
+            return self._measured_compiled(yn, rn)
         if self._started:
             m0, m1, m2 = self._m
             yp = self._y_prev
@@ -371,6 +397,30 @@ class DigitalSTR:
         self._theta, self._P = th_new, P_new
         self.last_error = float(e) * self._ys
         return self._finish(V, Va, xc)
+
+    def _measured_compiled(self, yn: float, rn: float):
+        """:meth:`_measured` on the compiled kernel (:func:`polyctl.compiled.digital_measured`)."""
+        recovering = self._recovery_left > 0
+        m0, m1, m2 = self._m
+        wv0, wv1 = self._wv
+        n0, n1, n2, e, V, Va, xc, v0, v1 = compiled.digital_measured(
+            self._cvec, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1, self._xc,
+            self._theta, self._P, self.adapt and not recovering, self._thn, self._Pn)
+        if not math.isfinite(V + xc + e):
+            return None
+        self._m = (n0, n1, n2)
+        self._y_prev = yn
+        self._started = True
+        if recovering:
+            self._recovery_left -= 1
+        self._theta, self._thn = self._thn, self._theta
+        self._P, self._Pn = self._Pn, self._P
+        self.last_error = e * self._ys
+        self._xc = xc
+        self._wv = (v0, v1)  # the regressor filter of the voltage, as in _finish
+        self.saturated = Va != V
+        self.last_V_cmd = V
+        return Va
 
     def _missing(self, rn: float) -> float:
         """A dropout: estimates and covariance held; the filtered output predicted or held."""
@@ -437,6 +487,7 @@ class DigitalSTR:
                              f"{inputs!r}")
         worker = copy.copy(self)
         worker._w = np.zeros(4)
+        worker._thn, worker._Pn = np.empty(K.N_THETA), np.empty((K.N_THETA, K.N_THETA))
 
         def updfcn(t, x, u, params):
             worker.state = x

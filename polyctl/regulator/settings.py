@@ -499,6 +499,14 @@ class STRSettings:
         roots of ``A_m``; the extra root ``-c`` is cancelled by the zero of ``B_m``, so ``y = G_m r``
         still holds exactly for a matched plant, whatever ``c > 0``.
         """
+        cached = self.__dict__.get("_model_coefficients")
+        if cached is not None:
+            return cached
+        out = self._embedded_model_coefficients()
+        object.__setattr__(self, "_model_coefficients", out)  # the fields are frozen
+        return out
+
+    def _embedded_model_coefficients(self):
         num, den = _reference_coeffs(self.reference_model)
         if den.size == 2:
             a, k, c = float(den[1]), float(num[0]), float(self.filter_pole)

@@ -26,11 +26,12 @@ from dataclasses import dataclass
 import control as ct
 import numpy as np
 
+from .. import compiled
 from .._validate import check_choice, check_float
 from ..regulator import blocks
 from ..regulator.digital import DigitalSTR
 from ..regulator.oracle import OracleTheta
-from . import compiled, digital_loop, sampled
+from . import digital_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, loop_initial_state
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
@@ -115,7 +116,7 @@ class Engine:
 class SampledEngine(Engine):
     """The loop at the sample time ``dt`` with exact discretisation of every linear part; batched
     over scenarios that share ``t_end``, ``dt`` and the plant's mode count. The per-sample loop is
-    compiled with numba when it is installed (``backend="numba"``, :mod:`polyctl.sim.compiled`),
+    compiled with numba when it is installed (``backend="numba"``, :mod:`polyctl.compiled`),
     else the NumPy reference (``backend="numpy"``); both give the same numbers to 1e-12."""
 
     name = "sampled"

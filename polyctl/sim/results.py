@@ -18,7 +18,7 @@ import numpy as np
 from ..regulator.blocks import THETA_NAMES
 from .metrics import tracking_metrics
 
-__all__ = ["SimulationResult", "build_result", "OUTPUT_UNITS"]
+__all__ = ["SimulationResult", "build_result", "check_and_measure", "OUTPUT_UNITS"]
 
 #: Unit of each labelled output.
 OUTPUT_UNITS = {"y": "m", "y_model": "m", "V": "V", "r": "m", "a1_hat": "1/s", "a2_hat": "1/s^2",
@@ -229,11 +229,11 @@ class SimulationResult(ct.TimeResponseData):
 _CHECKED_SIGNALS = ("y", "V", "theta", "y_model", "y_measured", "V_cmd", "e", "P_trace", "r")
 
 
-def build_result(sc, controller: str, engine: str, data: dict, wall: float) -> SimulationResult:
-    """Check a run for non-finite values, compute the metrics and build the result.
+def check_and_measure(sc, controller: str, engine: str, data: dict) -> dict:
+    """Check every signal of a run for non-finite values and return its metrics.
 
-    Every signal an engine returns is checked: a non-finite value raises FloatingPointError with
-    the signal's name and the first time it happens, so a run never returns NaN silently.
+    A non-finite value raises FloatingPointError with the signal's name and the first time it
+    happens, so a run never returns NaN silently.
     """
     st = sc.str_settings
     for key in _CHECKED_SIGNALS:
@@ -246,13 +246,21 @@ def build_result(sc, controller: str, engine: str, data: dict, wall: float) -> S
                 f"simulation of scenario {sc.name or sc!r} with controller {controller!r} "
                 f"(engine {engine!r}) produced a non-finite {key} at t={data['time'][i]:.4g} s")
     t = np.asarray(data["time"])
-    metrics = tracking_metrics(t, data["y"], data["y_model"], data["V"], data["theta"],
-                               sc.reference_amplitude, sc.change_times, st.lower, st.upper,
-                               st.v_limit, r=data.get("r"), dc_gain=sc.dc_gain_samples(t),
-                               P_trace=data.get("P_trace"), p_max=st.p_max)
-    idx, levels = sc.plant_levels(t)
-    plant_params = {f: np.array([getattr(p, f) for p in levels])[idx] for f in ("D", "R", "C", "Cm")}
+    return tracking_metrics(t, data["y"], data["y_model"], data["V"], data["theta"],
+                            sc.reference_amplitude, sc.change_times, st.lower, st.upper,
+                            st.v_limit, r=data.get("r"), dc_gain=sc.dc_gain_samples(t),
+                            P_trace=data.get("P_trace"), p_max=st.p_max)
+
+
+def build_result(sc, controller: str, engine: str, data: dict, wall: float) -> SimulationResult:
+    """Check a run for non-finite values, compute the metrics and build the result
+    (:func:`check_and_measure`, then :class:`SimulationResult`)."""
+    metrics = check_and_measure(sc, controller, engine, data)
+    t = np.asarray(data["time"])
     given = data.pop("plant_params", None)
-    return SimulationResult(reference_model=st.reference_model, metrics=metrics,
+    if given is None:
+        idx, levels = sc.plant_levels(t)
+        given = {f: np.array([getattr(p, f) for p in levels])[idx] for f in ("D", "R", "C", "Cm")}
+    return SimulationResult(reference_model=sc.str_settings.reference_model, metrics=metrics,
                             controller=controller, engine=engine, scenario=sc, wall_time=wall,
-                            plant_params=given if given is not None else plant_params, **data)
+                            plant_params=given, **data)

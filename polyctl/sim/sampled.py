@@ -31,13 +31,13 @@ from __future__ import annotations
 import numpy as np
 import scipy.signal as ss
 
+from .. import compiled
 from .._validate import check_sample_time
 from ..discretize import foh_filter, taylor_expm
 from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
 from ..regulator.oracle import ORACLE_METHOD
-from . import compiled
 from .loops import check_controller
 from .scenario import Scenario, check_scenario
 
@@ -161,14 +161,22 @@ class _Family:
 _FAMILIES: dict = {}
 
 
-def _family(sc: Scenario, st, n_modes: int) -> _Family:
+#: Up to this many parameter levels of one family are built block by block; more go through the
+#: affine fit of :class:`_Family` (six blocks once, then one product per level).
+_DIRECT_LEVELS = 5
+
+
+def _family_key(sc: Scenario, st, n_modes: int) -> tuple:
     # the settings linear_block reads: y_scale, lowpass_cutoff, filter_pole
-    key = (sc.params, n_modes, st.y_scale, float(st.lowpass_cutoff), st.filter_pole)
+    return (sc.params, n_modes, st.y_scale, float(st.lowpass_cutoff), st.filter_pole)
+
+
+def _family(key: tuple, nominal, st, n_modes: int) -> _Family:
     fam = _FAMILIES.get(key)
     if fam is None:
         if len(_FAMILIES) > 64:
             _FAMILIES.clear()
-        fam = _FAMILIES[key] = _Family(sc.params, n_modes, st)
+        fam = _FAMILIES[key] = _Family(nominal, n_modes, st)
     return fam
 
 
@@ -204,11 +212,12 @@ class _Discretisation:
         self.events = {}
         self.params = {}
         self.uses = {}
+        self.n_modes = n_modes
         for b, (sc, st, (idx, lev)) in enumerate(zip(scs, sts, levels)):
-            fam = _family(sc, st, n_modes)
+            fam = _family_key(sc, st, n_modes)
             for k, p in zip(idx, lev):
-                key = (id(fam), p.D, p.R, p.C, p.Cm)
-                self.params[key] = (fam, p)
+                key = (fam, p.D, p.R, p.C, p.Cm)
+                self.params[key] = (fam, sc.params, st, p)
                 self.uses[key] = self.uses.get(key, 0) + 1
                 self.events.setdefault(k, []).append((b, key))
         self.order = sorted(self.events)
@@ -227,12 +236,15 @@ class _Discretisation:
             i += 1
         by_family = {}
         for key in todo:
-            fam, p = self.params[key]
-            by_family.setdefault(id(fam), (fam, [], []))
-            by_family[id(fam)][1].append(key)
-            by_family[id(fam)][2].append(p)
-        for fam, keys, ps in by_family.values():
-            rows = fam.rows(ps)
+            fam, nominal, st, p = self.params[key]
+            entry = by_family.setdefault(fam, (nominal, st, [], []))
+            entry[2].append(key)
+            entry[3].append(p)
+        for fam, (nominal, st, keys, ps) in by_family.items():
+            if fam in _FAMILIES or len(ps) > _DIRECT_LEVELS:
+                rows = _family(fam, nominal, st, self.n_modes).rows(ps)
+            else:  # a few levels: building each block directly is cheaper than the affine fit
+                rows = np.array([_block_rows(q, nominal, self.n_modes, st) for q in ps])
             nl = rows.shape[1] - 2
             aug = np.zeros_like(rows)
             aug[:, :nl] = rows[:, :nl] * self.dt
@@ -272,7 +284,7 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
     progress : callable, optional
         Wraps the iterator over samples (e.g. ``tqdm.tqdm``).
     backend : {None, "numba", "numpy"}
-        The per-sample loop: compiled (:mod:`polyctl.sim.compiled`) or the NumPy reference. None
+        The per-sample loop: compiled (:mod:`polyctl.compiled`) or the NumPy reference. None
         is numba when it is importable.
 
     Returns
@@ -495,7 +507,7 @@ _WINDOW_EVENTS = 2048
 def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn,
                    noise, dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min,
                    b2_min, progress):
-    """The per-sample loop on :func:`polyctl.sim.compiled.advance`, window by window of events.
+    """The per-sample loop on :func:`polyctl.compiled.advance`, window by window of events.
 
     Same state, inputs and constants as the NumPy loop (scalars of a single run broadcast to one
     row); returns the records ``(o, V, V_cmd, theta, e, P_diag)`` of shapes ``(N, B, ...)``.

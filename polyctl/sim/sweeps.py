@@ -32,7 +32,7 @@ import numpy as np
 
 from .._validate import check_int
 from .engines import get_engine
-from .results import build_result
+from .results import build_result, check_and_measure
 from .scenario import check_scenario
 
 __all__ = ["sweep", "SweepResults", "SweepFailure", "SweepWarning", "failures", "metrics_only",
@@ -133,6 +133,12 @@ def _run_chunk(indices, scenarios, controller, engine, options, keep):
     wall = (time.perf_counter() - t0) / len(scenarios)  # each run's share of the batch
     for i, sc, data in zip(indices, scenarios, datas):
         try:
+            if keep is metrics_only:  # the same summary without building the time series object
+                out.append((i, ("ok", {"name": sc.name, "controller": controller,
+                                       "engine": eng.name, "wall_time": wall,
+                                       "metrics": check_and_measure(sc, controller, eng.name,
+                                                                    data)})))
+                continue
             res = build_result(sc, controller, eng.name, data, wall)
             out.append((i, ("ok", keep(res) if keep else res)))
         except Exception as exc:

@@ -36,7 +36,8 @@ except ImportError:  # pragma: no cover - exercised in CI without the extra
     numba = None
     AVAILABLE = False
 
-__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance"]
+__all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measured",
+           "DIGITAL_CONSTANTS"]
 
 #: Backends of the sampled engine.
 BACKENDS = ("numba", "numpy")
@@ -230,6 +231,119 @@ def _cached(fn) -> bool:
         return os.path.exists(fn._cache._cache_file._index_path)
     except AttributeError:  # another numba layout: say nothing rather than guess
         return True
+
+
+#: Layout of the constant vector of :func:`digital_measured` (see
+#: :class:`polyctl.regulator.DigitalSTR`): the exact first-order-hold filter of the measurement
+#: (``Fm`` 3 x 3, ``Gp``, ``Gn``), the regressor filter, the estimator's and the law's settings.
+DIGITAL_CONSTANTS = ("Fm00", "Fm01", "Fm02", "Fm10", "Fm11", "Fm12", "Fm20", "Fm21", "Fm22",
+                     "Gp0", "Gp1", "Gp2", "Gn0", "Gn1", "Gn2", "l1", "l2", "lowpass", "dt", "beta",
+                     "p_max", "lo0", "lo1", "lo2", "lo3", "up0", "up1", "up2", "up3", "normalize",
+                     "dead_zone", "a1m", "a2m", "b1m", "b2m", "b1_min", "b2_min", "v_limit",
+                     "v_clamp", "Fv00", "Fv01", "Fv10", "Fv11", "Gv0", "Gv1")
+
+
+def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, adapt, thn, Pn):
+    """One measured sample of :class:`~polyctl.regulator.DigitalSTR` (its ``_measured``).
+
+    ``c``: :data:`DIGITAL_CONSTANTS`; ``th``/``P`` the estimates and covariance (scaled), written
+    to ``thn``/``Pn`` (copies when ``adapt`` is False). Returns ``(m0, m1, m2, e, V, Va, xc,
+    wv0, wv1)``: the measurement filter, the prediction error, the commanded and applied voltage,
+    the law's state and the voltage's regressor filter after the sample.
+    """
+    if started:
+        n0 = c[0] * m0 + c[1] * m1 + c[2] * m2 + c[9] * yp + c[12] * yn
+        n1 = c[3] * m0 + c[4] * m1 + c[5] * m2 + c[10] * yp + c[13] * yn
+        n2 = c[6] * m0 + c[7] * m1 + c[8] * m2 + c[11] * yp + c[14] * yn
+    else:
+        n0, n1, n2 = yn, yn / c[16], 0.0
+    yf = n0 if c[17] > 0.5 else yn
+    l1, l2, dt = c[15], c[16], c[18]
+    e = 0.0
+    for i in range(4):
+        thn[i] = th[i]
+        for q in range(4):
+            Pn[i, q] = P[i, q]
+    if adapt:
+        # regressor: w = [wy0, wy1, wv0, wv1] = [n1, n2, wv0, wv1]
+        phi0, phi1, phi2, phi3 = -n2, -n1, wv1, wv0
+        z = yf - l1 * n2 - l2 * n1
+        e = z - (phi0 * th[0] + phi1 * th[1] + phi2 * th[2] + phi3 * th[3])
+        m2s = 1.0
+        if c[29] > 0.5:
+            m2s = 1.0 + (phi0 * phi0 + phi1 * phi1 + phi2 * phi2 + phi3 * phi3)
+        Pphi = np.empty(4)
+        for i in range(4):
+            Pphi[i] = P[i, 0] * phi0 + P[i, 1] * phi1 + P[i, 2] * phi2 + P[i, 3] * phi3
+        den = m2s + dt * (phi0 * Pphi[0] + phi1 * Pphi[1] + phi2 * Pphi[2] + phi3 * Pphi[3])
+        g = dt * e / den
+        for i in range(4):
+            v = max(th[i] + Pphi[i] * g, c[21 + i])
+            thn[i] = min(v, c[25 + i])
+        tr = P[0, 0] + P[1, 1] + P[2, 2] + P[3, 3]
+        forget = 1.0 + dt * c[19] * max(1.0 - tr / c[20], 0.0)
+        h = dt / den
+        for i in range(4):
+            for q in range(4):
+                Pn[i, q] = forget * P[i, q] - (Pphi[i] * Pphi[q]) * h
+        dz = c[30]
+        if dz > 0.0:
+            qq = (e / dz) ** 2
+            q4 = qq * qq * qq * qq
+            f = q4 / (1.0 + q4)
+            for i in range(4):
+                thn[i] = th[i] + f * (thn[i] - th[i])
+                for q in range(4):
+                    Pn[i, q] = P[i, q] + f * (Pn[i, q] - P[i, q])
+    # the law, on the estimates before this update (as the sampled engine)
+    b1min, b2min, vlim, vclamp = c[35], c[36], c[37], c[38]
+    sg1 = 1.0 if b1min > 0 else (-1.0 if b1min < 0 else 0.0)
+    b1h = sg1 * max(sg1 * th[2], sg1 * b1min)
+    u1 = c[33] * rn - (c[31] - th[0]) * yf
+    V = (xc + u1) / b1h
+    Va = min(max(V, -vlim), vlim)
+    sg2 = 1.0 if b2min > 0 else (-1.0 if b2min < 0 else 0.0)
+    b2h = sg2 * max(sg2 * th[3], sg2 * b2min)
+    zz = dt * b2h / b1h
+    length = -math.expm1(-zz) / zz * dt
+    free = V == Va
+    if not free:
+        length = dt
+    d = c[34] * rn - (c[32] - th[1]) * yf - b2h * Va
+    xn = xc + length * d
+    if not free and vclamp < np.inf:
+        u1c = V * b1h - xc
+        lim = vclamp * abs(b1h)
+        xn = min(max(xn, -lim - u1c), lim - u1c)
+    v0n = c[39] * wv0 + c[40] * wv1 + c[43] * Va
+    v1n = c[41] * wv0 + c[42] * wv1 + c[44] * Va
+    return n0, n1, n2, e, V, Va, xn, v0n, v1n
+
+
+if AVAILABLE:
+    _digital = njit(cache=True, fastmath=False, nogil=True)(_digital_measured)
+else:  # pragma: no cover
+    _digital = None
+
+
+_digital_ready = []  # non-empty once the kernel is compiled or loaded in this process
+
+
+def digital_measured(*args):
+    """:func:`_digital_measured`, compiled (numba is then required). The first call in a process
+    compiles the kernel, saying so, or loads it from numba's cache."""
+    if _digital_ready:
+        return _digital(*args)
+    if not _cached(_digital):
+        print("polyctl: compiling DigitalSTR's step with numba (once)...", file=sys.stderr,
+              end="", flush=True)
+        t0 = time.perf_counter()
+        out = _digital(*args)
+        print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    else:
+        out = _digital(*args)
+    _digital_ready.append(True)
+    return out
 
 
 def numba_version() -> str | None:
