@@ -207,7 +207,7 @@ def test_sweep_through_a_local_dask_cluster():
         pytest.skip("the dask extra is not installed: pip install polyctl[dask]")
     scs = helper_built_scenarios()[:4]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
-                      dashboard_address=None) as cluster, Client(cluster) as client:
+                      dashboard_address=":0") as cluster, Client(cluster) as client:
         res = sweep(scs, ["str", "fixed"], executor=client.get_executor(), progress=False,
                     chunk_size=2)
     local = sweep(scs, ["str", "fixed"], progress=False, chunk_size=2)
