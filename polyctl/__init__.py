@@ -22,6 +22,7 @@ from .model.params import ActuatorParams, Geometry
 from .model.plant import modal_plant, scheduled_plant
 from .model.reduction import error_report, error_table, reduced_tf, series_tf
 from .regulator.digital import DigitalSTR
+from .regulator.estimators import RecursiveEstimator
 from .regulator.settings import STRSettings, reference_model
 from .sim import montecarlo, references, scenarios, schedules
 from .sim.loops import closed_loop
@@ -41,7 +42,7 @@ __all__ = [
     "full_model_frd", "series_tf", "reduced_tf", "modal_plant", "scheduled_plant",
     "error_report", "error_table",
     # regulator
-    "STRSettings", "reference_model", "DigitalSTR",
+    "STRSettings", "reference_model", "DigitalSTR", "RecursiveEstimator",
     # simulation
     "Scenario", "closed_loop", "simulate", "simulate_digital", "SimulationResult",
     "sweep", "SweepFailure",

@@ -10,10 +10,13 @@ engine runs the NumPy loop.
 Kernel formulas (see :mod:`polyctl.regulator.kernels` for their derivation):
 
 - regressor ``phi = [-wy1, -wy0, wv1, wv0]``, ``z = y - l1 wy1 - l2 wy0``;
-- :func:`~polyctl.regulator.kernels.rls_step`: ``e = z - phi.theta``,
+- the estimator step of :class:`~polyctl.regulator.estimators.SampledEstimator` in
+  :func:`_estimate`: every method of :mod:`polyctl.regulator.estimators` (the default
+  :func:`~polyctl.regulator.kernels.rls_step`: ``e = z - phi.theta``,
   ``den = m2 + dt phi.P phi``, ``theta+ = clip(theta + P phi dt e/den)``,
-  ``P+ = (1 + dt beta max(1 - tr P/p_max, 0)) P - (P phi)(P phi)^T dt/den``, blended by the dead
-  zone factor;
+  ``P+ = (1 + dt beta max(1 - tr P/p_max, 0)) P - (P phi)(P phi)^T dt/den``; exponential and
+  directional forgetting, Kalman, normalised gradient), blended by the dead zone and excitation
+  factors, leakage and covariance resetting;
 - :func:`~polyctl.regulator.kernels.control_output` and
   :func:`~polyctl.regulator.kernels.control_step` with signed floors of ``b1_hat`` and ``b2_hat``.
 """
@@ -56,9 +59,163 @@ def resolve_backend(backend) -> str:
     return backend
 
 
+def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn, Pn, Pphi, Rm):
+    """One estimator sample of :class:`polyctl.regulator.estimators.SampledEstimator`, scalar code.
+
+    ``ec``: the row of :data:`~polyctl.regulator.estimators.EST_CONSTANTS`; ``aux``: the row of
+    :data:`~polyctl.regulator.estimators.AUX_NAMES` (updated in place); ``th``/``P`` in, the new
+    estimates and covariance written to ``thn``/``Pn``; ``Pphi`` (4) and ``Rm`` (4 x 4) are
+    scratch. Returns the prediction error. The same arithmetic as the NumPy kernels, in the same
+    order where it matters.
+    """
+    code = int(ec[0])
+    err = z - (phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3])
+    m2 = 1.0
+    if normalize:
+        m2 = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3])
+    for i in range(4):
+        Pphi[i] = P[i, 0] * phi[0] + P[i, 1] * phi[1] + P[i, 2] * phi[2] + P[i, 3] * phi[3]
+    r = phi[0] * Pphi[0] + phi[1] * Pphi[1] + phi[2] * Pphi[2] + phi[3] * Pphi[3]
+    tr = P[0, 0] + P[1, 1] + P[2, 2] + P[3, 3]
+    if code == 0:  # rls_step: bounded trace
+        den = m2 + dt * r
+        g = dt * err / den
+        for i in range(4):
+            v = max(th[i] + Pphi[i] * g, lo[i])
+            thn[i] = min(v, up[i])
+        forget = 1.0 + dt * beta * max(1.0 - tr / pmax, 0.0)
+        h = dt / den
+        for i in range(4):
+            for q in range(4):
+                Pn[i, q] = forget * P[i, q] - (Pphi[i] * Pphi[q]) * h
+    elif code == 1:  # rls_exponential_step
+        lam_e = max(ec[1], tr / pmax)
+        den = lam_e * m2 + dt * r
+        g = dt * err / den
+        for i in range(4):
+            v = max(th[i] + Pphi[i] * g, lo[i])
+            thn[i] = min(v, up[i])
+        h = dt / den
+        for i in range(4):
+            for q in range(4):
+                Pn[i, q] = (P[i, q] - (Pphi[i] * Pphi[q]) * h) / lam_e
+    elif code == 2:  # rls_directional_step
+        mu = ec[1]
+        w = dt / m2
+        rr = w * r
+        plain = 1.0 / (1.0 + rr)
+        ok = rr > 1e-12  # DIRECTIONAL_R_MIN
+        rs = rr if ok else 1.0
+        c = (mu * (1.0 + rs) - 1.0) / (mu * rs * (1.0 + rs))
+        trf = 0.0
+        for i in range(4):
+            trf += P[i, i] - c * ((Pphi[i] * Pphi[i]) * w)
+        if ok and trf <= pmax:
+            g = 1.0 / (mu * (1.0 + rs))
+        else:
+            c = plain
+            g = plain
+        gg = g * w * err
+        for i in range(4):
+            v = max(th[i] + Pphi[i] * gg, lo[i])
+            thn[i] = min(v, up[i])
+        for i in range(4):
+            for q in range(4):
+                Pn[i, q] = P[i, q] - c * ((Pphi[i] * Pphi[q]) * w)
+    elif code == 3:  # kalman_step; ec[15:] holds dt Q
+        den = ec[10] * m2 + dt * r
+        g = dt * err / den
+        for i in range(4):
+            v = max(th[i] + Pphi[i] * g, lo[i])
+            thn[i] = min(v, up[i])
+        h = dt / den
+        trp = 0.0
+        trq = 0.0
+        for i in range(4):
+            for q in range(4):
+                Pn[i, q] = P[i, q] - (Pphi[i] * Pphi[q]) * h
+            trp += Pn[i, i]
+            trq += ec[15 + 5 * i]
+        cq = 0.0
+        if trq > 0.0:
+            cq = min(max((pmax - trp) / trq, 0.0), 1.0)
+        for i in range(4):
+            for q in range(4):
+                Pn[i, q] = Pn[i, q] + cq * ec[15 + 4 * i + q]
+    else:  # gradient_step; ec[2] = gain dt
+        g = ec[2] * err / m2
+        for i in range(4):
+            v = max(th[i] + phi[i] * g, lo[i])
+            thn[i] = min(v, up[i])
+            for q in range(4):
+                Pn[i, q] = P[i, q]
+    # dead zone, excitation freeze: one convex blend
+    f = 1.0
+    blend = False
+    if dz > 0.0:
+        qq = (err / dz) ** 2
+        q4 = qq * qq * qq * qq
+        f = q4 / (1.0 + q4)
+        blend = True
+    if ec[9] > 0.5:  # the excitation monitor
+        xr = ec[7]
+        mx = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3])
+        cx = (1.0 - xr) / mx
+        for i in range(4):
+            for q in range(4):
+                aux[2 + 4 * i + q] = xr * aux[2 + 4 * i + q] + cx * (phi[i] * phi[q])
+        if ec[8] > 0.0:
+            for i in range(4):
+                for q in range(4):
+                    Rm[i, q] = aux[2 + 4 * i + q]
+            lam = max(np.linalg.eigvalsh(Rm)[0], 0.0)
+            aux[1] = lam
+            x = lam / ec[8]
+            x2 = x * x
+            x4 = x2 * x2
+            if math.isfinite(x4):
+                f = f * (x4 / (1.0 + x4))
+            blend = True
+    if blend:
+        for i in range(4):
+            thn[i] = th[i] + f * (thn[i] - th[i])
+            for q in range(4):
+                Pn[i, q] = P[i, q] + f * (Pn[i, q] - P[i, q])
+    if ec[3] < 1.0:  # leakage towards theta0
+        for i in range(4):
+            thn[i] = ec[11 + i] + ec[3] * (thn[i] - ec[11 + i])
+    if ec[4] > 0.0:  # covariance resetting
+        if abs(err) > ec[4]:
+            aux[0] += 1.0
+        else:
+            aux[0] = 0.0
+        if aux[0] >= ec[5]:
+            aux[0] = 0.0
+            for i in range(4):
+                for q in range(4):
+                    Pn[i, q] = ec[6] if i == q else 0.0
+    return err
+
+
+def _monitor(ec, phi, aux):
+    """Only the excitation monitor of :func:`_estimate` (the estimator paused)."""
+    if ec[9] > 0.5:
+        xr = ec[7]
+        mx = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3])
+        cx = (1.0 - xr) / mx
+        for i in range(4):
+            for q in range(4):
+                aux[2 + 4 * i + q] = xr * aux[2 + 4 * i + q] + cx * (phi[i] * phi[q])
+
+
+if AVAILABLE:
+    _estimate = njit(cache=True, fastmath=False, nogil=True)(_estimate)
+    _monitor = njit(cache=True, fastmath=False, nogil=True)(_monitor)
+
+
 def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
             ev_k, ev_M, ev_C, ev_th, ev_has_th, ev_lo, ev_hi,
-            rn, noise, dt, am1, am2, bm1, bm2, lo, up, beta, pmax, normalize, dz,
+            rn, noise, dt, am1, am2, bm1, bm2, lo, up, beta, pmax, normalize, dz, ec, aux,
             l1, l2, vlim, vclamp, b1min, b2min,
             rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd):
     """Advance every scenario ``b`` from sample ``k0`` to ``k1`` (exclusive), recording each sample.
@@ -71,7 +228,9 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
     discretisation ``M[b] = [Ad | Bd]`` and output rows ``C[b]``. Events ``ev_lo[b] <= e <
     ev_hi[b]`` (sorted by sample ``ev_k[e]``) replace ``M[b]``, ``C[b]`` and, for the oracle,
     ``th[b]`` at their sample. ``dz[b] <= 0``, ``vlim[b] = inf`` and ``vclamp[b] = inf`` switch the
-    dead zone, the limit and the clamp off.
+    dead zone, the limit and the clamp off. ``ec[b]``: the estimator's constants
+    (:data:`~polyctl.regulator.estimators.EST_CONSTANTS`), ``aux[b]`` its other state
+    (:data:`~polyctl.regulator.estimators.AUX_NAMES`), both through :func:`_estimate`.
     """
     B = s.shape[0]
     j = nl - 4
@@ -88,6 +247,8 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
         Pphi = np.empty(4)
         thn = np.empty(4)
         Pn = np.empty((4, 4))
+        Rm = np.empty((4, 4))
+        auxb = aux[b].copy()
         for k in range(k0, k1):
             while e_i < ev_hi[b] and ev_k[e_i] == k:
                 Mb[:, :] = ev_M[e_i]
@@ -110,36 +271,8 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
                 phi[2] = wv1
                 phi[3] = wv0
                 z = yn - l1[b] * wy1 - l2[b] * wy0
-                # rls_step
-                err = z - (phi[0] * thb[0] + phi[1] * thb[1] + phi[2] * thb[2] + phi[3] * thb[3])
-                m2 = 1.0
-                if normalize:
-                    m2 = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2]
-                                + phi[3] * phi[3])
-                for i in range(4):
-                    Pphi[i] = (Pb[i, 0] * phi[0] + Pb[i, 1] * phi[1] + Pb[i, 2] * phi[2]
-                               + Pb[i, 3] * phi[3])
-                den = m2 + dt * (phi[0] * Pphi[0] + phi[1] * Pphi[1] + phi[2] * Pphi[2]
-                                 + phi[3] * Pphi[3])
-                g = dt * err / den
-                for i in range(4):
-                    v = thb[i] + Pphi[i] * g
-                    v = max(v, lo[b, i])
-                    thn[i] = min(v, up[b, i])
-                tr = Pb[0, 0] + Pb[1, 1] + Pb[2, 2] + Pb[3, 3]
-                forget = 1.0 + dt * beta[b] * max(1.0 - tr / pmax[b], 0.0)
-                h = dt / den
-                for i in range(4):
-                    for q in range(4):
-                        Pn[i, q] = forget * Pb[i, q] - (Pphi[i] * Pphi[q]) * h
-                if dz[b] > 0.0:
-                    qq = (err / dz[b]) ** 2
-                    q4 = qq * qq * qq * qq
-                    f = q4 / (1.0 + q4)
-                    for i in range(4):
-                        thn[i] = thb[i] + f * (thn[i] - thb[i])
-                        for q in range(4):
-                            Pn[i, q] = Pb[i, q] + f * (Pn[i, q] - Pb[i, q])
+                err = _estimate(ec[b], thb, Pb, phi, z, dt, lo[b], up[b], beta[b], pmax[b],
+                                normalize, dz[b], auxb, thn, Pn, Pphi, Rm)
                 rec_e[b, k] = err
                 for i in range(4):
                     rec_Pd[b, k, i] = Pb[i, i]
@@ -192,6 +325,7 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
         xc[b] = xcb
         th[b] = thb
         P[b] = Pb
+        aux[b] = auxb
         M[b] = Mb
         C[b] = Cb
 
@@ -243,13 +377,17 @@ DIGITAL_CONSTANTS = ("Fm00", "Fm01", "Fm02", "Fm10", "Fm11", "Fm12", "Fm20", "Fm
                      "v_clamp", "Fv00", "Fv01", "Fv10", "Fv11", "Gv0", "Gv1")
 
 
-def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, adapt, thn, Pn):
+def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, adapt, thn, Pn,
+                      ec, aux):
     """One measured sample of :class:`~polyctl.regulator.DigitalSTR` (its ``_measured``).
 
     ``c``: :data:`DIGITAL_CONSTANTS`; ``th``/``P`` the estimates and covariance (scaled), written
-    to ``thn``/``Pn`` (copies when ``adapt`` is False). Returns ``(m0, m1, m2, e, V, Va, xc,
-    wv0, wv1)``: the measurement filter, the prediction error, the commanded and applied voltage,
-    the law's state and the voltage's regressor filter after the sample.
+    to ``thn``/``Pn`` (copies unless ``adapt`` is 2). ``adapt``: 0 nothing, 1 the excitation
+    monitor only (``enable`` off; the prediction error is still computed), 2 the estimator
+    (:func:`_estimate` with the constants ``ec`` and the state ``aux``, updated in place).
+    Returns ``(m0, m1, m2, e, V, Va, xc, wv0, wv1)``: the measurement filter, the prediction
+    error, the commanded and applied voltage, the law's state and the voltage's regressor filter
+    after the sample.
     """
     if started:
         n0 = c[0] * m0 + c[1] * m1 + c[2] * m2 + c[9] * yp + c[12] * yn
@@ -264,37 +402,20 @@ def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, a
         thn[i] = th[i]
         for q in range(4):
             Pn[i, q] = P[i, q]
-    if adapt:
+    if adapt > 0:
         # regressor: w = [wy0, wy1, wv0, wv1] = [n1, n2, wv0, wv1]
-        phi0, phi1, phi2, phi3 = -n2, -n1, wv1, wv0
+        phi = np.empty(4)
+        phi[0] = -n2
+        phi[1] = -n1
+        phi[2] = wv1
+        phi[3] = wv0
         z = yf - l1 * n2 - l2 * n1
-        e = z - (phi0 * th[0] + phi1 * th[1] + phi2 * th[2] + phi3 * th[3])
-        m2s = 1.0
-        if c[29] > 0.5:
-            m2s = 1.0 + (phi0 * phi0 + phi1 * phi1 + phi2 * phi2 + phi3 * phi3)
-        Pphi = np.empty(4)
-        for i in range(4):
-            Pphi[i] = P[i, 0] * phi0 + P[i, 1] * phi1 + P[i, 2] * phi2 + P[i, 3] * phi3
-        den = m2s + dt * (phi0 * Pphi[0] + phi1 * Pphi[1] + phi2 * Pphi[2] + phi3 * Pphi[3])
-        g = dt * e / den
-        for i in range(4):
-            v = max(th[i] + Pphi[i] * g, c[21 + i])
-            thn[i] = min(v, c[25 + i])
-        tr = P[0, 0] + P[1, 1] + P[2, 2] + P[3, 3]
-        forget = 1.0 + dt * c[19] * max(1.0 - tr / c[20], 0.0)
-        h = dt / den
-        for i in range(4):
-            for q in range(4):
-                Pn[i, q] = forget * P[i, q] - (Pphi[i] * Pphi[q]) * h
-        dz = c[30]
-        if dz > 0.0:
-            qq = (e / dz) ** 2
-            q4 = qq * qq * qq * qq
-            f = q4 / (1.0 + q4)
-            for i in range(4):
-                thn[i] = th[i] + f * (thn[i] - th[i])
-                for q in range(4):
-                    Pn[i, q] = P[i, q] + f * (Pn[i, q] - P[i, q])
+        if adapt > 1:
+            e = _estimate(ec, th, P, phi, z, dt, c[21:25], c[25:29], c[19], c[20], c[29] > 0.5,
+                          c[30], aux, thn, Pn, np.empty(4), np.empty((4, 4)))
+        else:  # enable off: the excitation monitor only
+            _monitor(ec, phi, aux)
+            e = z - (phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3])
     # the law, on the estimates before this update (as the sampled engine)
     b1min, b2min, vlim, vclamp = c[35], c[36], c[37], c[38]
     sg1 = 1.0 if b1min > 0 else (-1.0 if b1min < 0 else 0.0)

@@ -1,12 +1,14 @@
 """The self-tuning regulator: settings, numeric kernels, python-control blocks and the digital
 controller.
 
-:mod:`.settings` (frozen, validated design choices) -> :mod:`.kernels` (one estimator and one law,
-any array shape) -> :mod:`.blocks` (continuous-time ``control.NonlinearIOSystem`` blocks) and
-:mod:`.digital` (:class:`DigitalSTR`, one sample in, one voltage out).
+:mod:`.settings` (frozen, validated design choices) -> :mod:`.kernels` (the estimators and one law,
+any array shape) -> :mod:`.estimators` (the estimator family around the kernels, and
+:class:`RecursiveEstimator` for any regression) -> :mod:`.blocks` (continuous-time
+``control.NonlinearIOSystem`` blocks) and :mod:`.digital` (:class:`DigitalSTR`, one sample in, one
+voltage out).
 """
 
-from . import blocks, digital, kernels, settings
+from . import blocks, digital, estimators, kernels, settings
 from .blocks import (
     THETA_NAMES,
     controller_block,
@@ -15,11 +17,12 @@ from .blocks import (
     sensor_block,
 )
 from .digital import DigitalSTR
+from .estimators import RecursiveEstimator
 from .settings import STRSettings, output_filter, projection_bounds, reference_model, regressor_filter
 
 __all__ = [
-    "blocks", "digital", "kernels", "settings",
+    "blocks", "digital", "estimators", "kernels", "settings",
     "STRSettings", "reference_model", "regressor_filter", "output_filter", "projection_bounds",
     "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
-    "DigitalSTR",
+    "DigitalSTR", "RecursiveEstimator",
 ]

@@ -7,6 +7,7 @@ Every block has a name and named signals so that loops are wired by name with
 block                      inputs                                 outputs
 ========================  ======================================  ================================
 ``estimator_block``       ``y_f`` [m], ``V`` [V]                  ``a1_hat a2_hat b1_hat b2_hat e``
+                          (+ ``enable``, ``reset``)               (+ ``excitation``)
 ``controller_block``      ``r`` [m], ``y_f`` [m] (+ estimates)    ``V`` [V], ``V_cmd`` [V]
 ``sensor_block``          ``y`` [m], ``noise`` [m]                ``y_f`` [m]
 ``reference_block``       ``r`` [m]                               ``y_model`` [m]
@@ -27,13 +28,19 @@ import warnings
 import control as ct
 import numpy as np
 
-from .._validate import check_float, check_str
+from .._validate import check_bool, check_float, check_str
 from . import kernels as K
+from .estimators import (
+    check_continuous,
+    continuous_derivative,
+    estimator_key,
+    excitation_start,
+)
 from .settings import STRSettings
 
 __all__ = ["THETA_NAMES", "CONTROLLERS", "ESTIMATOR_STATES", "estimator_block", "controller_block",
            "sensor_block", "reference_block", "estimator_initial_state", "estimator_covariance",
-           "scaled_ss"]
+           "scaled_ss", "RESET_RATE"]
 
 THETA_NAMES = ("a1_hat", "a2_hat", "b1_hat", "b2_hat")
 
@@ -50,6 +57,10 @@ _OLD_MODES = {"adaptive": "str", "scheduled": "oracle"}
 ESTIMATOR_STATES = (("wy0", "wy1", "wv0", "wv1") + tuple(f"theta{i}" for i in range(4))
                     + tuple(f"P{i}{j}" for i, j in zip(*K.TRIU)))
 N_ESTIMATOR_STATES = len(ESTIMATOR_STATES)  # 18
+
+#: Rate [1/s] at which the ``reset`` input of :func:`estimator_block` returns the estimates and the
+#: covariance to ``theta0`` and ``P0`` (time constant 5 ms).
+RESET_RATE = 200.0
 
 
 def _check_settings(settings):
@@ -75,14 +86,16 @@ def scaled_ss(G, scale: float, name: str, inputs, outputs) -> ct.StateSpace:
 
 
 def estimator_initial_state(settings: STRSettings) -> np.ndarray:
-    """The initial state of :func:`estimator_block`: zeros (18).
+    """The initial state of :func:`estimator_block`: zeros (18; 28 with an excitation floor).
 
     The states are ``[wy(2), wv(2), theta_scaled - theta0_scaled (4), triu(P - P0) (10)]``, so the
-    estimator starts at ``theta0``, ``P0 = p0 I`` and rest filters from the zero state. Kept for
-    callers that assembled an ``X0`` by hand; they need none now.
+    estimator starts at ``theta0``, ``P0 = p0 I`` and rest filters from the zero state (with
+    ``settings.excitation_floor > 0`` followed by the 10 of the excitation monitor, also zero).
+    Kept for callers that assembled an ``X0`` by hand; they need none now. A block built with
+    ``excitation_output=True`` has the 10 monitor states too: use ``np.zeros(block.nstates)``.
     """
-    _check_settings(settings)
-    return np.zeros(N_ESTIMATOR_STATES)
+    st = _check_settings(settings)
+    return np.zeros(N_ESTIMATOR_STATES + (K.N_TRI if st.excitation_floor > 0 else 0))
 
 
 def estimator_covariance(x, settings: STRSettings) -> np.ndarray:
@@ -90,8 +103,8 @@ def estimator_covariance(x, settings: STRSettings) -> np.ndarray:
 
     Parameters
     ----------
-    x : array_like, shape (..., 18)
-        States of :func:`estimator_block` (the last 10 hold ``triu(P - P0)``).
+    x : array_like, shape (..., 18) or (..., 28)
+        States of :func:`estimator_block` (``x[..., 8:18]`` hold ``triu(P - P0)``).
     settings : STRSettings
 
     Returns
@@ -101,22 +114,59 @@ def estimator_covariance(x, settings: STRSettings) -> np.ndarray:
     """
     st = _check_settings(settings)
     x = np.asarray(x, float)
-    return K.unpack_sym(x[..., 8:]) + st.p0 * np.eye(K.N_THETA)
+    return K.unpack_sym(x[..., 8:18]) + st.p0 * np.eye(K.N_THETA)
 
 
-def estimator_block(settings: STRSettings, name: str = "estimator") -> ct.NonlinearIOSystem:
-    """Continuous-time RLS estimator (eqs. 18-21, 24) with forgetting, projection and bounded P.
+def estimator_block(settings: STRSettings, name: str = "estimator", *, enable_input: bool = False,
+                    reset_input: bool = False, excitation_output: bool = False
+                    ) -> ct.NonlinearIOSystem:
+    """Continuous-time recursive estimator (eqs. 18-21, 24) with projection and bounded ``P``.
+
+    The method is ``settings.estimator`` / ``settings.forgetting``
+    (:func:`~polyctl.regulator.estimators.continuous_derivative`): least squares with bounded-trace
+    forgetting (the default, eqs. 18-21) or exponential forgetting, the Kalman-Bucy filter of
+    random-walk parameters, or the normalised gradient; with the dead zone, leakage and the
+    excitation freeze of the settings. Directional forgetting and covariance resetting have no
+    continuous-time form here: a ValueError says so (:func:`~polyctl.regulator.estimators.
+    check_continuous`); the sampled engine and :class:`~polyctl.regulator.DigitalSTR` run them.
 
     States (18): the regressor filters of ``y`` and ``V`` (``wy0 wy1 wv0 wv1``), the scaled
     estimates as deviations from ``theta0`` (``theta0`` ... ``theta3`` hold
     ``theta_scaled - settings.scaled(settings.theta0)``) and the upper triangle of the covariance
     as its deviation from ``P0 = p0 I`` (``P00`` ... ``P33`` hold ``P - P0``; see
-    :func:`estimator_covariance`). The zero state is therefore the correct initial state.
-    Outputs: the estimates ``[a1, a2, b1, b2]`` in SI units (clipped to the projection bounds) and
-    the prediction error ``e`` [m].
+    :func:`estimator_covariance`); with the excitation monitor (``excitation_output`` or
+    ``settings.excitation_floor > 0``) 10 more, ``Rx00`` ... ``Rx33``, the upper triangle of its
+    information matrix as the deviation from where it starts
+    (:func:`~polyctl.regulator.estimators.excitation_start`). The zero state is therefore the
+    correct initial state.
+
+    Parameters
+    ----------
+    settings : STRSettings
+    name : str
+    enable_input : bool
+        Add an input ``enable`` (MATLAB's RLS block *Enable*): 1 adapts, 0 holds the estimates
+        and the covariance (values between scale the adaptation; clipped to [0, 1]).
+    reset_input : bool
+        Add an input ``reset``: while it is 1 the estimates and the covariance return to
+        ``theta0`` and ``P0`` with the rate :data:`RESET_RATE` [1/s] (a pulse of 30 ms or more
+        resets them to 0.25%; a continuous-time system cannot jump) and the estimator does not
+        adapt; 0 leaves them alone.
+    excitation_output : bool
+        Add an output ``excitation`` [1]: the smallest eigenvalue of the monitor's information
+        matrix (:func:`~polyctl.regulator.kernels.excitation_derivative`).
+
+    Outputs
+    -------
+    ``a1_hat a2_hat b1_hat b2_hat``: the estimates in SI units (clipped to the projection bounds);
+    ``e``: the prediction error [m]; ``excitation`` [1] when asked for.
     """
     st = _check_settings(settings)
     check_str(name, "name")
+    check_continuous(st)
+    enable_input = check_bool(enable_input, "enable_input")
+    reset_input = check_bool(reset_input, "reset_input")
+    excitation_output = check_bool(excitation_output, "excitation_output")
     l1, l2 = st.filter_coefficients
     ys = st.y_scale
     lo, up = st.scaled(st.lower), st.scaled(st.upper)
@@ -124,25 +174,66 @@ def estimator_block(settings: STRSettings, name: str = "estimator") -> ct.Nonlin
     scale = st.scale_vector
     th0 = st.scaled(st.theta0)
     P0 = st.p0 * np.eye(K.N_THETA)
+    monitor = excitation_output or st.excitation_floor > 0
+    floor = st.excitation_floor
+    sigma = st.leakage
+    window = st.excitation_window
+    R0 = excitation_start(st)
+    # today's estimator and nothing around it: the right-hand side as it always was
+    plain = (estimator_key(st) == ("rls", "bounded_trace") and not monitor and sigma == 0
+             and not enable_input and not reset_input)
+    inputs = ["y_f", "V"] + (["enable"] if enable_input else []) + (["reset"] if reset_input
+                                                                    else [])
+    i_enable = 2 if enable_input else None
+    i_reset = (3 if enable_input else 2) if reset_input else None
+    n_base = N_ESTIMATOR_STATES
+    states = list(ESTIMATOR_STATES) + ([f"Rx{i}{j}" for i, j in zip(*K.TRIU)] if monitor else [])
 
     def updfcn(t, x, u, params):
         yn = u[0] / ys
         wy, wv, th = x[0:2], x[2:4], th0 + x[4:8]
-        P = K.unpack_sym(x[8:]) + P0
+        P = K.unpack_sym(x[8:18]) + P0
         phi, z = K.regressor(x[0:4], yn, l1, l2)
-        dth, dP, _ = K.rls_derivative(th, P, phi, z, st.beta, st.p_max, lo, up, st.normalize,
-                                      dead_zone=dz)
-        return np.concatenate([K.filter_derivative(wy, yn, l1, l2),
-                               K.filter_derivative(wv, u[1], l1, l2), dth, K.pack_sym(dP)])
+        filters = [K.filter_derivative(wy, yn, l1, l2), K.filter_derivative(wv, u[1], l1, l2)]
+        if plain:
+            dth, dP, _ = K.rls_derivative(th, P, phi, z, st.beta, st.p_max, lo, up, st.normalize,
+                                          dead_zone=dz)
+            return np.concatenate(filters + [dth, K.pack_sym(dP)])
+        dth, dP, e = continuous_derivative(st, th, P, phi, z, lo, up)
+        f = 1.0 if dz is None else K.dead_zone_factor(e, dz)
+        out = []
+        if monitor:
+            R = K.unpack_sym(x[n_base:]) + R0
+            out = [K.pack_sym(K.excitation_derivative(R, phi, window))]
+            if floor > 0:
+                f = f * K.excitation_factor(K.smallest_eigenvalue(R), floor)
+        if i_enable is not None:
+            f = f * min(max(float(u[i_enable]), 0.0), 1.0)
+        if i_reset is not None:
+            rs = min(max(float(u[i_reset]), 0.0), 1.0)
+            f = f * (1.0 - rs)
+        dth = f * dth
+        dP = f * dP
+        if sigma > 0:  # leakage towards theta0 (held by enable and reset as the rest)
+            g = 1.0 if i_enable is None else min(max(float(u[i_enable]), 0.0), 1.0)
+            dth = dth - (g * sigma) * x[4:8]
+        if i_reset is not None and rs > 0:
+            # the states are the deviations from theta0 and P0: reset pulls them to zero
+            dth = dth - (RESET_RATE * rs) * x[4:8]
+            dP = dP - (RESET_RATE * rs) * K.unpack_sym(x[8:18])
+        return np.concatenate(filters + [dth, K.pack_sym(dP)] + out)
 
     def outfcn(t, x, u, params):
         th = np.clip(th0 + x[4:8], lo, up)
         phi, z = K.regressor(x[0:4], u[0] / ys, l1, l2)
         e = z - phi @ th
-        return np.concatenate([th * scale, [e * ys]])
+        out = [th * scale, [e * ys]]
+        if excitation_output:
+            out.append([float(K.smallest_eigenvalue(K.unpack_sym(x[n_base:]) + R0))])
+        return np.concatenate(out)
 
-    return ct.nlsys(updfcn, outfcn, name=name, inputs=["y_f", "V"],
-                    outputs=list(THETA_NAMES) + ["e"], states=list(ESTIMATOR_STATES))
+    outputs = list(THETA_NAMES) + ["e"] + (["excitation"] if excitation_output else [])
+    return ct.nlsys(updfcn, outfcn, name=name, inputs=inputs, outputs=outputs, states=states)
 
 
 def controller_block(settings: STRSettings, controller: str = "str", theta_fn=None,

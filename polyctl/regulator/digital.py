@@ -45,9 +45,10 @@ from ..discretize import foh as _foh
 from ..discretize import zoh as _zoh
 from ..model.params import ActuatorParams, check_params
 from . import kernels as K
+from .estimators import AUX_NAMES, N_AUX, SampledEstimator
 from .settings import STRSettings
 
-__all__ = ["DigitalSTR", "DROPOUT_MODES", "ANTI_WINDUP_MODES", "STATE_NAMES"]
+__all__ = ["DigitalSTR", "DROPOUT_MODES", "ANTI_WINDUP_MODES", "STATE_NAMES", "AUX_STATE_NAMES"]
 
 DROPOUT_MODES = ("predict", "hold")
 ANTI_WINDUP_MODES = ("clamp", "applied")
@@ -58,6 +59,11 @@ STATE_NAMES = (("lp", "wy0", "wy1", "wv0", "wv1", "xc", "y_prev", "started", "re
                + tuple(f"theta{i}" for i in range(4))
                + tuple(f"P{i}{j}" for i, j in zip(*K.TRIU)))
 _N_STATE = len(STATE_NAMES)
+#: States that follow :data:`STATE_NAMES` in :attr:`DigitalSTR.state` when they change what the
+#: controller does (covariance resetting or an excitation floor): the reset counter, the last
+#: excitation and the excitation monitor's information matrix
+#: (:data:`~polyctl.regulator.estimators.AUX_NAMES`).
+AUX_STATE_NAMES = AUX_NAMES
 
 #: Samples beyond this many output scales (``settings.y_scale``, the displacement at 0.3 V DC) are
 #: rejected as outliers and treated as dropouts: 10^6 of them is metres of displacement, which no
@@ -91,8 +97,9 @@ class DigitalSTR:
         Nominal parameters: the design point (initial estimates and bounds, output scale) when
         ``settings`` is None.
     dt : float
-        Sample time [s], > 0 and < ``1/settings.beta`` (the covariance bound of
-        :func:`~polyctl.kernels.rls_step` holds for ``dt beta < 1``).
+        Sample time [s], > 0; with the default bounded-trace forgetting < ``1/settings.beta`` (the
+        covariance bound of :func:`~polyctl.kernels.rls_step` holds for ``dt beta < 1``), with
+        ``estimator="gradient"`` < ``2/settings.gradient_gain``.
     settings : STRSettings, optional
         Estimator and law settings; None is ``STRSettings.default(params)``.
     v_limit : float, optional
@@ -141,6 +148,16 @@ class DigitalSTR:
         that would not be finite) and treated as dropouts.
     saturated : bool
         Whether the last output was limited.
+    enable : bool
+        Whether the estimator adapts now (:meth:`freeze`, :meth:`unfreeze`); the law keeps running.
+    excitation : float
+        The estimator's excitation monitor [1] (see the property).
+
+    Notes
+    -----
+    The estimator is ``settings.estimator`` / ``settings.forgetting`` with the dead zone, the
+    excitation floor, leakage and covariance resetting of the settings
+    (:class:`~polyctl.regulator.estimators.SampledEstimator`), on both backends.
     """
 
     def __init__(self, params: ActuatorParams, dt: float, settings: STRSettings | None = None,
@@ -154,7 +171,8 @@ class DigitalSTR:
             settings = STRSettings.default(params)
         elif not isinstance(settings, STRSettings):
             raise TypeError(f"settings must be an STRSettings, got {type(settings).__name__}")
-        if dt * settings.beta >= 1.0:
+        if (settings.estimator == "rls" and settings.forgetting == "bounded_trace"
+                and dt * settings.beta_at(dt) >= 1.0):
             raise ValueError(f"dt={dt!r} s must be < 1/beta = {1.0 / settings.beta!r} s "
                              f"(beta={settings.beta!r} 1/s): the covariance bound needs dt beta < 1")
         if v_limit is not None:
@@ -183,7 +201,12 @@ class DigitalSTR:
         self._vlim = st.v_limit
         self._vclamp = st.v_limit if st.anti_windup == "clamp" else None
         self._scale = st.scale_vector
-        self._beta, self._p_max, self._normalize = st.beta, st.p_max, st.normalize
+        self._beta, self._p_max, self._normalize = st.beta_at(dt), st.p_max, st.normalize
+        # the estimator (any method of STRSettings.estimator) with its excitation monitor
+        self._est = SampledEstimator(st, dt, single=True, monitor=True)
+        self._ec = self._est.constants()[0]
+        #: whether the reset counter and the monitor change the dynamics (then part of `state`)
+        self._aux_in_state = st.reset_threshold > 0 or st.excitation_floor > 0
 
         # -- exact discretisations -----------------------------------------------------------------
         AL, BL = _lambda_matrices(l1, l2)
@@ -222,6 +245,7 @@ class DigitalSTR:
 
         self._w = np.zeros(4)  # regressor filter states, passed to the kernels
         self.backend = compiled.resolve_backend(backend)
+        self._enable = True
         self._cvec = np.array(
             [v for row in self._Fm for v in row] + list(self._Gp) + list(self._Gn)
             + [l1, l2, float(self._lowpass), dt, self._beta, self._p_max, *self._lo, *self._up,
@@ -260,6 +284,8 @@ class DigitalSTR:
         self._P = st.p0 * np.eye(K.N_THETA)
         self._thn = np.empty(K.N_THETA)           # buffers of the compiled update
         self._Pn = np.empty((K.N_THETA, K.N_THETA))
+        self._aux = self._est.pack_aux(self._est.initial_aux(), 1)[0]  # AUX_NAMES
+        self._auxn = np.zeros(N_AUX)
         self.dropouts = 0
         self.rejected = 0
         self.saturated = False
@@ -277,6 +303,44 @@ class DigitalSTR:
         return self._P.copy()
 
     @property
+    def enable(self) -> bool:
+        """Whether the estimator adapts (MATLAB's RLS block input *Enable*): False holds the
+        estimates and the covariance while the law and the excitation monitor keep running.
+        Unlike ``adapt`` (the fixed controller) it may change at any sample; :meth:`reset` leaves
+        it as it is."""
+        return self._enable
+
+    @enable.setter
+    def enable(self, value) -> None:
+        if not isinstance(value, (bool, np.bool_)):
+            raise TypeError(f"enable must be a bool, got {type(value).__name__} {value!r}")
+        self._enable = bool(value)
+
+    def freeze(self) -> None:
+        """Hold the estimates and the covariance (``enable = False``)."""
+        self._enable = False
+
+    def unfreeze(self) -> None:
+        """Adapt again (``enable = True``)."""
+        self._enable = True
+
+    @property
+    def excitation(self) -> float:
+        """The excitation of the estimator's regressor [1]: the smallest eigenvalue of an
+        exponentially weighted mean of ``phi phi^T / (1 + phi^T phi)`` over the last
+        ``settings.excitation_window`` seconds (:func:`~polyctl.regulator.kernels.
+        excitation_update`). In ``[0, 1)``; near 0 while some direction of the parameters gets
+        no information (a constant set point), when ``settings.excitation_floor`` freezes the
+        estimator."""
+        return float(K.smallest_eigenvalue(self._aux[2:].reshape(K.N_THETA, K.N_THETA)))
+
+    @property
+    def state_names(self) -> tuple:
+        """Names of :attr:`state`: :data:`STATE_NAMES`, followed by :data:`AUX_STATE_NAMES`
+        when the settings reset the covariance or freeze on low excitation."""
+        return STATE_NAMES + (AUX_STATE_NAMES if self._aux_in_state else ())
+
+    @property
     def P_trace(self) -> float:
         """``tr P`` (scaled units), at most ``settings.p_max``."""
         return float(np.trace(self._P))
@@ -288,16 +352,23 @@ class DigitalSTR:
 
     @property
     def state(self) -> np.ndarray:
-        """Every state as one vector, in the order of :data:`STATE_NAMES`."""
-        return np.concatenate([self._m, self._wv, (self._xc, self._y_prev, float(self._started),
-                                                    float(self._recovery_left)),
-                               self._theta, K.pack_sym(self._P)])
+        """Every state as one vector, in the order of :attr:`state_names`."""
+        parts = [self._m, self._wv, (self._xc, self._y_prev, float(self._started),
+                                     float(self._recovery_left)),
+                 self._theta, K.pack_sym(self._P)]
+        if self._aux_in_state:
+            parts.append(self._aux)
+        return np.concatenate(parts)
 
     @state.setter
     def state(self, x) -> None:
         x = np.asarray(x, dtype=float)
-        if x.shape != (_N_STATE,):
-            raise ValueError(f"state must have shape ({_N_STATE},), got {x.shape}")
+        n = _N_STATE + (N_AUX if self._aux_in_state else 0)
+        if x.shape != (n,):
+            raise ValueError(f"state must have shape ({n},), got {x.shape}")
+        if self._aux_in_state:
+            self._aux = x[_N_STATE:].copy()
+            x = x[:_N_STATE]
         self._m = (float(x[0]), float(x[1]), float(x[2]))
         self._wv = (float(x[3]), float(x[4]))
         self._xc = float(x[5])
@@ -374,14 +445,20 @@ class DigitalSTR:
         yf = m[0] if self._lowpass else yn
         th = self._theta
         th_new, P_new, e = th, self._P, 0.0
+        aux = None
         recovering = self._recovery_left > 0
         if self.adapt and not recovering:
             w = self._w
             w[0], w[1] = m[1], m[2]
             w[2], w[3] = self._wv
             phi, z = K.regressor(w, yf, self._l1, self._l2)
-            th_new, P_new, e = K.rls_step(th, P_new, phi, z, self.dt, self._beta, self._p_max,
-                                          self._lo, self._up, self._normalize, self._dead_zone)
+            a = self._aux
+            old = (a[0], a[2:].reshape(K.N_THETA, K.N_THETA), a[1])
+            if self._enable:
+                th_new, P_new, e, aux = self._est.step(th, P_new, old, phi, z)
+            else:  # frozen: the monitor only
+                aux = self._est.monitor_step(old, phi)
+                e = z - phi @ th
             e = float(e)
         V, Va, xc = self._law(rn, yf, th)
         # |y| <= Y_MAX keeps every filter state and regressor entry far from overflow; this
@@ -395,6 +472,11 @@ class DigitalSTR:
         if recovering:
             self._recovery_left -= 1
         self._theta, self._P = th_new, P_new
+        if aux is not None:
+            new = np.empty(N_AUX)
+            new[0], new[1] = aux[0], aux[2]
+            new[2:] = np.reshape(aux[1], -1)
+            self._aux = new
         self.last_error = float(e) * self._ys
         return self._finish(V, Va, xc)
 
@@ -403,11 +485,15 @@ class DigitalSTR:
         recovering = self._recovery_left > 0
         m0, m1, m2 = self._m
         wv0, wv1 = self._wv
+        mode = (2 if self._enable else 1) if self.adapt and not recovering else 0
+        auxn = self._auxn
+        auxn[:] = self._aux
         n0, n1, n2, e, V, Va, xc, v0, v1 = compiled.digital_measured(
             self._cvec, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1, self._xc,
-            self._theta, self._P, self.adapt and not recovering, self._thn, self._Pn)
+            self._theta, self._P, mode, self._thn, self._Pn, self._ec, auxn)
         if not math.isfinite(V + xc + e):
             return None
+        self._aux, self._auxn = auxn, self._aux
         self._m = (n0, n1, n2)
         self._y_prev = yn
         self._started = True
@@ -477,7 +563,7 @@ class DigitalSTR:
         """This controller as a discrete-time :class:`control.NonlinearIOSystem` (``dt=self.dt``).
 
         Inputs ``inputs`` (default ``["y", "r"]``: the raw measurement [m] and the reference [m]),
-        output ``V`` [V], states :data:`STATE_NAMES`. The block runs a private copy of this
+        output ``V`` [V], states :attr:`state_names`. The block runs a private copy of this
         controller, so simulating it leaves this object as it is; start it from
         :meth:`initial_state`.
         """
@@ -488,6 +574,7 @@ class DigitalSTR:
         worker = copy.copy(self)
         worker._w = np.zeros(4)
         worker._thn, worker._Pn = np.empty(K.N_THETA), np.empty((K.N_THETA, K.N_THETA))
+        worker._aux, worker._auxn = self._aux.copy(), np.zeros(N_AUX)
 
         def updfcn(t, x, u, params):
             worker.state = x
@@ -499,7 +586,7 @@ class DigitalSTR:
             return np.array([worker.step(u[0], u[1])])
 
         return ct.nlsys(updfcn, outfcn, inputs=list(inputs), outputs=["V"],
-                        states=list(STATE_NAMES), dt=self.dt, name=name)
+                        states=list(self.state_names), dt=self.dt, name=name)
 
     def __repr__(self):
         return (f"DigitalSTR(dt={self.dt!r}, v_limit={self._vlim!r}, dropout={self.dropout!r}, "

@@ -11,6 +11,13 @@ on the output scaled by ``y_scale`` [m] (so every signal is of order one), i.e. 
 
 Regressor (eq. 18 with ``H_f = 1/Lambda``, ``Lambda = s^2 + l1 s + l2``; no signal differentiated):
 ``phi = [-s/Lambda y, -1/Lambda y, s/Lambda V, 1/Lambda V]``, ``z = s^2/Lambda y = phi^T theta``.
+
+The estimators: :func:`rls_step` / :func:`rls_derivative` (bounded-trace forgetting, the default)
+and, for any number of parameters, :func:`rls_exponential_step`, :func:`rls_directional_step`,
+:func:`kalman_step`, :func:`gradient_step` with their continuous-time counterparts, and the pieces
+around them (:func:`blend`, :func:`leak`, :func:`reset_count`, the excitation monitor
+:func:`excitation_update` / :func:`smallest_eigenvalue` / :func:`excitation_factor`).
+:mod:`polyctl.regulator.estimators` puts them together.
 """
 
 from __future__ import annotations
@@ -30,6 +37,22 @@ __all__ = [
     "rls_derivative",
     "project",
     "rls_step",
+    "covariance_trace",
+    "rls_exponential_step",
+    "rls_directional_step",
+    "kalman_step",
+    "gradient_step",
+    "exponential_derivative",
+    "kalman_derivative",
+    "gradient_derivative",
+    "cap_factor",
+    "blend",
+    "leak",
+    "excitation_update",
+    "excitation_derivative",
+    "smallest_eigenvalue",
+    "excitation_factor",
+    "reset_count",
     "control_output",
     "control_derivative",
     "control_step",
@@ -148,6 +171,8 @@ def rls_step(theta, P, phi, z, dt: float, beta: float, p_max: float, lower, uppe
     to ``[lower, upper]``, which for a step is exactly the projection of eq. (24). ``P`` stays exactly
     symmetric. With ``dead_zone`` the step is shortened by :func:`dead_zone_factor` (estimates and
     covariance are left as they are while ``|e| <= dead_zone``; see :func:`rls_derivative`).
+    This is the ``"bounded_trace"`` forgetting of :mod:`polyctl.regulator.estimators`; it works
+    for any number of parameters (``P`` of shape ``(..., n, n)``).
     Returns ``(theta, P, e)``.
     """
     e = z - (phi * theta).sum(axis=-1)
@@ -155,7 +180,8 @@ def rls_step(theta, P, phi, z, dt: float, beta: float, p_max: float, lower, uppe
     Pphi = (P @ phi[..., None])[..., 0]
     den = m2 + dt * (phi * Pphi).sum(axis=-1)
     th = np.minimum(np.maximum(theta + Pphi * (dt * e / den)[..., None], lower), upper)
-    tr = P[..., 0, 0] + P[..., 1, 1] + P[..., 2, 2] + P[..., 3, 3]
+    tr = (P[..., 0, 0] + P[..., 1, 1] + P[..., 2, 2] + P[..., 3, 3] if P.shape[-1] == N_THETA
+          else covariance_trace(P))  # the four-parameter sum as it always was, bit for bit
     forget = 1.0 + dt * beta * np.maximum(1.0 - tr / p_max, 0.0)
     Pn = forget[..., None, None] * P - (Pphi[..., :, None] * Pphi[..., None, :]) * (dt / den)[..., None, None]
     if dead_zone is not None:  # a convex blend: bounds and positive definiteness are kept
@@ -163,6 +189,263 @@ def rls_step(theta, P, phi, z, dt: float, beta: float, p_max: float, lower, uppe
         th = theta + f[..., None] * (th - theta)
         Pn = P + f[..., None, None] * (Pn - P)
     return th, Pn, e
+
+
+# -- the estimator family ---------------------------------------------------------------------------
+#
+# Every sampled step below is one sample of a *weighted* regression ``z = phi^T theta + e`` with the
+# weight ``dt / m^2`` (``m^2 = 1 + phi^T phi`` when ``normalize``, else 1). With ``dt = 1`` and
+# ``normalize=False`` each is its textbook recursion exactly (up to rounding); with the sample time
+# ``dt`` [s] of the regulator it is the exact sample of the continuous-time law of the matching
+# ``*_derivative`` to first order in ``dt``. Unlike :func:`rls_step` and :func:`rls_derivative`
+# (fixed at four parameters for speed), these work for any number of parameters ``n``: ``theta``
+# ``(..., n)``, ``P`` ``(..., n, n)``, ``phi`` ``(..., n)``. Each returns ``(theta, P, e)`` with the
+# estimates clipped to ``[lower, upper]`` (the projection of eq. 24 for a step), ``P`` exactly
+# symmetric when the input is.
+
+#: Directional forgetting forgets only on samples whose ``r = w phi^T P phi`` exceeds this: such a
+#: sample brings less than 1e-12 of the information already held along ``phi``, and ``r -> 0``
+#: would otherwise divide 0 by 0.
+DIRECTIONAL_R_MIN = 1e-12
+
+#: Width of the ramp of :func:`cap_factor`, as a fraction of ``p_max``.
+CAP_RAMP = 0.05
+
+
+def covariance_trace(P) -> np.ndarray:
+    """``tr P`` over the last two axes, any ``n``."""
+    return np.trace(P, axis1=-2, axis2=-1)
+
+
+def _prediction(theta, P, phi, z, normalize, bias=1.0):
+    e = z - (phi * theta).sum(axis=-1)
+    m2 = bias + (phi * phi).sum(axis=-1) if normalize else np.ones_like(e)
+    Pphi = (P @ phi[..., None])[..., 0]
+    return e, m2, Pphi
+
+
+def _outer(a):
+    return a[..., :, None] * a[..., None, :]
+
+
+def rls_exponential_step(theta, P, phi, z, dt: float, lam, p_max, lower, upper,
+                         normalize: bool = True):
+    """Least squares with exponential forgetting (Åström & Wittenmark, *Adaptive Control*, 2nd ed.,
+    1995, sec. 2.2, "time-varying parameters"; Ljung, *System Identification*, 2nd ed., 1999,
+    sec. 11.2; MATLAB ``recursiveLS``, "Recursive Algorithms for Online Parameter Estimation",
+    forgetting factor).
+
+    ``den = lam_e m^2 + dt phi^T P phi``, ``theta+ = theta + P phi dt e / den``,
+    ``P+ = (P - P phi phi^T P dt / den) / lam_e``; with ``dt = 1``, ``m = 1`` this is the textbook
+    ``P+ = (P - P phi phi^T P / (lambda + phi^T P phi)) / lambda``. ``lam_e = max(lam, tr P / p_max)``:
+    the forgetting stops where it would take ``tr P`` above ``p_max`` (``np.inf``: never), the guard
+    against covariance windup when excitation vanishes; below the bound ``lam_e = lam`` exactly.
+
+    Parameters
+    ----------
+    theta, P, phi, z : array_like
+        Estimates ``(..., n)``, covariance ``(..., n, n)``, regressor ``(..., n)``, measurement.
+    dt : float
+        Weight of the sample [s] (the sample time; 1 for a plain per-sample recursion).
+    lam : float or array_like
+        Forgetting factor per sample, ``0 < lam <= 1`` [1].
+    p_max : float or array_like
+        Bound on ``tr P`` (units of ``P``).
+    lower, upper : array_like
+        Projection bounds of ``theta``.
+    normalize : bool
+        Divide by ``m^2 = 1 + phi^T phi``.
+    """
+    e, m2, Pphi = _prediction(theta, P, phi, z, normalize)
+    lam_e = np.maximum(lam, covariance_trace(P) / p_max)
+    den = lam_e * m2 + dt * (phi * Pphi).sum(axis=-1)
+    th = np.minimum(np.maximum(theta + Pphi * (dt * e / den)[..., None], lower), upper)
+    Pn = (P - _outer(Pphi) * (dt / den)[..., None, None]) / lam_e[..., None, None]
+    return th, Pn, e
+
+
+def rls_directional_step(theta, P, phi, z, dt: float, mu, p_max, lower, upper,
+                         normalize: bool = True):
+    """Least squares with directional forgetting (Bittanti, Bolzern & Campi, "Convergence and
+    exponential convergence of identification algorithms with directional forgetting factor",
+    *Automatica* 26(5), 929-932, 1990, doi:10.1016/0005-1098(90)90012-8; after Kulhavý 1987).
+
+    The information is forgotten only along the regressor: with ``psi = sqrt(w) phi``,
+    ``w = dt / m^2`` and ``r = psi^T P psi``, ``P^-1+ = P^-1 + beta psi psi^T`` with
+    ``beta = mu - (1 - mu)/r``, so the information along ``phi`` becomes ``mu`` times (old + new)
+    and every direction the data do not excite keeps its information: no windup along it.
+    In covariance form ``P+ = P - c w P phi phi^T P`` with
+    ``c = (mu (1 + r) - 1)/(mu r (1 + r))`` and ``theta+ = theta + w P phi e / (mu (1 + r))``.
+    Samples with ``r <= DIRECTIONAL_R_MIN`` (no information), and samples where the forgetting
+    would take ``tr P`` above ``p_max``, take the plain update (``mu = 1``:
+    ``c = 1/(1 + r)``). Parameters as :func:`rls_exponential_step`, ``mu`` the factor per sample.
+    """
+    e, m2, Pphi = _prediction(theta, P, phi, z, normalize)
+    w = dt / m2
+    r = w * (phi * Pphi).sum(axis=-1)
+    plain = 1.0 / (1.0 + r)
+    ok = r > DIRECTIONAL_R_MIN
+    rs = np.where(ok, r, 1.0)
+    c_f = (mu * (1.0 + rs) - 1.0) / (mu * rs * (1.0 + rs))
+    outer = _outer(Pphi) * w[..., None, None]
+    ok = ok & (covariance_trace(P - c_f[..., None, None] * outer) <= p_max)
+    c = np.where(ok, c_f, plain)
+    g = np.where(ok, 1.0 / (mu * (1.0 + rs)), plain)
+    th = np.minimum(np.maximum(theta + Pphi * (g * w * e)[..., None], lower), upper)
+    return th, P - c[..., None, None] * outer, e
+
+
+def kalman_step(theta, P, phi, z, dt: float, Q, p_max, lower, upper, normalize: bool = True,
+                noise_variance=1.0):
+    """Kalman filter for parameters that follow a random walk (Ljung, *System Identification*,
+    2nd ed., sec. 11.2, the Kalman-filter interpretation of RLS; MATLAB ``recursiveLS``,
+    ``EstimationMethod='Kalman'``, "Recursive Algorithms for Online Parameter Estimation").
+
+    Model ``theta_k+1 = theta_k + w_k``, ``cov w = dt Q``; ``z = phi^T theta + v``,
+    ``var v = noise_variance m^2 / dt`` (the weight of :func:`rls_exponential_step`):
+    ``den = noise_variance m^2 + dt phi^T P phi``, ``theta+ = theta + P phi dt e / den``,
+    ``P+ = P - P phi phi^T P dt / den + c dt Q``. With ``dt = 1``, ``m = 1``: the textbook
+    ``P+ = P + R1 - P phi phi^T P / (R2 + phi^T P phi)``. ``c = clip((p_max - tr P') / tr(dt Q),
+    0, 1)`` stops the growth at ``tr P = p_max``; ``c = 1`` below it.
+
+    Parameters
+    ----------
+    Q : array_like, shape (..., n, n)
+        Process-noise covariance per unit of ``dt`` (units of ``theta^2`` per ``dt``).
+    noise_variance : float
+        Variance of the measurement noise ``R2`` (units of ``z^2``).
+
+    Other parameters as :func:`rls_exponential_step`.
+    """
+    e, m2, Pphi = _prediction(theta, P, phi, z, normalize)
+    den = noise_variance * m2 + dt * (phi * Pphi).sum(axis=-1)
+    th = np.minimum(np.maximum(theta + Pphi * (dt * e / den)[..., None], lower), upper)
+    Pp = P - _outer(Pphi) * (dt / den)[..., None, None]
+    Qd = dt * np.asarray(Q, float)
+    trQ = covariance_trace(Qd)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        c = np.where(trQ > 0, np.clip((p_max - covariance_trace(Pp)) / trQ, 0.0, 1.0), 0.0)
+    return th, Pp + c[..., None, None] * Qd, e
+
+
+def gradient_step(theta, P, phi, z, dt: float, gain, lower, upper, normalize: bool = True,
+                  bias=1.0):
+    """Normalised gradient (Åström & Wittenmark, *Adaptive Control*, 2nd ed., sec. 2.2,
+    "simplified algorithms": the normalised projection algorithm; MATLAB ``recursiveLS``,
+    ``EstimationMethod='NormalizedGradient'``, ``AdaptationGain``, ``NormalizationBias``).
+
+    ``theta+ = theta + gain dt phi e / (bias + phi^T phi)`` (``normalize``; else
+    ``gain dt phi e``). ``P`` is returned as it is: the gradient keeps no covariance. Stable for
+    ``0 < gain dt < 2`` when normalised (each step shrinks the error along ``phi`` by a factor
+    ``1 - gain dt |phi|^2/(bias + |phi|^2)``).
+    """
+    e = z - (phi * theta).sum(axis=-1)
+    m2 = bias + (phi * phi).sum(axis=-1) if normalize else np.ones_like(e)
+    th = np.minimum(np.maximum(theta + phi * (gain * dt * e / m2)[..., None], lower), upper)
+    return th, P, e
+
+
+def cap_factor(trP, p_max):
+    """``clip((1 - tr P / p_max) / CAP_RAMP, 0, 1)``: 1 below 95% of the bound, 0 at it, linear
+    between; the continuous-time counterpart of the caps of the sampled steps (a ramp, not a
+    switch, so that a stiff solver is not faced with a switching right-hand side)."""
+    return np.clip((1.0 - trP / p_max) / CAP_RAMP, 0.0, 1.0)
+
+
+def exponential_derivative(theta, P, phi, z, beta, p_max, lower, upper, normalize: bool = True):
+    """Continuous-time least squares with exponential forgetting (Ioannou & Sun, *Robust Adaptive
+    Control*, 1996, sec. 4.3, least squares with a forgetting factor):
+    ``dtheta/dt = Proj(P phi e / m^2)``, ``dP/dt = beta cap P - P phi phi^T P / m^2``,
+    ``cap = cap_factor(tr P, p_max)``. Returns ``(dtheta, dP, e)``."""
+    e, m2, Pphi = _prediction(theta, P, phi, z, normalize)
+    dth = project(theta, Pphi * (e / m2)[..., None], lower, upper)
+    f = beta * cap_factor(covariance_trace(P), p_max)
+    dP = f[..., None, None] * P - _outer(Pphi) / m2[..., None, None]
+    return dth, dP, e
+
+
+def kalman_derivative(theta, P, phi, z, Q, p_max, lower, upper, normalize: bool = True,
+                      noise_variance=1.0):
+    """Kalman-Bucy filter for random-walk parameters: ``dtheta/dt = Proj(P phi e / (R m^2))``,
+    ``dP/dt = cap Q - P phi phi^T P / (R m^2)``, ``R = noise_variance``,
+    ``cap = cap_factor(tr P, p_max)``. Returns ``(dtheta, dP, e)``."""
+    e, m2, Pphi = _prediction(theta, P, phi, z, normalize)
+    rm = noise_variance * m2
+    dth = project(theta, Pphi * (e / rm)[..., None], lower, upper)
+    f = cap_factor(covariance_trace(P), p_max)
+    dP = f[..., None, None] * np.asarray(Q, float) - _outer(Pphi) / rm[..., None, None]
+    return dth, dP, e
+
+
+def gradient_derivative(theta, phi, z, gain, lower, upper, normalize: bool = True):
+    """Continuous-time normalised gradient ``dtheta/dt = Proj(gain phi e / m^2)``.
+    Returns ``(dtheta, e)``."""
+    e = z - (phi * theta).sum(axis=-1)
+    m2 = 1.0 + (phi * phi).sum(axis=-1) if normalize else np.ones_like(e)
+    return project(theta, phi * (gain * e / m2)[..., None], lower, upper), e
+
+
+def blend(theta, P, theta_new, P_new, f):
+    """``theta + f (theta_new - theta)``, ``P + f (P_new - P)``: a convex blend for ``0 <= f <= 1``
+    (bounds and positive definiteness kept), the way the dead zone, the excitation freeze and
+    ``enable`` shorten a step."""
+    f = np.asarray(f, float)
+    return (theta + f[..., None] * (theta_new - theta),
+            P + f[..., None, None] * (P_new - P))
+
+
+def leak(theta, theta0, retain):
+    """Sigma-modification, or leakage (Ioannou & Kokotović, *Adaptive Systems with Reduced
+    Models*, 1983; Ioannou & Sun, *Robust Adaptive Control*, 1996, ch. 8).
+
+    ``theta0 + retain (theta - theta0)`` with ``retain = exp(-sigma dt)``, the exact sample of
+    ``dtheta/dt = -sigma (theta - theta0)`` [sigma in 1/s, dt in s]. A convex blend towards
+    ``theta0``, so the bounds hold.
+    """
+    retain = np.asarray(retain, float)
+    return theta0 + retain[..., None] * (theta - theta0)
+
+
+def excitation_update(R, phi, retain):
+    """One sample of the excitation monitor: ``R+ = retain R + (1 - retain) phi phi^T / m^2`` with
+    ``m^2 = 1 + phi^T phi``, an exponentially weighted mean of the information of the normalised
+    regressor (window ``-dt / ln(retain)``). Its eigenvalues lie in ``[0, 1)``."""
+    m2 = 1.0 + (phi * phi).sum(axis=-1)
+    retain = np.asarray(retain, float)
+    return retain[..., None, None] * R + ((1.0 - retain) / m2)[..., None, None] * _outer(phi)
+
+
+def excitation_derivative(R, phi, window):
+    """``dR/dt = (phi phi^T / m^2 - R) / window`` [1/s], the continuous-time excitation monitor."""
+    m2 = 1.0 + (phi * phi).sum(axis=-1)
+    return (_outer(phi) / m2[..., None, None] - R) / window
+
+
+def smallest_eigenvalue(R):
+    """The smallest eigenvalue of symmetric ``R`` ``(..., n, n)``, at least 0: the excitation of
+    the least excited direction (LAPACK through :func:`numpy.linalg.eigvalsh`)."""
+    return np.maximum(np.linalg.eigvalsh(R)[..., 0], 0.0)
+
+
+def excitation_factor(excitation, floor):
+    """``x^4 / (1 + x^4)``, ``x = excitation / floor``: the freeze below the excitation floor.
+
+    Below 0.4% for ``excitation < floor/4``, 1/2 at the floor, above 99.6% from four times it;
+    smooth for the same reason as :func:`dead_zone_factor`. ``floor = 0``: 1 (no freeze).
+    """
+    floor = np.asarray(floor, float)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        x = excitation / floor
+        x2 = x * x
+        x4 = x2 * x2
+        f = x4 / (1.0 + x4)
+    return np.where(floor > 0, np.where(np.isfinite(x4), f, 1.0), 1.0)
+
+
+def reset_count(count, e, threshold):
+    """Samples in a row with ``|e| > threshold`` (``threshold > 0``; 0 disables: always 0)."""
+    threshold = np.asarray(threshold, float)
+    return np.where((threshold > 0) & (np.abs(e) > threshold), count + 1.0, 0.0)
 
 
 def signed_floor(x, floor):

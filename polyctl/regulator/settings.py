@@ -17,6 +17,16 @@ Defaults, and why:
   (0.1-2 1/s) and the filter pole (1-5 rad/s) on the paper scenario: larger ``P0`` adapts faster
   with little penalty at 1% measurement noise; the tracking error after the D change varies by
   about 0.2% of the reference amplitude across the better half of that scan.
+- Estimator (:mod:`polyctl.regulator.estimators`): least squares with bounded-trace forgetting
+  (``estimator="rls"``, ``forgetting="bounded_trace"``) stays the default: in the README's study
+  it has the lowest mean and the lowest worst-case ratio to the best method of the tracking errors
+  over the paper scenario, a Cm x0.4 step, a jump of all four parameters and a drift. The other
+  methods' settings were scanned on the paper scenario alone: ``process_noise = 3`` 1/s for
+  ``"kalman"`` (0.1-100 scanned), ``gradient_gain = 30`` 1/s for ``"gradient"`` (10-150; 30 keeps
+  ``gain dt < 2`` up to 66 ms), ``beta`` 0.2 (exponential) and 0.5 (directional) 1/s. Covariance
+  resetting, leakage and the excitation floor are off by default, so the default estimator is
+  bit for bit today's; ``excitation_floor=3e-7`` is recommended (no cost on any tracking case of
+  the study, and noise without excitation no longer walks the estimates).
 - Initial estimates: the nominal ``"paper"`` reduction. Projection bounds: each coefficient between
   the extremes it takes when D, R, C and Cm each range over 0.4x..2x (corners of that box), widened
   by a factor 2 each way.
@@ -48,7 +58,13 @@ from ..model.reduction import (
 )
 
 __all__ = ["reference_model", "regressor_filter", "output_filter", "STRSettings",
-           "projection_bounds", "check_siso_lti", "plant_coefficients", "plant_bounds"]
+           "projection_bounds", "check_siso_lti", "plant_coefficients", "plant_bounds",
+           "ESTIMATORS", "FORGETTING"]
+
+#: Estimators of :class:`STRSettings` (``estimator``), see :mod:`polyctl.regulator.estimators`.
+ESTIMATORS = ("rls", "kalman", "gradient")
+#: Forgetting of ``estimator="rls"`` (``forgetting``).
+FORGETTING = ("bounded_trace", "exponential", "directional")
 
 
 def reference_model(omega_m: float = 1.5, zeta: float = 1.0, zero: float | None = None
@@ -338,6 +354,16 @@ class STRSettings:
     normalize: bool = True            # normalised least squares
     dead_zone: float = 0.0            # [m] prediction errors this small leave the estimator as is
     anti_windup: str = "clamp"        # "clamp" (conditioning) or "applied" (observer form only)
+    estimator: str = "rls"            # "rls" | "kalman" | "gradient" (ESTIMATORS)
+    forgetting: str = "bounded_trace"  # of "rls": "bounded_trace" | "exponential" | "directional"
+    forgetting_factor: float | None = None  # [1] per sample; None: exp(-beta dt) at each dt
+    process_noise: float = 3.0        # [1/s] "kalman": random walk, relative to theta0^2
+    gradient_gain: float = 30.0       # [1/s] "gradient": adaptation gain (dt < 2/gain)
+    reset_threshold: float = 0.0      # [m] |e| above it for reset_time: P back to P0; 0 = off
+    reset_time: float = 0.5           # [s]
+    leakage: float = 0.0              # [1/s] sigma-modification towards theta0; 0 = off
+    excitation_floor: float = 0.0     # [1] freeze the estimator below this excitation; 0 = off
+    excitation_window: float = 10.0   # [s] memory of the excitation monitor
 
     def __post_init__(self):
         th = _coeff_array(self.theta0, "theta0")
@@ -382,6 +408,24 @@ class STRSettings:
         check_float(self.dead_zone, "dead_zone", "m", nonnegative=True)
         if not isinstance(self.anti_windup, str) or self.anti_windup not in ("clamp", "applied"):
             raise ValueError(f"unknown anti_windup {self.anti_windup!r}; valid: ['applied', 'clamp']")
+        check_choice(self.estimator, "estimator", ESTIMATORS)
+        check_choice(self.forgetting, "forgetting", FORGETTING)
+        if self.forgetting_factor is not None:
+            lam = check_float(self.forgetting_factor, "forgetting_factor", "1 per sample",
+                              positive=True)
+            if lam > 1.0:
+                raise ValueError(f"forgetting_factor must be in (0, 1] [1 per sample], got "
+                                 f"{self.forgetting_factor!r}")
+        check_float(self.process_noise, "process_noise", "1/s", nonnegative=True)
+        check_float(self.gradient_gain, "gradient_gain", "1/s", positive=True)
+        check_float(self.reset_threshold, "reset_threshold", "m", nonnegative=True)
+        check_float(self.reset_time, "reset_time", "s", positive=True)
+        check_float(self.leakage, "leakage", "1/s", nonnegative=True)
+        floor = check_float(self.excitation_floor, "excitation_floor", "1", nonnegative=True)
+        if floor >= 1.0:
+            raise ValueError(f"excitation_floor must be < 1 [1] (the excitation of the normalised "
+                             f"regressor is below 1), got {self.excitation_floor!r}")
+        check_float(self.excitation_window, "excitation_window", "s", positive=True)
 
     @classmethod
     def default(cls, p: ActuatorParams, method: str = "paper", **changes) -> STRSettings:
@@ -539,6 +583,35 @@ class STRSettings:
     def scaled(self, arr) -> np.ndarray:
         """SI coefficients ``[a1, a2, b1, b2]`` to the estimator's scaled units."""
         return np.asarray(arr, float) / self.scale_vector
+
+    def forgetting_factor_at(self, dt: float) -> float:
+        """Forgetting factor per sample of length ``dt`` [s]: :attr:`forgetting_factor` when given,
+        else ``exp(-beta dt)`` (a memory of ``1/beta`` seconds at any sample time) [1]."""
+        dt = check_float(dt, "dt", "s", positive=True)
+        if self.forgetting_factor is not None:
+            return float(self.forgetting_factor)
+        return float(np.exp(-self.beta * dt))
+
+    def beta_at(self, dt: float) -> float:
+        """Forgetting rate [1/s] at samples of ``dt`` [s]: ``beta``, or ``-ln(forgetting_factor)/dt``
+        when a factor per sample is given."""
+        dt = check_float(dt, "dt", "s", positive=True)
+        if self.forgetting_factor is None:
+            return float(self.beta)
+        return float(-np.log(self.forgetting_factor) / dt)
+
+    @property
+    def process_noise_matrix(self) -> np.ndarray:
+        """``Q`` of ``estimator="kalman"`` (4 x 4, scaled units per second):
+        ``process_noise diag(theta0_scaled)^2``.
+
+        The parameters' random walk relative to ``theta0`` [1/s], measured in the unit of ``P``:
+        the estimator takes the normalised prediction error to have unit noise intensity (as the
+        least-squares forms do), so ``process_noise`` is the ratio of the parameters' relative
+        drift rate to that noise, a tuning knob like ``beta`` (:func:`~polyctl.regulator.kernels.
+        kalman_step`).
+        """
+        return self.process_noise * np.diag(self.scaled(self.theta0) ** 2)
 
 
 N_P0 = 4

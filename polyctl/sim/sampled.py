@@ -37,6 +37,7 @@ from ..discretize import foh_filter, taylor_expm
 from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
+from ..regulator.estimators import N_AUX, N_EST_CONSTANTS, SampledEstimator, estimator_key
 from ..regulator.oracle import ORACLE_METHOD
 from .loops import check_controller
 from .scenario import Scenario, check_scenario
@@ -307,8 +308,8 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
     if dt is not None:
         check_sample_time(dt, scs[0].t_end)
     sts = [sc.str_settings for sc in scs]  # built on demand by Scenario: once here
-    # the estimator kernel takes one `normalize` flag: split a mixed batch
-    flags = [st.normalize for st in sts]
+    # the estimator kernel takes one `normalize` flag and one method: split a mixed batch
+    flags = [(st.normalize, estimator_key(st)) for st in sts]
     if len(set(flags)) > 1:
         out = [None] * len(scs)
         for flag in set(flags):
@@ -360,7 +361,7 @@ def _run(scs, sts, mode, dt, progress, backend):
     bm = tuple(per([st.model_coefficients[1][i] for st in sts]) for i in range(2))
     lo = per([st.scaled(st.lower) for st in sts])
     up = per([st.scaled(st.upper) for st in sts])
-    beta = per([st.beta for st in sts])
+    beta = per([st.beta_at(dt) for st in sts])  # [1/s]; from forgetting_factor when given
     pmax = per([st.p_max for st in sts])
     norm = sts[0].normalize
     dz = (None if all(st.dead_zone == 0 for st in sts) else
@@ -377,6 +378,8 @@ def _run(scs, sts, mode, dt, progress, backend):
     th = per([st.scaled(st.theta0) for st in sts])
     P = per([st.p0 * np.eye(4) for st in sts])
     adaptive = mode == "str"
+    est = SampledEstimator(sts, dt, single=single) if adaptive else None  # the estimator's step
+    aux = est.initial_aux() if adaptive else None
     oracle_at = {}
     if mode == "oracle":
         for b, (st, (idx, lev)) in enumerate(zip(sts, levels)):
@@ -409,7 +412,7 @@ def _run(scs, sts, mode, dt, progress, backend):
         rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd = _loop_compiled(
             B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn, noise,
             dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min, b2_min,
-            progress)
+            progress, est)
     else:
         steps = range(N)
         if progress is not None:
@@ -442,7 +445,7 @@ def _run(scs, sts, mode, dt, progress, backend):
             rk = rn[k]
             if adaptive:
                 phi, z = K.regressor(s[..., j:j + 4], yn, l1, l2)
-                th_new, P_new, e = K.rls_step(th, P, phi, z, dt, beta, pmax, lo, up, norm, dz)
+                th_new, P_new, e, aux_new = est.step(th, P, aux, phi, z)
                 L_e.append(e)
                 if single:
                     L_P.append(P)
@@ -466,7 +469,7 @@ def _run(scs, sts, mode, dt, progress, backend):
                 nxt[:, nl + 1] = noise[k + 1]
             s, nxt = nxt, s
             if adaptive:
-                th, P = th_new, P_new
+                th, P, aux = th_new, P_new, aux_new
 
         rec_o = np.array(L_o).reshape(N, B, 2)
         rec_V = np.array(L_V, dtype=float).reshape(N, B)
@@ -506,7 +509,7 @@ _WINDOW_EVENTS = 2048
 
 def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn,
                    noise, dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min,
-                   b2_min, progress):
+                   b2_min, progress, est=None):
     """The per-sample loop on :func:`polyctl.compiled.advance`, window by window of events.
 
     Same state, inputs and constants as the NumPy loop (scalars of a single run broadcast to one
@@ -526,8 +529,13 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
     rn2 = np.ascontiguousarray(np.asarray(rn, float).reshape(N, B).T)
     noise2 = np.ascontiguousarray(np.asarray(noise, float).reshape(N, B).T)
     inf = np.inf
+    if est is None:  # no estimator: its constants are never read
+        ec, aux = np.zeros((B, N_EST_CONSTANTS)), np.zeros((B, N_AUX))
+    else:
+        ec, aux = est.constants(), est.pack_aux(est.initial_aux(), B)
     consts = (dt, rows(am[0]), rows(am[1]), rows(bm[0]), rows(bm[1]), rows(lo, (4,)), rows(up, (4,)),
-              rows(beta), rows(pmax), bool(norm), rows(0.0 if dz is None else dz), rows(l1),
+              rows(beta), rows(pmax), bool(norm), rows(0.0 if dz is None else dz), ec, aux,
+              rows(l1),
               rows(l2), rows(inf if vlim is None else vlim), rows(inf if vclamp is None else vclamp),
               rows(b1_min), rows(b2_min))
     # scenario-major records: each thread of a batch writes its own rows

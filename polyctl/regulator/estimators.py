@@ -1,0 +1,623 @@
+"""The recursive estimators of the regulator, and :class:`RecursiveEstimator` for any regression.
+
+One family of algorithms, each a documented recursion on the kernels of
+:mod:`polyctl.regulator.kernels` (any array shape, any number of parameters):
+
+=========================  =====================================================  ===================
+``estimator, forgetting``  sampled step (weight ``dt/m^2``)                         continuous block
+=========================  =====================================================  ===================
+``rls, bounded_trace``     :func:`~.kernels.rls_step`: forgetting that stops as     :func:`~.kernels.
+                           ``tr P`` reaches ``p_max`` (the default; Ioannou & Sun   rls_derivative`
+                           1996, sec. 4.3)
+``rls, exponential``       :func:`~.kernels.rls_exponential_step`: the textbook     :func:`~.kernels.
+                           recursion (Åström & Wittenmark 1995, sec. 2.2; Ljung     exponential_
+                           1999, sec. 11.2), capped at ``p_max``                     derivative`
+``rls, directional``       :func:`~.kernels.rls_directional_step`: forgetting only  refused (no smooth
+                           along the regressor (Bittanti, Bolzern & Campi 1990)     continuous form)
+``kalman``                 :func:`~.kernels.kalman_step`: random-walk parameters    :func:`~.kernels.
+                           (Ljung 1999, sec. 11.2; MATLAB ``recursiveLS``)           kalman_derivative`
+``gradient``               :func:`~.kernels.gradient_step`: normalised gradient     :func:`~.kernels.
+                           (Åström & Wittenmark sec. 2.2; MATLAB ``recursiveLS``)   gradient_derivative`
+=========================  =====================================================  ===================
+
+Around every method, in this order, each off unless set: the smooth dead zone
+(:func:`~.kernels.dead_zone_factor`), the excitation freeze (the step shortened by
+:func:`~.kernels.excitation_factor` of the excitation monitor), leakage towards ``theta0``
+(sigma-modification, :func:`~.kernels.leak`) and covariance resetting (``P`` back to ``P0`` after
+``|e|`` stayed above a threshold for a given time: a detected change; Åström & Wittenmark, ch. 11).
+
+The excitation monitor is the smallest eigenvalue of an exponentially weighted mean of
+``phi phi^T / (1 + phi^T phi)`` (:func:`~.kernels.excitation_update`): in ``[0, 1)``, near 0 when
+some direction of the parameter space gets no information. Freezing the estimator below a floor is
+what keeps measurement noise without excitation from walking the estimates (the alternative to a
+dead zone, which needs the noise level).
+
+:class:`SampledEstimator` is the estimator of the sampled engine and of
+:class:`~polyctl.regulator.DigitalSTR` (one or a batch of :class:`STRSettings` at one sample time;
+its constants also feed the compiled kernels of :mod:`polyctl.compiled`), :func:`check_continuous`
+and :func:`continuous_derivative` serve :func:`~polyctl.regulator.blocks.estimator_block`, and
+:class:`RecursiveEstimator` runs the same kernels on any linear regression ``z = phi^T theta + e``,
+like MATLAB's ``recursiveLS``.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+
+import numpy as np
+
+from .._validate import check_bool, check_choice, check_float, check_int
+from . import kernels as K
+from .settings import ESTIMATORS, FORGETTING, STRSettings
+
+__all__ = ["ESTIMATORS", "FORGETTING", "METHODS", "method_code", "estimator_key",
+           "EST_CONSTANTS", "AUX_NAMES", "SampledEstimator", "check_continuous",
+           "continuous_derivative", "RecursiveEstimator"]
+
+#: ``(estimator, forgetting)`` -> code of the compiled kernels (forgetting None unless "rls").
+METHODS = {("rls", "bounded_trace"): 0, ("rls", "exponential"): 1, ("rls", "directional"): 2,
+           ("kalman", None): 3, ("gradient", None): 4}
+
+#: Per-scenario constants of the compiled estimator (:func:`SampledEstimator.constants`), after
+#: the ones the kernels already had (``beta``, ``p_max``, bounds, ``normalize``, dead zone).
+EST_CONSTANTS = (("code", "lam", "gain_dt", "retain", "reset_threshold", "reset_samples", "p0",
+                  "x_retain", "x_floor", "monitor", "noise_variance")
+                 + tuple(f"theta0_{i}" for i in range(4))
+                 + tuple(f"Q{i}{j}" for i in range(4) for j in range(4)))
+N_EST_CONSTANTS = len(EST_CONSTANTS)  # 31
+
+#: Estimator state besides ``theta`` and ``P``: the reset counter [samples], the last excitation
+#: [1] and the monitor's information matrix (4 x 4, row by row).
+AUX_NAMES = (("reset_count", "excitation")
+             + tuple(f"Rx{i}{j}" for i in range(4) for j in range(4)))
+N_AUX = len(AUX_NAMES)  # 18
+
+
+#: The excitation monitor starts at this many times the excitation floor (``R0`` of
+#: :func:`excitation_start`): a start-up grace. Without it the estimator would stay frozen until a
+#: full window of data had shown every direction excited, and the first seconds of adaptation, which
+#: learn most of the DC gain, would be lost (measured on the paper scenario: RMS error before the
+#: change 4.7% instead of 1.9%). Without excitation the start decays to the floor within
+#: ``ln(10) = 2.3`` windows.
+EXCITATION_START = 10.0
+
+
+def excitation_start(settings: STRSettings) -> np.ndarray:
+    """``R0 = EXCITATION_START excitation_floor I`` (4 x 4), where the excitation monitor starts."""
+    return EXCITATION_START * settings.excitation_floor * np.eye(K.N_THETA)
+
+
+def estimator_key(settings: STRSettings) -> tuple:
+    """``(estimator, forgetting)`` of settings, forgetting None unless ``estimator="rls"``."""
+    return (settings.estimator, settings.forgetting if settings.estimator == "rls" else None)
+
+
+def method_code(settings: STRSettings) -> int:
+    """The compiled kernels' code of the settings' estimator (:data:`METHODS`)."""
+    return METHODS[estimator_key(settings)]
+
+
+def _check_settings(st) -> STRSettings:
+    if not isinstance(st, STRSettings):
+        raise TypeError(f"settings must be an STRSettings, got {type(st).__name__}")
+    return st
+
+
+class SampledEstimator:
+    """The estimator of one or a batch of :class:`STRSettings` at sample time ``dt`` [s].
+
+    Works in the scaled units of :mod:`polyctl.regulator.kernels`; the batch must share the
+    estimator, the forgetting and ``normalize`` (:func:`polyctl.sim.sampled.simulate_batch` splits
+    mixed batches). With the default settings (``"rls"``, ``"bounded_trace"``, no leakage, no
+    reset, no excitation floor) :meth:`step` is exactly :func:`~.kernels.rls_step`, bit for bit.
+
+    Parameters
+    ----------
+    settings : STRSettings or sequence of STRSettings
+    dt : float
+        Sample time [s].
+    single : bool, optional
+        Scalars and 1-D arrays for one loop (default when one settings object is given), else
+        arrays with a leading batch axis.
+    monitor : bool
+        Run the excitation monitor even without an excitation floor (for :attr:`excitation
+        <polyctl.regulator.DigitalSTR.excitation>`).
+
+    Raises
+    ------
+    ValueError
+        A batch mixing estimators, or ``gradient_gain dt >= 2`` for the normalised gradient
+        (unstable sampled step).
+    """
+
+    def __init__(self, settings, dt: float, single: bool | None = None, monitor: bool = False):
+        sts = [settings] if isinstance(settings, STRSettings) else list(settings)
+        if not sts:
+            raise ValueError("settings must hold at least one STRSettings")
+        for st in sts:
+            _check_settings(st)
+        self.dt = dt = check_float(dt, "dt", "s", positive=True)
+        keys = {(estimator_key(st), st.normalize) for st in sts}
+        if len(keys) > 1:
+            raise ValueError(f"one batch runs one estimator and one normalize flag, got "
+                             f"{sorted(keys, key=str)}")
+        self.settings = sts
+        self.B = B = len(sts)
+        self.single = single = (B == 1) if single is None else bool(single)
+        if single and B != 1:
+            raise ValueError(f"single=True needs one settings object, got {B}")
+        first = sts[0]
+        self.key = estimator_key(first)
+        self.code = METHODS[self.key]
+        self.normalize = first.normalize
+        for st in sts:
+            if (st.estimator == "gradient" and st.normalize and st.gradient_gain * dt >= 2.0):
+                raise ValueError(f"gradient_gain * dt must be < 2 for a stable normalised gradient "
+                                 f"step, got gradient_gain={st.gradient_gain!r} 1/s, dt={dt!r} s")
+
+        def per(values):
+            a = np.array(values, dtype=float)
+            return a[0] if single else a
+
+        self.lo = per([st.scaled(st.lower) for st in sts])
+        self.up = per([st.scaled(st.upper) for st in sts])
+        self.th0 = per([st.scaled(st.theta0) for st in sts])
+        self.P0 = per([st.p0 * np.eye(K.N_THETA) for st in sts])
+        self.p0 = per([st.p0 for st in sts])
+        self.p_max = per([st.p_max for st in sts])
+        self.beta = per([st.beta if st.forgetting_factor is None else st.beta_at(dt)
+                         for st in sts])
+        self.lam = per([st.forgetting_factor_at(dt) for st in sts])
+        self.Q = per([st.process_noise_matrix for st in sts])
+        self.gain = per([st.gradient_gain for st in sts])
+        self.dz = (None if all(st.dead_zone == 0 for st in sts) else
+                   per([st.dead_zone / st.y_scale for st in sts]))
+        self.retain = (None if all(st.leakage == 0 for st in sts) else
+                       per([math.exp(-st.leakage * dt) for st in sts]))
+        self.thr = (None if all(st.reset_threshold == 0 for st in sts) else
+                    per([st.reset_threshold / st.y_scale for st in sts]))
+        self.n_reset = per([max(1, math.ceil(st.reset_time / dt - 1e-9)) for st in sts])
+        self.floor = (None if all(st.excitation_floor == 0 for st in sts) else
+                      per([st.excitation_floor for st in sts]))
+        self.x_retain = per([math.exp(-dt / st.excitation_window) for st in sts])
+        self.monitor = bool(monitor) or self.floor is not None
+        #: today's estimator and nothing around it: :func:`~.kernels.rls_step` as it always was
+        self.plain = (self.code == 0 and self.retain is None and self.thr is None
+                      and self.floor is None)
+
+    # -- state ------------------------------------------------------------------------------
+    def initial_aux(self):
+        """``(reset_count, R, excitation)``: zero counter(s), the monitor's initial information
+        matrix ``R0 = EXCITATION_START excitation_floor I`` (:func:`excitation_start`) and the
+        last excitation computed (updated only with an excitation floor)."""
+        R0 = np.array([excitation_start(st) for st in self.settings])
+        x0 = np.array([EXCITATION_START * st.excitation_floor for st in self.settings])
+        if self.single:
+            return 0.0, R0[0], float(x0[0])
+        return np.zeros(self.B), R0, x0
+
+    # -- one sample ---------------------------------------------------------------------------
+    def method_step(self, th, P, phi, z):
+        """The method's own update ``(theta, P, e)``, without dead zone, freeze, leakage, reset."""
+        c, dt = self.code, self.dt
+        if c == 0:
+            return K.rls_step(th, P, phi, z, dt, self.beta, self.p_max, self.lo, self.up,
+                              self.normalize)
+        if c == 1:
+            return K.rls_exponential_step(th, P, phi, z, dt, self.lam, self.p_max, self.lo,
+                                          self.up, self.normalize)
+        if c == 2:
+            return K.rls_directional_step(th, P, phi, z, dt, self.lam, self.p_max, self.lo,
+                                          self.up, self.normalize)
+        if c == 3:
+            return K.kalman_step(th, P, phi, z, dt, self.Q, self.p_max, self.lo, self.up,
+                                 self.normalize)
+        return K.gradient_step(th, P, phi, z, dt, self.gain, self.lo, self.up, self.normalize)
+
+    def monitor_step(self, aux, phi):
+        """Only the excitation monitor (the estimator paused): the new ``aux``."""
+        if not self.monitor:
+            return aux
+        return aux[0], K.excitation_update(aux[1], phi, self.x_retain), aux[2]
+
+    def step(self, th, P, aux, phi, z):
+        """One sample: ``(theta, P, e, aux)`` after it.
+
+        ``th`` ``(..., 4)`` and ``P`` ``(..., 4, 4)`` in scaled units, ``aux`` from
+        :meth:`initial_aux` (or a previous step), regressor ``phi`` and ``z`` from
+        :func:`~.kernels.regressor`.
+        """
+        if self.plain:
+            th_n, P_n, e = K.rls_step(th, P, phi, z, self.dt, self.beta, self.p_max, self.lo,
+                                      self.up, self.normalize, self.dz)
+            return th_n, P_n, e, self.monitor_step(aux, phi)
+        th_n, P_n, e = self.method_step(th, P, phi, z)
+        count, R, lam = aux
+        f = None if self.dz is None else K.dead_zone_factor(e, self.dz)
+        if self.monitor:
+            R = K.excitation_update(R, phi, self.x_retain)
+        if self.floor is not None:
+            lam = K.smallest_eigenvalue(R)
+            g = K.excitation_factor(lam, self.floor)
+            f = g if f is None else f * g
+        if f is not None:
+            th_n, P_n = K.blend(th, P, th_n, P_n, f)
+        if self.retain is not None:
+            leaky = np.asarray(self.retain < 1.0)[..., None]
+            th_n = np.where(leaky, K.leak(th_n, self.th0, self.retain), th_n)
+        if self.thr is not None:
+            count = K.reset_count(count, e, self.thr)
+            hit = count >= self.n_reset
+            P_n = np.where(np.asarray(hit)[..., None, None], self.P0, P_n)
+            count = np.where(hit, 0.0, count)
+            if self.single:
+                count = float(count)
+        return th_n, P_n, e, (count, R, lam)
+
+    def excitation(self, aux):
+        """The monitor's excitation [1] (smallest eigenvalue of its information matrix)."""
+        return K.smallest_eigenvalue(aux[1])
+
+    # -- the compiled kernels -------------------------------------------------------------------
+    def constants(self) -> np.ndarray:
+        """``(B, N_EST_CONSTANTS)``: the constants of :data:`EST_CONSTANTS`, one row per loop."""
+        out = np.zeros((self.B, N_EST_CONSTANTS))
+        for b, st in enumerate(self.settings):
+            dt = self.dt
+            row = [self.code, st.forgetting_factor_at(dt), st.gradient_gain * dt,
+                   math.exp(-st.leakage * dt), st.reset_threshold / st.y_scale,
+                   max(1, math.ceil(st.reset_time / dt - 1e-9)), st.p0,
+                   math.exp(-dt / st.excitation_window), st.excitation_floor,
+                   float(self.monitor), 1.0]
+            out[b, :len(row)] = row
+            out[b, 11:15] = st.scaled(st.theta0)
+            out[b, 15:] = (dt * st.process_noise_matrix).reshape(-1)
+        return out
+
+    @staticmethod
+    def pack_aux(aux, B: int) -> np.ndarray:
+        """``(B, N_AUX)`` rows of :data:`AUX_NAMES` from ``(count, R, excitation)``."""
+        count, R, lam = aux
+        out = np.zeros((B, N_AUX))
+        out[:, 0] = np.broadcast_to(np.asarray(count, float), (B,))
+        out[:, 1] = np.broadcast_to(np.asarray(lam, float), (B,))
+        out[:, 2:] = np.broadcast_to(np.asarray(R, float), (B, 4, 4)).reshape(B, 16)
+        return out
+
+
+# -- the continuous-time block ---------------------------------------------------------------------
+
+def check_continuous(settings: STRSettings) -> STRSettings:
+    """``settings`` if the continuous-time estimator has their method, else a ValueError naming it.
+
+    Refused: ``forgetting="directional"`` (forgetting only along ``phi`` switches with the
+    regressor's direction and has no smooth continuous-time form here), covariance resetting
+    (``reset_threshold > 0``: a jump of ``P``, an event, not a differential equation; use the
+    block's ``reset`` input) and a ``forgetting_factor`` per sample (the continuous block needs the
+    rate ``beta`` [1/s]). The sampled engine and :class:`~polyctl.regulator.DigitalSTR` run them.
+    """
+    st = _check_settings(settings)
+    if st.estimator == "rls" and st.forgetting == "directional":
+        raise ValueError("forgetting='directional' has no continuous-time form in polyctl: use "
+                         "the sampled engine (engine=None or 'sampled') or DigitalSTR")
+    if st.reset_threshold > 0:
+        raise ValueError(f"covariance resetting (reset_threshold={st.reset_threshold!r} m) is an "
+                         f"event, not part of the continuous-time estimator: use the sampled "
+                         f"engine or DigitalSTR, or the block's reset input")
+    if st.forgetting_factor is not None:
+        raise ValueError(f"forgetting_factor={st.forgetting_factor!r} is per sample; the "
+                         f"continuous-time estimator needs the rate beta [1/s] instead")
+    return st
+
+
+def continuous_derivative(settings: STRSettings, theta, P, phi, z, lower, upper):
+    """``(dtheta/dt, dP/dt, e)`` of the settings' method alone (scaled units, any batch shape).
+
+    ``bounded_trace``: :func:`~.kernels.rls_derivative`; ``exponential``:
+    ``dP/dt = beta P - P phi phi^T P / m^2`` (capped at ``p_max``); ``kalman``:
+    ``dP/dt = Q - P phi phi^T P / m^2``; ``gradient``: ``dtheta/dt = gamma phi e / m^2``, ``dP = 0``.
+    Call :func:`check_continuous` first.
+    """
+    st = settings
+    key = estimator_key(st)
+    if key == ("rls", "bounded_trace"):
+        return K.rls_derivative(theta, P, phi, z, st.beta, st.p_max, lower, upper, st.normalize)
+    if key == ("rls", "exponential"):
+        return K.exponential_derivative(theta, P, phi, z, st.beta, st.p_max, lower, upper,
+                                        st.normalize)
+    if key == ("kalman", None):
+        return K.kalman_derivative(theta, P, phi, z, st.process_noise_matrix, st.p_max, lower,
+                                   upper, st.normalize)
+    if key == ("gradient", None):
+        dth, e = K.gradient_derivative(theta, phi, z, st.gradient_gain, lower, upper,
+                                       st.normalize)
+        return dth, np.zeros_like(P), e
+    check_continuous(st)  # raises for what is left
+    raise AssertionError(key)  # pragma: no cover
+
+
+# -- any linear regression --------------------------------------------------------------------------
+
+#: Methods of :class:`RecursiveEstimator`.
+REGRESSION_METHODS = ESTIMATORS
+
+
+def _matrix(value, n: int, name: str, unit: str, default: float) -> np.ndarray:
+    """``value * I`` (a number), ``diag(value)`` (n numbers) or an n x n symmetric positive
+    semi-definite matrix."""
+    if value is None:
+        return default * np.eye(n)
+    if isinstance(value, (str, bytes, bool)):
+        raise TypeError(f"{name} must be a number, {n} numbers or an {n} x {n} matrix [{unit}], "
+                        f"got {type(value).__name__} {value!r}")
+    try:
+        a = np.array(value, dtype=float)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a number, {n} numbers or an {n} x {n} matrix [{unit}], "
+                        f"got {type(value).__name__} {value!r}") from exc
+    if a.ndim == 0:
+        a = float(a) * np.eye(n)
+    elif a.shape == (n,):
+        a = np.diag(a)
+    elif a.shape != (n, n):
+        raise ValueError(f"{name} must be a number, {n} numbers or an {n} x {n} matrix [{unit}], "
+                         f"got shape {a.shape}")
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"{name} must be finite [{unit}], got {a}")
+    if not np.array_equal(a, a.T):
+        raise ValueError(f"{name} must be symmetric [{unit}]")
+    if np.min(np.linalg.eigvalsh(a)) < -1e-12 * max(np.max(np.abs(a)), 1e-300):
+        raise ValueError(f"{name} must be positive semi-definite [{unit}], got eigenvalues "
+                         f"{np.linalg.eigvalsh(a)}")
+    return a
+
+
+def _vector(value, n: int, name: str, default: float) -> np.ndarray:
+    if value is None:
+        return np.full(n, default)
+    if isinstance(value, (str, bytes, bool)):
+        raise TypeError(f"{name} must be a number or {n} numbers, got {type(value).__name__} "
+                        f"{value!r}")
+    try:
+        a = np.array(np.broadcast_to(np.asarray(value, dtype=float), (n,)))
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"{name} must be a number or {n} numbers, got {value!r}") from exc
+    if np.any(np.isnan(a)):
+        raise ValueError(f"{name} must not be NaN, got {a}")
+    return a
+
+
+class RecursiveEstimator:
+    """Online estimation of ``theta`` in the linear regression ``z = phi^T theta + e``.
+
+    Like MATLAB's ``recursiveLS`` object: ``theta, e = est.step(z, phi)`` once per sample, on the
+    kernels of :mod:`polyctl.regulator.kernels` that the regulator uses (any number of parameters).
+
+    Parameters
+    ----------
+    n_params : int
+        Number of parameters ``n`` (>= 1).
+    method : {"rls", "kalman", "gradient"}
+        Recursive least squares, a Kalman filter for random-walk parameters, or the normalised
+        gradient (the recursions of the module docstring, with ``dt = 1`` per sample).
+    forgetting : {"exponential", "bounded_trace", "directional"}
+        Of ``"rls"``: ``P+ = (P - P phi phi^T P / (lambda + phi^T P phi)) / lambda`` (the
+        textbook recursion, to rounding, while ``tr P < p_max``), forgetting that fades as
+        ``tr P`` approaches ``p_max`` (:func:`~.kernels.rls_step`, ``beta = 1/lambda - 1``), or
+        forgetting along ``phi`` only (:func:`~.kernels.rls_directional_step`).
+    forgetting_factor : float
+        ``lambda`` per sample, ``0 < lambda <= 1`` [1]; memory about ``1/(1 - lambda)`` samples.
+    theta0 : array_like, optional
+        Initial estimates ``(n,)`` [units of theta]; default zeros.
+    P0 : float, array_like, optional
+        Initial covariance: a number (times ``I``), ``n`` variances or an ``n x n`` matrix
+        [units of theta^2 per unit of noise variance]; default ``1e4 I`` (MATLAB's default).
+    process_noise : float, array_like, optional
+        ``"kalman"``: covariance ``Q`` of the random walk per sample, as ``P0``; default
+        ``0.1 I`` (MATLAB's default).
+    noise_variance : float
+        ``"kalman"``: variance of the measurement noise ``R2`` [units of z^2]; default 1.
+    gradient_gain : float
+        ``"gradient"``: adaptation gain ``gamma`` (stable for ``0 < gamma < 2``) [1].
+    normalization_bias : float
+        ``"gradient"``: ``theta+ = theta + gamma phi e / (bias + phi^T phi)`` [units of phi^2];
+        default machine epsilon (MATLAB's default).
+    p_max : float, optional
+        Bound on ``tr P`` that forgetting and process noise never cross (the guard against
+        covariance windup when the regressor vanishes); default ``1000 tr P0``. ``np.inf``: none.
+    lower, upper : float or array_like, optional
+        Bounds of ``theta`` (projection by clipping); default unbounded.
+    normalize : bool
+        Weight each sample by ``1 / (1 + phi^T phi)`` (normalised least squares); default False.
+    dead_zone : float
+        ``|e|`` this small leaves the estimator as it is (smooth, :func:`~.kernels.
+        dead_zone_factor`) [units of z]; 0 = off.
+    leakage : float
+        Fraction per sample by which the estimates return to ``theta0`` (sigma-modification),
+        ``0 <= leakage < 1`` [1]; 0 = off.
+    reset_threshold : float
+        ``|e|`` above this for ``reset_samples`` samples in a row resets ``P`` to ``P0`` [units of
+        z]; 0 = off.
+    reset_samples : int
+        See ``reset_threshold`` [samples].
+    excitation_window : float
+        Memory of the excitation monitor [samples].
+    excitation_floor : float
+        Freeze the estimator while :attr:`excitation` is below this (smoothly: half the step at
+        the floor) [1]; 0 = off.
+
+    Attributes
+    ----------
+    enabled : bool
+        False: :meth:`step` updates nothing but the excitation monitor and returns the
+        prediction error.
+    last_error : float
+        Prediction error ``z - phi^T theta`` of the last step [units of z].
+    """
+
+    def __init__(self, n_params: int, method: str = "rls", forgetting: str = "exponential",
+                 forgetting_factor: float = 0.99, theta0=None, P0=None, *,
+                 process_noise=None, noise_variance: float = 1.0, gradient_gain: float = 1.0,
+                 normalization_bias: float = float(np.finfo(float).eps), p_max=None,
+                 lower=None, upper=None, normalize: bool = False, dead_zone: float = 0.0,
+                 leakage: float = 0.0, reset_threshold: float = 0.0, reset_samples: int = 10,
+                 excitation_window: float = 100.0, excitation_floor: float = 0.0):
+        self.n_params = n = check_int(n_params, "n_params", 1)
+        self.method = check_choice(method, "method", REGRESSION_METHODS)
+        self.forgetting = check_choice(forgetting, "forgetting", FORGETTING)
+        lam = check_float(forgetting_factor, "forgetting_factor", "1 per sample", positive=True)
+        if lam > 1.0:
+            raise ValueError(f"forgetting_factor must be in (0, 1] [1 per sample], got "
+                             f"{forgetting_factor!r}")
+        self.forgetting_factor = lam
+        th0 = _vector(theta0, n, "theta0", 0.0)
+        if not np.all(np.isfinite(th0)):
+            raise ValueError(f"theta0 must be finite, got {th0}")
+        self.theta0 = th0
+        self.P0 = _matrix(P0, n, "P0", "theta^2", 1e4)
+        if np.min(np.linalg.eigvalsh(self.P0)) <= 0:
+            raise ValueError("P0 must be positive definite")
+        self.Q = _matrix(process_noise, n, "process_noise", "theta^2 per sample", 0.1)
+        self.noise_variance = check_float(noise_variance, "noise_variance", "z^2", positive=True)
+        self.gradient_gain = check_float(gradient_gain, "gradient_gain", "1", positive=True)
+        self.normalization_bias = check_float(normalization_bias, "normalization_bias", "phi^2",
+                                              positive=True)
+        if p_max is None:
+            p_max = 1000.0 * float(np.trace(self.P0))
+        elif not (isinstance(p_max, numbers.Real) and not isinstance(p_max, bool)
+                  and p_max == np.inf):
+            p_max = check_float(p_max, "p_max", "theta^2", positive=True)
+        self.p_max = float(p_max)
+        if self.p_max < np.trace(self.P0):
+            raise ValueError(f"p_max={self.p_max!r} must be >= tr P0 = {np.trace(self.P0)!r}")
+        self.lower = _vector(lower, n, "lower", -np.inf)
+        self.upper = _vector(upper, n, "upper", np.inf)
+        if np.any(self.upper <= self.lower):
+            raise ValueError(f"upper must exceed lower, got lower={self.lower}, upper={self.upper}")
+        if np.any(th0 < self.lower) or np.any(th0 > self.upper):
+            raise ValueError(f"theta0 {th0} must lie within [lower, upper]")
+        self.normalize = check_bool(normalize, "normalize")
+        self.dead_zone = check_float(dead_zone, "dead_zone", "units of z", nonnegative=True)
+        self.leakage = check_float(leakage, "leakage", "1 per sample", nonnegative=True)
+        if self.leakage >= 1.0:
+            raise ValueError(f"leakage must be < 1 [1 per sample], got {leakage!r}")
+        self.reset_threshold = check_float(reset_threshold, "reset_threshold", "units of z",
+                                           nonnegative=True)
+        self.reset_samples = check_int(reset_samples, "reset_samples", 1)
+        self.excitation_window = check_float(excitation_window, "excitation_window", "samples",
+                                             positive=True)
+        self.excitation_floor = check_float(excitation_floor, "excitation_floor", "1",
+                                            nonnegative=True)
+        if self.excitation_floor >= 1.0:
+            raise ValueError(f"excitation_floor must be < 1 [1], got {excitation_floor!r}")
+        self._x_retain = math.exp(-1.0 / self.excitation_window)
+        self._beta = 1.0 / lam - 1.0  # "bounded_trace": 1 + beta = 1/lambda below the bound
+        self._enabled = True
+        self.reset()
+
+    # -- state --------------------------------------------------------------------------------
+    def reset(self) -> None:
+        """Back to ``theta0``, ``P0``, a zero reset counter and the excitation monitor's start
+        (``EXCITATION_START excitation_floor I``, :data:`EXCITATION_START`)."""
+        self._theta = self.theta0.copy()
+        self._P = self.P0.copy()
+        self._count = 0.0
+        self._R = EXCITATION_START * self.excitation_floor * np.eye(self.n_params)
+        self.last_error = 0.0
+        self.n_resets = 0
+
+    @property
+    def theta(self) -> np.ndarray:
+        """Current estimates ``(n,)`` (a copy)."""
+        return self._theta.copy()
+
+    @property
+    def P(self) -> np.ndarray:
+        """Current covariance ``(n, n)`` (a copy)."""
+        return self._P.copy()
+
+    @property
+    def enabled(self) -> bool:
+        """Whether :meth:`step` adapts (MATLAB's ``EnableAdaptation``)."""
+        return self._enabled
+
+    @enabled.setter
+    def enabled(self, value) -> None:
+        self._enabled = check_bool(value, "enabled")
+
+    @property
+    def excitation(self) -> float:
+        """Smallest eigenvalue of the exponentially weighted mean of ``phi phi^T / (1 + phi^T
+        phi)`` over the last ``excitation_window`` samples [1]: 0 while some direction of
+        ``theta`` gets no information."""
+        return float(K.smallest_eigenvalue(self._R))
+
+    # -- one sample ---------------------------------------------------------------------------
+    def step(self, z, phi):
+        """One sample: measurement ``z`` and regressor ``phi`` ``(n,)`` in, ``(theta, e)`` out.
+
+        ``e = z - phi^T theta`` is the prediction error with the estimates before the update;
+        ``theta`` (a copy) the estimates after it.
+        """
+        if isinstance(z, (str, bytes, bool)):
+            raise TypeError(f"z must be a real number, got {type(z).__name__} {z!r}")
+        try:
+            zf = float(z)
+        except (TypeError, ValueError):
+            raise TypeError(f"z must be a real number, got {type(z).__name__} {z!r}") from None
+        if not math.isfinite(zf):
+            raise ValueError(f"z must be finite, got {z!r}")
+        ph = np.asarray(phi, dtype=float).reshape(-1)
+        if ph.shape != (self.n_params,):
+            raise ValueError(f"phi must have {self.n_params} entries, got shape "
+                             f"{np.shape(phi)}")
+        if not np.all(np.isfinite(ph)):
+            raise ValueError(f"phi must be finite, got {ph}")
+        self._R = K.excitation_update(self._R, ph, self._x_retain)
+        th, P = self._theta, self._P
+        if not self._enabled:
+            e = zf - float(ph @ th)
+            self.last_error = e
+            return th.copy(), e
+        lo, up = self.lower, self.upper
+        if self.method == "rls":
+            if self.forgetting == "exponential":
+                th_n, P_n, e = K.rls_exponential_step(th, P, ph, zf, 1.0, self.forgetting_factor,
+                                                      self.p_max, lo, up, self.normalize)
+            elif self.forgetting == "directional":
+                th_n, P_n, e = K.rls_directional_step(th, P, ph, zf, 1.0, self.forgetting_factor,
+                                                      self.p_max, lo, up, self.normalize)
+            else:
+                th_n, P_n, e = K.rls_step(th, P, ph, zf, 1.0, self._beta, self.p_max, lo, up,
+                                          self.normalize)
+        elif self.method == "kalman":
+            th_n, P_n, e = K.kalman_step(th, P, ph, zf, 1.0, self.Q, self.p_max, lo, up,
+                                         self.normalize, self.noise_variance)
+        else:
+            th_n, P_n, e = K.gradient_step(th, P, ph, zf, 1.0, self.gradient_gain, lo, up, True,
+                                           self.normalization_bias)
+        e = float(e)
+        f = 1.0
+        if self.dead_zone > 0:
+            f = float(K.dead_zone_factor(e, self.dead_zone))
+        if self.excitation_floor > 0:
+            f *= float(K.excitation_factor(self.excitation, self.excitation_floor))
+        if f != 1.0:
+            th_n, P_n = K.blend(th, P, th_n, P_n, f)
+        if self.leakage > 0:
+            th_n = K.leak(th_n, self.theta0, 1.0 - self.leakage)
+        if self.reset_threshold > 0:
+            self._count = float(K.reset_count(self._count, e, self.reset_threshold))
+            if self._count >= self.reset_samples:
+                P_n = self.P0.copy()
+                self._count = 0.0
+                self.n_resets += 1
+        self._theta, self._P = th_n, P_n
+        self.last_error = e
+        return th_n.copy(), e
+
+    def __repr__(self):
+        extra = f", forgetting={self.forgetting!r}" if self.method == "rls" else ""
+        return (f"RecursiveEstimator({self.n_params}, method={self.method!r}{extra}, "
+                f"forgetting_factor={self.forgetting_factor!r}, theta={self._theta.tolist()!r})")
