@@ -1,43 +1,165 @@
-"""Argument checks shared by the public functions: clear errors before any work starts."""
+"""Argument checks shared by the public functions: clear errors before any work starts.
+
+One rule for every numeric argument (:func:`real_scalar`, used by :func:`check_float`,
+:func:`check_int` and :func:`check_bool`):
+
+- accepted: Python ``int`` and ``float``, other :class:`numbers.Real` (``fractions.Fraction``), NumPy
+  scalars (``np.int64(2)``, ``np.float32(0.5)``) and 0-d arrays of those kinds (``np.array(3.0)``);
+  a bool where a bool is asked for (``True``, ``np.bool_(True)``, ``np.array(True)``);
+- TypeError naming the argument and its unit: bools where a number is asked for, complex values of
+  any kind (the imaginary part is never dropped), strings, ``None``, arrays with more than one
+  element, and anything else;
+- ValueError naming the argument and its unit: a value out of range, NaN or infinite, and integers
+  too large for a float (``10**400``: a float argument must be finite, it never overflows).
+"""
 
 from __future__ import annotations
 
+import math
 import numbers
 
 import numpy as np
 
+__all__ = ["real_scalar", "check_float", "check_int", "check_bool", "check_str", "check_choice",
+           "check_omega", "check_time_grid", "check_sample_time", "check_pair"]
 
-def check_int(value, name: str, minimum: int, maximum: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, numbers.Integral):
-        raise TypeError(f"{name} must be an integer, got {type(value).__name__} {value!r}")
-    v = int(value)
-    if v < minimum or (maximum is not None and v > maximum):
-        hi = f" and <= {maximum}" if maximum is not None else ""
-        raise ValueError(f"{name} must be >= {minimum}{hi}, got {v}")
-    return v
+
+def _unit(unit: str) -> str:
+    return f" [{unit}]" if unit else ""
+
+
+def _scalar(value):
+    """``value`` unwrapped from a 0-d array (other values as they are)."""
+    if isinstance(value, np.ndarray) and value.ndim == 0:
+        return value[()]
+    return value
+
+
+def real_scalar(value, name: str, unit: str = "") -> float:
+    """``value`` as a Python float, or TypeError / ValueError naming ``name`` and ``unit``.
+
+    Accepts the real numbers of the module docstring; NaN and infinity come back as they are (the
+    caller decides), an integer beyond the float range raises ValueError.
+
+    Parameters
+    ----------
+    value : object
+        The argument.
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages (without brackets; empty for none).
+
+    Returns
+    -------
+    float
+    """
+    if type(value) is float:  # the common case, first
+        return value
+    v = _scalar(value)
+    if isinstance(value, np.ndarray) and value.ndim > 0:
+        raise TypeError(f"{name} must be a real number{_unit(unit)}, got an array of shape "
+                        f"{value.shape}")
+    if isinstance(v, (bool, np.bool_)):
+        raise TypeError(f"{name} must be a real number{_unit(unit)}, got {type(v).__name__} "
+                        f"{value!r}")
+    if isinstance(v, (complex, np.complexfloating)):
+        raise TypeError(f"{name} must be a real number{_unit(unit)}, got complex {value!r} (the "
+                        f"imaginary part is not dropped)")
+    if isinstance(v, (numbers.Real, np.integer, np.floating)):
+        try:
+            return float(v)
+        except OverflowError:
+            raise ValueError(f"{name} must be finite{_unit(unit)}, got an integer too large for "
+                             f"a float ({_short(v)})") from None
+    if isinstance(v, (str, bytes)) or v is None or not hasattr(v, "__float__"):
+        raise TypeError(f"{name} must be a real number{_unit(unit)}, got {type(v).__name__} "
+                        f"{_short(value)}")
+    try:  # other objects that convert (decimal.Decimal, sympy numbers)
+        return float(v)
+    except OverflowError:
+        raise ValueError(f"{name} must be finite{_unit(unit)}, got {_short(value)}") from None
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be a real number{_unit(unit)}, got {type(v).__name__} "
+                        f"{_short(value)}") from exc
+
+
+def _short(value, limit: int = 80) -> str:
+    text = repr(value)
+    return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
 def check_float(value, name: str, unit: str, *, positive: bool = False,
                 nonnegative: bool = False) -> float:
-    if isinstance(value, bool) or not isinstance(value, numbers.Real):
-        raise TypeError(f"{name} must be a real number [{unit}], got {type(value).__name__} "
-                        f"{value!r}")
-    v = float(value)
-    if not np.isfinite(v):
-        raise ValueError(f"{name} must be finite [{unit}], got {value!r}")
+    """A finite real number [unit] as a float (:func:`real_scalar`), optionally > 0 or >= 0."""
+    v = real_scalar(value, name, unit)
+    if not math.isfinite(v):
+        raise ValueError(f"{name} must be finite [{unit}], got {_short(value)}")
     if positive and v <= 0:
-        raise ValueError(f"{name} must be > 0 [{unit}], got {value!r}")
+        raise ValueError(f"{name} must be > 0 [{unit}], got {_short(value)}")
     if nonnegative and v < 0:
-        raise ValueError(f"{name} must be >= 0 [{unit}], got {value!r}")
+        raise ValueError(f"{name} must be >= 0 [{unit}], got {_short(value)}")
     return v
+
+
+def check_int(value, name: str, minimum: int, maximum: int | None = None) -> int:
+    """An integer (Python, NumPy or a 0-d integer array; not a bool, not a float) as an ``int``
+    within ``[minimum, maximum]``."""
+    v = _scalar(value)
+    if (isinstance(v, (bool, np.bool_)) or isinstance(value, np.ndarray) and value.ndim > 0
+            or not isinstance(v, (numbers.Integral, np.integer))):
+        raise TypeError(f"{name} must be an integer, got {type(value).__name__} "
+                        f"{_short(value)}")
+    v = int(v)
+    if v < minimum or (maximum is not None and v > maximum):
+        hi = f" and <= {maximum}" if maximum is not None else ""
+        raise ValueError(f"{name} must be >= {minimum}{hi}, got {_short(v)}")
+    return v
+
+
+def check_bool(value, name: str) -> bool:
+    """A Python or NumPy bool, or a 0-d bool array (not 0/1)."""
+    v = _scalar(value)
+    if not isinstance(v, (bool, np.bool_)) or isinstance(value, np.ndarray) and value.ndim > 0:
+        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {_short(value)}")
+    return bool(v)
+
+
+def check_str(value, name: str) -> str:
+    if not isinstance(value, str):
+        raise TypeError(f"{name} must be a str, got {type(value).__name__} {_short(value)}")
+    return value
+
+
+def check_choice(value, name: str, choices) -> str:
+    if not isinstance(value, str) or value not in choices:
+        raise ValueError(f"unknown {name} {_short(value)}; valid: {sorted(choices)}")
+    return value
+
+
+def _real_array(x, name: str, unit: str) -> np.ndarray:
+    """``x`` as a float array: TypeError for complex, non-numeric or object data."""
+    try:
+        a = np.asarray(x)
+    except (TypeError, ValueError) as exc:
+        raise TypeError(f"{name} must be an array of real numbers [{unit}], got "
+                        f"{_short(x)}") from exc
+    if np.iscomplexobj(a):
+        raise TypeError(f"{name} must be real [{unit}], got complex values")
+    if a.dtype == object:
+        try:
+            a = a.astype(float)
+        except (TypeError, ValueError, OverflowError) as exc:
+            raise TypeError(f"{name} must be an array of real numbers [{unit}], got "
+                            f"{_short(x)}") from exc
+    elif not (np.issubdtype(a.dtype, np.number) or a.dtype == bool):
+        raise TypeError(f"{name} must be an array of real numbers [{unit}], got dtype {a.dtype}")
+    return a.astype(float)
 
 
 def check_omega(omega, name: str = "omega") -> np.ndarray:
     """A 1-D, finite, strictly increasing array of positive frequencies [rad/s]."""
-    try:
-        w = np.asarray(omega, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be an array of frequencies [rad/s], got {omega!r}") from exc
+    w = _real_array(omega, name, "rad/s")
     if w.ndim == 0:
         w = w.reshape(1)
     if w.ndim != 1 or w.size == 0:
@@ -55,9 +177,9 @@ def check_omega(omega, name: str = "omega") -> np.ndarray:
 def check_time_grid(t, name: str = "timepts") -> np.ndarray:
     """A 1-D, finite, strictly increasing, non-negative time grid [s]."""
     try:
-        tt = np.asarray(t, dtype=float)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be an array of times [s], got {t!r}") from exc
+        tt = _real_array(t, name, "s")
+    except TypeError as exc:
+        raise TypeError(f"{name} must be an array of times [s], got {_short(t)}") from exc
     if tt.ndim != 1 or tt.size < 2:
         raise ValueError(f"{name} must be a 1-D array of at least 2 times [s], got shape "
                          f"{tt.shape}")
@@ -73,47 +195,32 @@ def check_time_grid(t, name: str = "timepts") -> np.ndarray:
     return tt
 
 
-def check_choice(value, name: str, choices) -> str:
-    if not isinstance(value, str) or value not in choices:
-        raise ValueError(f"unknown {name} {value!r}; valid: {sorted(choices)}")
-    return value
-
-
 def check_sample_time(dt, t_end: float) -> float:
-    """``dt`` [s] must be finite, > 0, at most ``t_end/10`` and divide ``t_end`` into whole samples."""
+    """``dt`` [s] must be finite, > 0, at most ``t_end/10`` and divide ``t_end`` into whole samples
+    (an unbounded ``t_end / dt`` is a ValueError, never an OverflowError; the size of a run is
+    :meth:`polyctl.Scenario.check_size`'s to judge)."""
     dt = check_float(dt, "dt", "s", positive=True)
     if dt > t_end / 10:
         raise ValueError(f"dt={dt!r} s must be at most t_end/10 = {t_end / 10!r} s")
     n = t_end / dt
+    if not np.isfinite(n):
+        raise ValueError(f"t_end/dt = {t_end!r} s / {dt!r} s is not a finite number of samples")
     if abs(n - round(n)) > 1e-9 * n:
         raise ValueError(f"dt={dt!r} s must divide t_end={t_end!r} s into whole samples "
                          f"({n:.6g} samples)")
     return dt
 
 
-def check_bool(value, name: str) -> bool:
-    """A Python or NumPy bool (not 0/1)."""
-    if not isinstance(value, (bool, np.bool_)):
-        raise TypeError(f"{name} must be a bool, got {type(value).__name__} {value!r}")
-    return bool(value)
-
-
-def check_str(value, name: str) -> str:
-    if not isinstance(value, str):
-        raise TypeError(f"{name} must be a str, got {type(value).__name__} {value!r}")
-    return value
-
-
 def check_pair(value, name: str, unit: str, what: str) -> tuple[float, float]:
     """A pair ``(low, high)`` of finite values with ``0 < low < high`` [unit]."""
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
         raise TypeError(f"{name} must be a pair (low, high) of {what} [{unit}], got "
-                        f"{type(value).__name__} {value!r}")
+                        f"{type(value).__name__} {_short(value)}")
     if len(value) != 2:
         raise ValueError(f"{name} must be a pair (low, high) of {what} [{unit}], got {len(value)} "
-                         f"values {value!r}")
+                         f"values {_short(value)}")
     low = check_float(value[0], f"{name}[0]", unit, positive=True)
     high = check_float(value[1], f"{name}[1]", unit, positive=True)
     if not low < high:
-        raise ValueError(f"{name} must have low < high [{unit}], got {value!r}")
+        raise ValueError(f"{name} must have low < high [{unit}], got {_short(value)}")
     return low, high

@@ -94,12 +94,19 @@ class _BrokenReference(MultiSine):
         return super().__call__(t)
 
 
+class _HugeOnGrid(MultiSine):
+    """Within the regulator's range where a Scenario checks it, 1e300 m on a run's full grid."""
+
+    def __call__(self, t):
+        return super().__call__(t) * (1e296 if np.size(t) > 100 else 1.0)
+
+
 def test_a_failing_scenario_is_reported_without_losing_the_others():
     scs = mixed()[:3]
     scs.insert(1, pc.Scenario(params=P, t_end=6.0, reference=_BrokenReference(), name="broken"))
-    # a reference so large that the loop overflows: non-finite signals, caught per run
-    scs.append(pc.Scenario(params=P, t_end=6.0, reference=MultiSine(amplitude=1e300),
-                           name="huge"))
+    # a reference so large that the loop overflows: non-finite signals, caught per run (a
+    # reference that is that large where the Scenario checks it is refused when it is made)
+    scs.append(pc.Scenario(params=P, t_end=6.0, reference=_HugeOnGrid(), name="huge"))
     with pytest.warns(SweepWarning, match="2 of 5 runs failed") as rec:
         res = sweep(scs, "str", progress=False)
     assert len(rec) == 1  # one warning for all failures

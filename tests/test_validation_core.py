@@ -223,7 +223,7 @@ def test_series_tf_with_remainder_must_be_bool(p):
 ])
 def test_reduced_tf_checks_every_option_whatever_the_method(p, forbid, kw, exc, match):
     forbid(reduction, "series_tf")
-    forbid(reduction, "modal_plant")
+    forbid(reduction, "modal_diagonal")  # "balanced" reduces the plant in its eigen-coordinates
     for method in ("paper", "balanced", "fit"):
         with pytest.raises(exc, match=match):
             pc.reduced_tf(p, method, **kw)

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validate import check_choice, check_float, check_int, check_omega
+from .._validate import check_bool, check_choice, check_float, check_int, check_omega
 from ..model.params import FIELDS, ActuatorParams, check_params
 
 __all__ = ["MIN_EXTRA_RESIDUALS", "check_fields", "check_complex_data", "check_real_series",
@@ -130,14 +130,16 @@ def check_count(n_residuals: int, n_free: int, what: str) -> None:
                          f"(2 per parameter + {MIN_EXTRA_RESIDUALS})")
 
 
-def check_options(initial, fit, singular, rank_rtol, absolute_sigma, max_nfev):
-    """The options both fits share: ``(initial, free, rank_rtol, max_nfev)``, validated."""
+def check_options(initial, fit, singular, rank_rtol, absolute_sigma, max_nfev, bad_fit="flag"):
+    """The options both fits share, validated: ``(initial, free, rank_rtol, max_nfev,
+    absolute_sigma)``. ``absolute_sigma`` is a bool (Python, NumPy or a 0-d array), ``bad_fit``
+    one of ``"flag"``, ``"raise"``."""
     initial = ActuatorParams.paper() if initial is None else check_params(initial, "initial")
     free = check_fields(fit)
     check_choice(singular, "singular", ("raise", "fix"))
     rank_rtol = check_float(rank_rtol, "rank_rtol", "1", positive=True)
-    if not isinstance(absolute_sigma, bool):
-        raise TypeError(f"absolute_sigma must be a bool, got {type(absolute_sigma).__name__}")
+    absolute_sigma = check_bool(absolute_sigma, "absolute_sigma")
     if max_nfev is not None:
         max_nfev = check_int(max_nfev, "max_nfev", 1)
-    return initial, free, rank_rtol, max_nfev
+    check_choice(bad_fit, "bad_fit", ("flag", "raise"))
+    return initial, free, rank_rtol, max_nfev, absolute_sigma

@@ -37,7 +37,7 @@ _SETS = {"displacement": ("m/V", displacement_response),
 def fit_frequency_response(omega=None, displacement=None, admittance=None, initial=None,
                            fit=DEFAULT_FIT, weights=None, *, absolute_sigma: bool = False,
                            singular: str = "raise", rank_rtol: float = 1e-7,
-                           max_nfev: int | None = None) -> FitResult:
+                           max_nfev: int | None = None, bad_fit: str = "flag") -> FitResult:
     """Fit actuator parameters to a measured frequency response.
 
     Minimises ``sum |w * log(model / data)|^2`` over both data sets given (real part: log-magnitude
@@ -78,17 +78,26 @@ def fit_frequency_response(omega=None, displacement=None, admittance=None, initi
         ``(J^T J)^+``; if False (default) it is scaled by the residual variance.
     singular : {"raise", "fix"}
         What to do when the data cannot determine all of ``fit`` (checked from the Jacobian at
-        ``initial`` before fitting): ``"raise"`` a ``ValueError`` naming the combination, or
-        ``"fix"``: fit the determined directions only and hold the others at ``initial``.
+        ``initial`` before fitting, and again at the solution): ``"raise"`` a ``ValueError``
+        naming the combination, or ``"fix"``: fit the determined directions only and hold the
+        others at ``initial`` (a rank lost at the solution is then one of the fit's
+        ``problems``).
     rank_rtol : float
         Singular values of the Jacobian below ``rank_rtol`` times the largest count as zero [1].
     max_nfev : int, optional
         Limit on residual evaluations of the optimiser.
+    bad_fit : {"flag", "raise"}
+        A fit that fails a check at the solution (:mod:`polyctl.identify.lsq`: it explains less
+        than half of the data's variation about a constant gain and phase, its residuals are
+        systematic, they exceed the noise the weights give with ``absolute_sigma``, a parameter
+        ran to the search's limit): ``"flag"`` returns it with ``success=False`` and the reasons
+        in ``problems``; ``"raise"`` raises a ValueError naming them.
 
     Returns
     -------
     FitResult
-        ``.params``, ``.stderr`` [field units], ``.identifiable``, ``.plot()``, ``.design()``.
+        ``.params``, ``.stderr`` [field units], ``.identifiable``, ``.success``, ``.problems``,
+        ``.plot()``, ``.design()``.
 
     Raises
     ------
@@ -119,8 +128,8 @@ def fit_frequency_response(omega=None, displacement=None, admittance=None, initi
     >>> round(res.params.D / true.D, 6)
     1.0
     """
-    initial, free, rank_rtol, max_nfev = check_options(initial, fit, singular, rank_rtol,
-                                                       absolute_sigma, max_nfev)
+    initial, free, rank_rtol, max_nfev, absolute_sigma = check_options(
+        initial, fit, singular, rank_rtol, absolute_sigma, max_nfev, bad_fit)
     if isinstance(omega, ct.FrequencyResponseData):
         if displacement is not None:
             raise TypeError("omega is a FrequencyResponseData, taken as the displacement y/V "
@@ -176,7 +185,19 @@ def fit_frequency_response(omega=None, displacement=None, admittance=None, initi
     def hint(direction):
         return remedy(direction, "displacement" in sets, "admittance" in sets)
 
+    # the simplest model for the goodness of fit: a constant gain and phase per data set (the
+    # weighted mean of Re and Im of log(data)); the residual vector runs along omega per part
+    null, segments = [], []
+    for k, (meas, _) in sets.items():
+        lg, wk = np.log(meas), wts[k]
+        for part in (lg.real, lg.imag):
+            mean = float(np.sum(wk**2 * part) / np.sum(wk**2))
+            segments.append(slice(len(null) * w.size, (len(null) + 1) * w.size))
+            null.append(wk * (part - mean))
+    scale = float(np.sqrt(sum(float(np.sum(wk**2)) for wk in wts.values()) * 2))
+
     data = {"omega": w, "displacement": sets.get("displacement", (None,))[0],
             "admittance": sets.get("admittance", (None,))[0], "weights": wts}
     return run("frequency", residual, initial, free, singular, rank_rtol, absolute_sigma,
-               max_nfev, hint, data, n_weighted)
+               max_nfev, hint, data, n_weighted, null=np.concatenate(null), segments=segments,
+               scale=scale, bad_fit=bad_fit)

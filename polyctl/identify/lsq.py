@@ -1,10 +1,28 @@
-"""The least-squares driver both fits share: log-parameters, Jacobian, covariance.
+"""The least-squares driver both fits share: log-parameters, Jacobian, covariance, checks.
 
 Parameters are optimised as ``u = log(p / p_initial)`` (always positive, dimensionless, well
 scaled) by :func:`scipy.optimize.least_squares` (Levenberg-Marquardt) with a central-difference
 Jacobian. The identifiability is checked from the Jacobian at ``initial`` before any fitting;
 standard errors come from the Jacobian at the solution and the residual variance,
 ``cov(log p) = s^2 (J^T J)^+``, and ``stderr = p * sqrt(diag)`` (first order).
+
+A converged optimiser is not a good fit. After it stops, every fit is checked
+(:attr:`FitResult.problems <polyctl.identify.FitResult.problems>`; ``success`` is False if any
+check fails, or a ValueError with ``bad_fit="raise"``):
+
+- *explained variation*: ``1 - |r|^2 / |r_0|^2`` at least :data:`MIN_EXPLAINED`, with ``r_0``
+  the residuals of the simplest model (no response for a time response; a constant gain and
+  phase for a frequency response). Pure noise, constant data or data of the wrong sign fail it.
+- *systematic residuals*: the von Neumann ratio ``sum (r_k+1 - r_k)^2 / sum r_k^2`` of the
+  residuals along each data set is about 2 for noise (standard deviation ``2/sqrt(n)``); a ratio
+  more than :data:`WHITENESS_Z` standard deviations below 2 with residuals above
+  :data:`MISFIT_RTOL` of the data says the model does not describe the data (another model, a
+  wrong fixed parameter). Exact data fitted exactly (residuals at the optimiser's tolerance) pass.
+- *noise level*, with ``absolute_sigma=True`` (the weights are inverse noise standard
+  deviations): the chi-square probability of the weighted residuals at least :data:`CHI2_ALPHA`.
+- *the search's limit*: a free parameter at ``exp(+-40)`` times ``initial`` is flagged.
+- *identifiability at the solution*: a rank of the Jacobian below that at ``initial`` raises
+  with ``singular="raise"`` (as the check before fitting does), else it is a problem.
 """
 
 from __future__ import annotations
@@ -13,12 +31,29 @@ import math
 
 import numpy as np
 import scipy.optimize as so
+import scipy.stats as sst
 
 from ..model.params import ActuatorParams
 from .identifiability import identifiability
 from .result import FitResult
 
-__all__ = ["run", "jacobian", "params_at"]
+__all__ = ["run", "jacobian", "params_at", "goodness_of_fit", "MIN_EXPLAINED", "MISFIT_RTOL",
+           "WHITENESS_Z", "CHI2_ALPHA"]
+
+#: Least share [1] of the data's variation (about the simplest model) a fit must explain. Below it
+#: the fitted model does little better than no model: noise, constant or sign-flipped data.
+MIN_EXPLAINED = 0.5
+#: Residuals [1, relative to the data: nepers for a frequency fit, a fraction of the RMS response
+#: for a time fit] below which systematic residuals are accepted: the model error is then below
+#: what the modal plant resolves (0.1%, the default accuracy of a step fit's plant).
+MISFIT_RTOL = 1e-3
+#: Standard deviations [1] below 2 of the von Neumann ratio (2 for white residuals, standard
+#: deviation 2/sqrt(n)) from which residuals count as systematic; 5 leaves a false alarm rate of
+#: 3e-7 for noise residuals. Measured: 1.7-2.0 for fits of the paper's noisy data, 0.003-0.14 for
+#: constant, sign-flipped, first-order and second-order-model data.
+WHITENESS_Z = 5.0
+#: Smallest chi-square probability [1] of the weighted residuals with ``absolute_sigma=True``.
+CHI2_ALPHA = 1e-6
 
 # Central-difference step in log-parameter space: truncation ~ step^2 / 6 ~ 2e-11 and rounding
 # ~ 1e-16 / step ~ 1e-11 relative, so an exact invariance shows as a singular value ~ 1e-10 of the
@@ -53,9 +88,72 @@ def _safe(res: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(res), res, _BAD_RESIDUAL)
 
 
+def goodness_of_fit(res: np.ndarray, null: np.ndarray, segments, scale: float, dof: int,
+                    absolute_sigma: bool) -> tuple[dict, list]:
+    """The checks of the module docstring on the weighted residuals ``res`` of a fit.
+
+    Parameters
+    ----------
+    res : ndarray
+        Weighted residuals at the solution (zeros where the weight is zero).
+    null : ndarray
+        Weighted residuals of the simplest model (same layout).
+    segments : sequence of slice
+        Runs of ``res`` along one data set (the ratio is taken within each).
+    scale : float
+        Norm of the weighted data the relative residual is taken against (> 0).
+    dof : int
+        Degrees of freedom, weighted residuals minus the rank.
+    absolute_sigma : bool
+        The weights are inverse noise standard deviations: test the residuals against them.
+
+    Returns
+    -------
+    goodness : dict
+        ``explained`` [1], ``relative_residual`` [1], ``von_neumann`` [1] (NaN without
+        residuals), ``whiteness_z`` [1] and, with ``absolute_sigma``, ``chi2_p`` [1].
+    problems : list of str
+        One sentence per failed check.
+    """
+    ss = float(res @ res)
+    ss0 = float(null @ null)
+    explained = 1.0 - ss / ss0 if ss0 > 0 else (1.0 if ss == 0 else -math.inf)
+    rel = math.sqrt(ss) / scale if scale > 0 else math.inf
+    num, n_eff = 0.0, 0
+    for sl in segments:
+        r = res[sl]
+        r = r[r != 0]  # zero weight: no data
+        n_eff += r.size
+        num += float(np.sum(np.diff(r) ** 2))
+    vn = num / ss if ss > 0 else math.nan
+    z = (2.0 - vn) * math.sqrt(n_eff) / 2.0 if ss > 0 and n_eff else 0.0
+    out = {"explained": explained, "relative_residual": rel, "von_neumann": vn,
+           "whiteness_z": z}
+    problems = []
+    if ss0 == 0 and ss > 0:
+        problems.append("the data do not vary about the simplest model (no response, or a "
+                        "constant gain and phase): there is no response to fit")
+    elif not explained >= MIN_EXPLAINED:
+        problems.append(f"the model explains {explained:.1%} of the data's variation (at least "
+                        f"{MIN_EXPLAINED:.0%} needed): the data look like noise, a constant, the "
+                        f"wrong sign or another system")
+    if rel > MISFIT_RTOL and z > WHITENESS_Z:
+        problems.append(f"the residuals are systematic, not noise (von Neumann ratio {vn:.3g}, "
+                        f"about 2 for noise; residuals {rel:.3g} of the data): the model does not "
+                        f"describe these data")
+    if absolute_sigma and dof > 0:
+        p = float(sst.chi2.sf(ss, dof))
+        out["chi2_p"] = p
+        if p < CHI2_ALPHA:
+            problems.append(f"the residuals are {math.sqrt(ss / dof):.3g} times the noise the "
+                            f"weights give (chi-square probability {p:.2g} < {CHI2_ALPHA:g})")
+    return out, problems
+
+
 def run(kind: str, residual, initial: ActuatorParams, free: tuple, singular: str,
         rank_rtol: float, absolute_sigma: bool, max_nfev, hint, data: dict,
-        n_weighted: int) -> FitResult:
+        n_weighted: int, *, null=None, segments=(), scale: float = 0.0,
+        bad_fit: str = "flag") -> FitResult:
     """Fit ``free`` so as to minimise ``sum(residual(p)**2)``, starting at ``initial``.
 
     Parameters
@@ -85,6 +183,13 @@ def run(kind: str, residual, initial: ActuatorParams, free: tuple, singular: str
     n_weighted : int
         Residuals with nonzero weight. Zero-weight residuals are identically zero and carry no
         information, so they count neither as data nor in the degrees of freedom.
+    null, segments, scale
+        For :func:`goodness_of_fit`: the weighted residuals of the simplest model, the runs of
+        the residual vector along each data set and the norm of the weighted data. Without
+        ``null`` the goodness of fit is not checked.
+    bad_fit : {"flag", "raise"}
+        A fit failing a check of the module docstring: ``success=False`` with the reasons in
+        ``problems`` and ``message``, or a ValueError naming them.
 
     Returns
     -------
@@ -133,7 +238,30 @@ def run(kind: str, residual, initial: ActuatorParams, free: tuple, singular: str
     for i, k in enumerate(free):
         rel[k] = math.inf if k in ident.undetermined else math.sqrt(cov[i, i])
     stderr = {k: values[k] * rel[k] for k in free}
+
+    # -- checks at the solution ---------------------------------------------------------------
+    problems = []
+    goodness = {}
+    at_clip = tuple(k for k, ui in zip(free, u) if abs(float(ui)) >= _LOG_CLIP * (1 - 1e-9))
+    if at_clip:
+        problems.append(f"{', '.join(at_clip)} ran to the search's limit, a factor "
+                        f"exp(+-{_LOG_CLIP:g}) from `initial`: no finite value fits")
+    if ident.rank < ident0.rank:
+        text = (f"at the solution the data no longer determine all of fit={free} (Jacobian rank "
+                f"{ident.rank}, {ident0.rank} at `initial`): {ident.note}")
+        if singular == "raise":
+            raise ValueError(text)
+        problems.append(text)
+    if null is not None:
+        goodness, bad = goodness_of_fit(res, np.asarray(null, float), segments, scale, dof,
+                                        absolute_sigma)
+        problems += bad
+    if problems and bad_fit == "raise":
+        raise ValueError(f"the {kind} fit failed its checks: " + "; ".join(problems))
+    if problems:
+        message = f"{message}; NOT a good fit: " + "; ".join(problems)
     return FitResult(params=params, initial=initial, free=free, stderr=stderr, rel_stderr=rel,
                      covariance=cov, residuals=res, residual_std=math.sqrt(float(res @ res) / dof),
-                     identifiable=ident, success=success, message=message, nfev=nfev, kind=kind,
-                     data=data)
+                     identifiable=ident, success=success and not problems, message=message,
+                     nfev=nfev, kind=kind, data=data, problems=tuple(problems),
+                     goodness=goodness, at_clip=at_clip)

@@ -125,7 +125,10 @@ class FitResult:
     identifiable : Identifiability
         What the data determine.
     success : bool
-        The optimiser's convergence flag; :attr:`message` says more.
+        The optimiser converged and the fit passed every check at the solution
+        (:mod:`polyctl.identify.lsq`: explained variation, systematic residuals, noise level with
+        ``absolute_sigma``, parameters at the search's limit, identifiability);
+        :attr:`problems` and :attr:`message` say why not.
     message : str
     nfev : int
         Number of residual evaluations by the optimiser.
@@ -133,6 +136,14 @@ class FitResult:
     data : dict
         The validated data (``omega`` [rad/s], ``displacement`` [m/V], ``admittance`` [S]; or
         ``t`` [s], ``V`` [V], ``y`` [m], ``n_modes``), and the ``weights``; used by :meth:`plot`.
+    problems : tuple of str
+        One sentence per failed check (empty for a good fit).
+    goodness : dict
+        The checks' numbers (:func:`polyctl.identify.lsq.goodness_of_fit`): ``explained``,
+        ``relative_residual``, ``von_neumann``, ``whiteness_z`` and, with ``absolute_sigma``,
+        ``chi2_p`` [1].
+    at_clip : tuple of str
+        Free fields that ran to the search's limit (``exp(+-40)`` times ``initial``).
     """
 
     params: ActuatorParams
@@ -149,6 +160,9 @@ class FitResult:
     nfev: int
     kind: str
     data: dict = field(repr=False)
+    problems: tuple = ()
+    goodness: dict = field(default_factory=dict, repr=False)
+    at_clip: tuple = ()
 
     def summary(self) -> str:
         """A table of the free fields: initial, fitted value, standard error [unit] and relative."""
@@ -160,7 +174,7 @@ class FitResult:
             lines.append(f"{k:<6}{getattr(self.initial, k):>13.5g}{getattr(self.params, k):>13.5g}"
                          f"{self.stderr[k]:>12.3g}{rel_s}  {UNITS[k]}")
         lines.append(f"residual std {self.residual_std:.4g} (weighted), {self.nfev} evaluations, "
-                     f"{'converged' if self.success else 'NOT converged: ' + self.message}")
+                     f"{'converged, checks passed' if self.success else 'FAILED: ' + self.message}")
         return "\n".join(lines)
 
     def plot(self, ax=None, show_initial: bool = True):

@@ -8,8 +8,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from .._validate import check_int, check_time_grid
-from ..model.plant import mode_count_for_accuracy, zoh_response
+from .._validate import check_time_grid
+from ..model.plant import check_modes, mode_count_for_accuracy, zoh_response
 from .checks import check_count, check_options, check_real_series, check_weight
 from .identifiability import remedy
 from .lsq import run
@@ -26,7 +26,8 @@ _MAX_MODES = 200
 
 def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None, weights=None,
                       *, absolute_sigma: bool = False, singular: str = "raise",
-                      rank_rtol: float = 1e-7, max_nfev: int | None = None) -> FitResult:
+                      rank_rtol: float = 1e-7, max_nfev: int | None = None,
+                      bad_fit: str = "flag") -> FitResult:
     """Fit actuator parameters to a measured time response (a voltage step or any other input).
 
     The model is the modal plant at rest at ``t[0]``, driven by ``V`` under a zero-order hold
@@ -55,8 +56,10 @@ def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None,
     weights : float or array_like of shape (n,), optional
         Multiplies the residuals [1/m]: the inverse noise standard deviation of ``y``. Default
         ``1 / max|y|`` (residuals relative to the peak displacement).
-    absolute_sigma, singular, rank_rtol, max_nfev
-        As in :func:`polyctl.identify.fit_frequency_response`.
+    absolute_sigma, singular, rank_rtol, max_nfev, bad_fit
+        As in :func:`polyctl.identify.fit_frequency_response`; the simplest model of the
+        goodness-of-fit check is no response at all (a fit must explain at least half of
+        ``sum (w y)^2``), and the residuals run along ``t``.
 
     Returns
     -------
@@ -69,8 +72,8 @@ def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None,
         non-finite, < 0), ``V`` and ``y`` (other shape than ``t``, non-finite, complex,
         identically zero), too few samples (fewer than ``2 * n_free + 4`` of nonzero weight).
     """
-    initial, free, rank_rtol, max_nfev = check_options(initial, fit, singular, rank_rtol,
-                                                       absolute_sigma, max_nfev)
+    initial, free, rank_rtol, max_nfev, absolute_sigma = check_options(
+        initial, fit, singular, rank_rtol, absolute_sigma, max_nfev, bad_fit)
     tt = check_time_grid(t, "t")
     u = check_real_series(V, "V", "V", tt.shape)
     yy = check_real_series(y, "y", "m", tt.shape)
@@ -94,7 +97,7 @@ def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None,
             n = _MAX_MODES
         n = max(_MIN_MODES, n)
     else:
-        n = check_int(n_modes, "n_modes", 1)
+        n = check_modes(n_modes)
 
     def residual(p):
         return wts * (zoh_response(p, tt, u, n) - yy)
@@ -104,4 +107,5 @@ def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None,
 
     data = {"t": tt, "V": u, "y": yy, "n_modes": n, "weights": wts}
     return run("step", residual, initial, free, singular, rank_rtol, absolute_sigma, max_nfev,
-               hint, data, n_weighted)
+               hint, data, n_weighted, null=wts * yy, segments=(slice(None),),
+               scale=float(np.linalg.norm(wts * yy)), bad_fit=bad_fit)

@@ -12,6 +12,8 @@ import dataclasses
 import math
 from dataclasses import dataclass
 
+from .._validate import real_scalar
+
 __all__ = ["ActuatorParams", "Geometry", "FIELDS", "UNITS", "check_params"]
 
 #: Field names of :class:`ActuatorParams`, in order.
@@ -38,14 +40,10 @@ _DESCRIPTIONS = {
 
 
 def _check_positive(name: str, value, unit: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, (int, float)) and not hasattr(
-        value, "__float__"
-    ):
-        raise TypeError(f"{name} must be a real number [{unit}], got {type(value).__name__} {value!r}")
-    try:
-        v = float(value)
-    except (TypeError, ValueError) as exc:
-        raise TypeError(f"{name} must be a real number [{unit}], got {value!r}") from exc
+    """A finite real number > 0 [unit] (the rule of :func:`polyctl._validate.real_scalar`: NumPy
+    scalars and 0-d arrays accepted; bools, complex values and strings a TypeError; integers
+    beyond the float range a ValueError)."""
+    v = real_scalar(value, name, unit)
     if not math.isfinite(v) or v <= 0.0:
         raise ValueError(f"{name} must be finite and > 0 [{unit}], got {value!r}")
     return v
@@ -183,9 +181,8 @@ class ActuatorParams:
         unknown = set(factors) - set(FIELDS)
         if unknown:
             raise TypeError(f"unknown parameter(s) {sorted(unknown)}; valid: {list(FIELDS)}")
-        for k, v in factors.items():
-            _check_positive(f"factor for {k}", v, "1")
-        return self.replace(**{k: getattr(self, k) * float(v) for k, v in factors.items()})
+        checked = {k: _check_positive(f"factor for {k}", v, "1") for k, v in factors.items()}
+        return self.replace(**{k: getattr(self, k) * v for k, v in checked.items()})
 
     def as_dict(self) -> dict[str, float]:
         """Fields as a plain dict ``{name: value}``."""

@@ -29,7 +29,42 @@ from .exact import displacement_response
 from .params import ActuatorParams, check_params
 
 __all__ = ["ModalMatrices", "modal_matrices", "modal_plant", "scheduled_plant",
-           "mode_count_for_accuracy", "zoh_response"]
+           "mode_count_for_accuracy", "zoh_response", "modal_diagonal", "MAX_MODES",
+           "check_modes"]
+
+#: Most diffusion modes any function here builds. The state matrix has ``(n_modes + 1)**2`` entries:
+#: 2000 modes are 32 MiB, and ``modal_plant(p, 10**5)`` would ask for 74.5 GiB. Raise it (e.g.
+#: ``polyctl.model.plant.MAX_MODES = 5000``) on a machine with the memory; it is read at each call.
+MAX_MODES = 2000
+
+#: Relative accuracy below which :func:`mode_count_for_accuracy` cannot tell a modal plant from the
+#: exact model in double precision (the sums of up to :data:`MAX_MODES` terms round at ~1e-13).
+_ROUNDING_FLOOR = 1e-12
+
+
+def check_modes(n_modes, name: str = "n_modes", minimum: int = 1) -> int:
+    """An integer number of diffusion modes ``minimum <= n <= MAX_MODES``; the ValueError for too
+    many names the memory the state matrix would take."""
+    n = check_int(n_modes, name, minimum)
+    if n > MAX_MODES:
+        try:
+            need = 8.0 * float(n + 1) ** 2
+        except OverflowError:
+            need = math.inf
+        raise ValueError(f"{name}={n} asks for a {n + 1} x {n + 1} state matrix "
+                         f"({_gib(need)}); at most polyctl.model.plant.MAX_MODES = {MAX_MODES} "
+                         f"modes ({_gib(8.0 * (MAX_MODES + 1) ** 2)}); raise MAX_MODES if the "
+                         f"machine has the memory")
+    return n
+
+
+def _gib(nbytes: float) -> str:
+    """``nbytes`` in MiB or GiB, for messages."""
+    if not math.isfinite(nbytes):
+        return "an unbounded amount of memory"
+    if nbytes < 2**30:
+        return f"{nbytes / 2**20:.3g} MiB"
+    return f"{nbytes / 2**30:.3g} GiB"
 
 
 @dataclass(frozen=True)
@@ -48,7 +83,7 @@ class ModalMatrices:
 def remainder_fraction(h_over_delta: float, n_modes: int) -> float:
     """``r = (h/delta) (1 - (8/pi^2) sum_{n<N} 1/(2n+1)^2)``: the truncated modes' share of the DC gain."""
     h_over_delta = check_float(h_over_delta, "h_over_delta", "1", positive=True)
-    n_modes = check_int(n_modes, "n_modes", 0)
+    n_modes = check_modes(n_modes, "n_modes", 0)
     partial = math.fsum(1.0 / (2 * i + 1) ** 2 for i in range(n_modes))
     return h_over_delta * max(0.0, 1.0 - 8.0 / math.pi**2 * partial)
 
@@ -62,7 +97,7 @@ def modal_matrices(p: ActuatorParams, n_modes: int = 40, remainder: bool = True,
     > 0.
     """
     check_params(p, "p")
-    n = check_int(n_modes, "n_modes", 1)
+    n = check_modes(n_modes)
     remainder = check_bool(remainder, "remainder")
     qs = p.C if charge_scale is None else check_float(charge_scale, "charge_scale", "C",
                                                        positive=True)
@@ -105,7 +140,7 @@ def modal_plant(p: ActuatorParams, n_modes: int = 40, remainder: bool = True,
         System name.
     """
     check_params(p, "p")
-    check_int(n_modes, "n_modes", 1)
+    n_modes = check_modes(n_modes)
     check_bool(remainder, "remainder")
     with_current = check_bool(with_current, "with_current")
     check_str(name, "name")
@@ -126,26 +161,57 @@ def mode_count_for_accuracy(p: ActuatorParams, rel_tol: float = 0.01,
     """Smallest number of modes whose frequency response is within ``rel_tol`` of the exact model
     (relative error of the complex response) on a log grid over the band ``omega`` [rad/s].
 
-    ``rel_tol`` must be finite and > 0, ``omega`` a pair ``(low, high)`` with ``0 < low < high``
-    [rad/s] and ``max_modes`` an integer >= 1; ValueError if no count up to ``max_modes`` reaches
-    ``rel_tol``.
+    Parameters
+    ----------
+    p : ActuatorParams
+    rel_tol : float
+        Largest relative error [1], finite and > 0.
+    omega : (float, float)
+        Band ``(low, high)`` [rad/s], ``0 < low < high``.
+    remainder : bool
+        Count modes of the plant with the constant remainder (error ~ ``n**-3``) or without it
+        (~ ``n**-1``).
+    max_modes : int
+        Most modes tried, ``1 <= max_modes <=`` :data:`MAX_MODES`.
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    ValueError
+        If no count up to ``max_modes`` reaches ``rel_tol``, at once when ``rel_tol`` is below
+        the rounding floor of the comparison (1e-12) or when the error's known rate of decrease
+        (``n**-3``, ``n**-1`` without the remainder) from the counts tried puts ``max_modes``
+        more than 100 times above ``rel_tol``. Each call costs a few milliseconds.
     """
     check_params(p, "p")
     rel_tol = check_float(rel_tol, "rel_tol", "1", positive=True)
     lo_w, hi_w = check_pair(omega, "omega", "rad/s", "frequencies")
     remainder = check_bool(remainder, "remainder")
-    max_modes = check_int(max_modes, "max_modes", 1)
+    max_modes = check_modes(max_modes, "max_modes")
+    if rel_tol < _ROUNDING_FLOOR:
+        raise ValueError(f"rel_tol={rel_tol!r} is below {_ROUNDING_FLOOR:g}, the rounding floor "
+                         f"at which a modal plant can be compared with the exact model in double "
+                         f"precision")
     w = np.logspace(np.log10(lo_w), np.log10(hi_w), 200)
+    rate = 3.0 if remainder else 1.0
     n = min(32, max_modes)
     while True:  # a few modes are usually enough: look there first, then up to max_modes
         err = _modal_errors(p, w, n, remainder)
         ok = np.nonzero(err < rel_tol)[0]
         if ok.size:
             return int(ok[0]) + 1
-        if n == max_modes:
+        best = float(err.min())
+        predicted = best * (n / max_modes) ** rate
+        if n == max_modes or predicted > 100.0 * rel_tol:
+            how = ("" if n == max_modes else
+                   f"; at the error's rate n**-{rate:g}, {max_modes} modes would give about "
+                   f"{predicted:.3g}")
             raise ValueError(f"no modal plant with <= {max_modes} modes reaches "
-                             f"rel_tol={rel_tol} (best {float(err.min()):.3g} at "
-                             f"{int(np.argmin(err)) + 1} modes)")
+                             f"rel_tol={rel_tol} (best {best:.3g} at "
+                             f"{int(np.argmin(err)) + 1} modes{how})")
         n = min(4 * n, max_modes)
 
 
@@ -224,14 +290,40 @@ def zoh_response(p: ActuatorParams, t, V, n_modes: int = 40) -> np.ndarray:
     if not np.all(np.isfinite(u)):
         i = int(np.nonzero(~np.isfinite(u))[0][0])
         raise ValueError(f"V must be finite [V]: V[{i}] = {u[i]!r}")
-    m = modal_matrices(p, check_int(n_modes, "n_modes", 1))
+    lam, bz, cz = modal_diagonal(p, check_modes(n_modes))
+    return diagonal_zoh_response(lam, bz, cz, tt, u)
+
+
+def modal_diagonal(p: ActuatorParams, n_modes: int = 40) -> tuple:
+    """The modal plant (:func:`modal_matrices`, with the remainder) in its eigen-coordinates:
+    ``dz/dt = diag(lam) z + bz V``, ``y = cz z``.
+
+    The plant becomes symmetric under the diagonal scaling ``s_j^2 = A[j, 0] / A[0, j]``, so it
+    is diagonalised with an orthogonal eigenbasis (:func:`numpy.linalg.eigh`): accurate however
+    far apart its poles are.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+    n_modes : int
+        Diffusion modes, ``1 <= n_modes <=`` :data:`MAX_MODES`.
+
+    Returns
+    -------
+    lam : ndarray, shape (n_modes + 1,)
+        Poles [rad/s], real and negative, ascending.
+    bz, cz : ndarray, shape (n_modes + 1,)
+        Input [1/s per V, scaled states] and output [m per scaled state] vectors.
+    """
+    check_params(p, "p")
+    m = modal_matrices(p, check_modes(n_modes))
     A, b, c = m.A, m.B[:, 0], m.Cy[0]
     # S^-1 A S is symmetric for s_j^2 = A[j, 0] / A[0, j] (A[j, 0] = k, A[0, j] = p_j / (1 + r))
     scale = np.ones(A.shape[0])
     scale[1:] = np.sqrt(A[1:, 0] / A[0, 1:])
     As = A * scale[None, :] / scale[:, None]
     lam, Q = np.linalg.eigh(0.5 * (As + As.T))
-    return diagonal_zoh_response(lam, Q.T @ (b / scale), (c * scale) @ Q, tt, u)
+    return lam, Q.T @ (b / scale), (c * scale) @ Q
 
 
 class _ScheduledRHS:
@@ -290,7 +382,7 @@ def scheduled_plant(nominal: ActuatorParams, schedule=None, n_modes: int = 40,
     (charges divided by the nominal ``C`` times one volt).
     """
     check_params(nominal, "nominal")
-    n = check_int(n_modes, "n_modes", 1)
+    n = check_modes(n_modes)
     remainder = check_bool(remainder, "remainder")
     check_str(name, "name")
     if schedule is not None:

@@ -12,10 +12,18 @@
   ``"dc"``
       as ``"paper"`` with the series' constant remainder, so the DC gain is exact.
   ``"balanced"``
-      balanced truncation of a high-order modal plant (square-root method).
+      balanced truncation of a high-order modal plant (square-root method), computed in the
+      plant's eigen-coordinates, where the Gramians are known entry by entry (no Lyapunov solver
+      to lose the decades between the diffusion poles).
   ``"fit"``
       least-squares fit of the complex relative error over a band (default 0.01-100 rad/s), started
       from ``"dc"``: the best second-order model in that sense.
+
+Every second-order model is checked before it is returned: finite, with ``a1, a2, b1, b2 > 0``
+(stable poles, a stable zero, a positive DC gain: the form the regulator's law needs). A method whose
+numerics do not give that for some parameters (``"balanced"`` and ``"fit"`` over extreme sets such as
+``p.scaled(D=1e-3, R=1e3, delta=1e-3, C=1e3)``) raises a ValueError naming the method, the
+coefficient and the parameters, never an unstable model.
 
 - :func:`error_report`: max relative magnitude error, max phase error, DC gain error and the peak of
   the relative error over a band, for any set of models; :func:`error_table` prints it.
@@ -34,11 +42,11 @@ from .._validate import check_bool, check_choice, check_int, check_omega, check_
 from . import symbolic
 from .exact import displacement_response
 from .params import FIELDS, ActuatorParams, check_params
-from .plant import modal_plant
+from .plant import modal_diagonal
 
 __all__ = ["series_tf", "reduced_tf", "REDUCTION_METHODS", "balanced_truncation",
            "error_report", "error_table", "reduced_coefficients_numeric",
-           "reduced_coefficients_batch", "reduced_coefficient_rows"]
+           "reduced_coefficients_batch", "reduced_coefficient_rows", "check_second_order"]
 
 REDUCTION_METHODS = ("paper", "closed_form", "dc", "balanced", "fit")
 DEFAULT_BAND = (1e-2, 1e2)
@@ -117,7 +125,12 @@ def reduced_coefficients_batch(params, method: str = "paper") -> np.ndarray:
     if not params:
         return np.zeros((0, 4))
     if method in ("paper", "dc"):
-        return reduced_coefficient_rows(np.array([_args(q) for q in params], float), method)
+        out = reduced_coefficient_rows(np.array([_args(q) for q in params], float), method)
+        bad = ~np.all(np.isfinite(out) & (out > 0), axis=1)
+        if bad.any():
+            i = int(np.nonzero(bad)[0][0])
+            check_second_order(out[i], params[i], method)
+        return out
     return np.array([reduced_coefficients_numeric(q, method) for q in params])
 
 
@@ -195,6 +208,53 @@ def _fit_second_order(p: ActuatorParams, start: tuple[np.ndarray, np.ndarray], b
     return np.array([b1, b2]), np.array([1.0, a1, a2])
 
 
+def check_second_order(coefficients, p: ActuatorParams, method: str) -> np.ndarray:
+    """``[a1, a2, b1, b2]`` of ``(b1 s + b2)/(s^2 + a1 s + a2)`` if all are finite and > 0 (stable
+    poles and zero, positive DC gain), else ValueError naming the coefficient, the method and the
+    parameters ``p``."""
+    c = np.asarray(coefficients, float)
+    for name, v in zip(("a1", "a2", "b1", "b2"), c):
+        if not (np.isfinite(v) and v > 0):
+            poles = np.roots([1.0, c[0], c[1]]) if np.all(np.isfinite(c[:2])) else []
+            where = (f" (poles at {', '.join(f'{z:.3g}' for z in poles)} rad/s)"
+                     if len(poles) else "")
+            raise ValueError(
+                f"reduced model {method!r} for {p!r} has {name}={float(v)!r}{where}: not the "
+                f"stable second-order form (b1 s + b2)/(s^2 + a1 s + a2) with every coefficient "
+                f"> 0; the method's numerics fail for these parameters, try method 'dc' or "
+                f"'paper'")
+    return c
+
+
+def _balanced_modal(p: ActuatorParams, n_modes: int, order: int = 2) -> tuple:
+    """Square-root balanced truncation of the modal plant to ``order`` states, in the plant's
+    eigen-coordinates (:func:`polyctl.model.plant.modal_diagonal`), where the Gramians of
+    ``dz/dt = diag(lam) z + bz V``, ``y = cz z`` are ``-bz_i bz_j / (lam_i + lam_j)`` and
+    ``-cz_i cz_j / (lam_i + lam_j)`` entry by entry. Returns ``(num, den)`` of the reduced model,
+    ``den[0] = 1``."""
+    lam, bz, cz = modal_diagonal(p, n_modes)
+    pair = lam[:, None] + lam[None, :]
+    Wc = -np.outer(bz, bz) / pair
+    Wo = -np.outer(cz, cz) / pair
+
+    def factor(W):
+        lw, V = np.linalg.eigh(0.5 * (W + W.T))
+        return V * np.sqrt(np.clip(lw, 0.0, None))
+
+    Lc, Lo = factor(Wc), factor(Wo)
+    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
+    if not hsv[order - 1] > 0:
+        raise ValueError(f"reduced model 'balanced' for {p!r}: the modal plant has fewer than "
+                         f"{order} nonzero Hankel singular values")
+    S = np.diag(hsv[:order] ** -0.5)
+    T = Lc @ Vt[:order].T @ S
+    Ti = S @ U[:, :order].T @ Lo.T
+    G = ct.ss2tf(ct.ss(Ti @ (lam[:, None] * T), Ti @ bz[:, None], cz[None, :] @ T, 0.0))
+    num = np.atleast_1d(np.squeeze(G.num[0][0]))
+    den = np.atleast_1d(np.squeeze(G.den[0][0]))
+    return num / den[0], den / den[0]
+
+
 def reduced_tf(p: ActuatorParams, method: str = "paper", *, n_modes: int = 60,
                band=DEFAULT_BAND) -> ct.TransferFunction:
     """Second-order model ``(b1 s + b2)/(s^2 + a1 s + a2)`` of ``y/V`` [m/V].
@@ -210,6 +270,12 @@ def reduced_tf(p: ActuatorParams, method: str = "paper", *, n_modes: int = 60,
         Frequency band ``(low, high)`` [rad/s] of the ``"fit"`` method, ``0 < low < high``.
 
     ``n_modes`` and ``band`` are checked whatever the method.
+
+    Raises
+    ------
+    ValueError
+        A bad option, or (:func:`check_second_order`) a model that is not stable with every
+        coefficient > 0: the method fails for these parameters; never an unstable model.
     """
     check_params(p, "p")
     check_choice(method, "method", REDUCTION_METHODS)
@@ -222,15 +288,14 @@ def reduced_tf(p: ActuatorParams, method: str = "paper", *, n_modes: int = 60,
         n, d = symbolic.coefficient_function("reduced", 2, False)(*_args(p))
         num, den = np.array(n, float), np.array(d, float)
     elif method == "balanced":
-        red, _ = balanced_truncation(modal_plant(p, n_modes), 2)
-        G = ct.ss2tf(red)
-        num = np.atleast_1d(np.squeeze(G.num[0][0]))
-        den = np.atleast_1d(np.squeeze(G.den[0][0]))
-        num, den = num / den[0], den / den[0]
+        num, den = _balanced_modal(p, n_modes)
         num = num[-2:] if num.size > 2 else np.r_[np.zeros(2 - num.size), num]
+        den = den if den.size == 3 else np.r_[1.0, np.zeros(3 - den.size), den[1:]]
     else:  # fit
-        num, den = _fit_second_order(p, _drop_far_pair(series_tf(p, 2, with_remainder=True)),
-                                     band)
+        with np.errstate(over="ignore", under="ignore", invalid="ignore"):
+            num, den = _fit_second_order(p, _drop_far_pair(series_tf(p, 2, with_remainder=True)),
+                                         band)
+    check_second_order(np.r_[den[1:], num], p, method)
     return ct.tf(num, den, name=f"reduced_{method}", inputs="V", outputs="y")
 
 

@@ -366,6 +366,10 @@ class DigitalSTR:
         n = _N_STATE + (N_AUX if self._aux_in_state else 0)
         if x.shape != (n,):
             raise ValueError(f"state must have shape ({n},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            i = int(np.nonzero(~np.isfinite(x))[0][0])
+            name = STATE_NAMES[i] if i < _N_STATE else f"aux{i - _N_STATE}"
+            raise ValueError(f"state must be finite, got {name}={float(x[i])!r}")
         if self._aux_in_state:
             self._aux = x[_N_STATE:].copy()
             x = x[:_N_STATE]

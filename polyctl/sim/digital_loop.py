@@ -15,7 +15,7 @@ import math
 import control as ct
 import numpy as np
 
-from .._validate import check_float, check_int, check_sample_time
+from .._validate import check_float, check_int, check_sample_time, check_str
 from ..discretize import foh_lsim, zoh
 from ..model.params import ActuatorParams, check_params
 from ..model.plant import modal_matrices
@@ -55,10 +55,13 @@ def discrete_plant(nominal: ActuatorParams, dt: float, schedule=None, n_modes: i
     Input ``V`` [V], output ``y`` [m], ``dt`` [s]. ``schedule(t) -> ActuatorParams`` (optional) gives
     the true parameters, read at each sample instant ``t_k`` for the interval ``[t_k, t_k + dt)``:
     pass a scenario's :attr:`~polyctl.Scenario.plant_schedule` to get the plant every engine runs.
+    ``n_modes`` is an integer from 1 to 400 and ``name`` a str (TypeError or ValueError naming
+    them otherwise).
     """
     check_params(nominal, "nominal")
     dt = check_float(dt, "dt", "s", positive=True)
     n_modes = check_int(n_modes, "n_modes", 1, 400)
+    check_str(name, "name")
     if schedule is not None and not callable(schedule):
         raise TypeError(f"schedule must be a callable t -> ActuatorParams, got "
                         f"{type(schedule).__name__}")

@@ -16,6 +16,33 @@ engine                    what it runs
 Every engine runs the plant of :attr:`polyctl.Scenario.plant_schedule` (one sampling rule for a
 drifting schedule) and returns the raw signals that :func:`polyctl.sim.results.build_result` turns
 into a :class:`~polyctl.sim.results.SimulationResult`.
+
+Before any work each engine checks every scenario (:meth:`Engine.preflight`): the size of the run
+on its own time grid (:meth:`polyctl.Scenario.check_size`, for a ``dt=`` option too) and, for the
+two sampled engines, that the plant is slow enough for the sample time (:func:`check_sampling`).
+
+The sampling rule. The estimator's and the law's sampled forms (one step per sample of the kernels
+in :mod:`polyctl.regulator.kernels`) follow the continuous regulator only while the loop is slow
+against the sample. The law ``B_hat V = B_m r - (A_m - A_hat) y`` feeds ``y`` back with the gain
+``(a1_hat - a1m) / b1_hat``; when the plant is much faster than the reference model this gain is
+large, the estimator's ``b1_hat`` drifts low at coarse sampling, and the loop diverges (overflow,
+FloatingPointError). A scenario is refused when a model the law works with (the design model
+``settings.theta0``, and the plant's ``"paper"`` reduction at every level of its schedule, towards
+which the estimates move) has both ``|p| dt >`` :data:`SAMPLED_POLE_DT` (0.15) for its fastest pole
+``p`` and ``(a1 - a1m) dt >`` :data:`SAMPLED_GAIN_DT` (0.1).
+
+Measured (STR, the default reference, 40 s, RMS error at ``dt`` over that at 1 ms): D x 1..8 and
+h x 0.4..1 of Table 1 at 10 ms: 0.9-3.2x up to D x 4 (``|p| dt = 0.127``, ``(a1 - a1m) dt =
+0.104``), 4.5x at D x 5 (0.155, 0.133), divergence from D x 6 (0.182, 0.161) and h x 0.4 (0.21,
+0.196); D x 4 and h x 0.5 diverge at 50 ms (0.63, 0.52 and 0.69, 0.60). Slow plants with a fast
+pole product but a small feedback do not, and pass: Table 1 at 50 ms (0.19, 0.061) is 0.73x (the
+soak runs of ``tests/test_robustness`` use it), D x 0.5 at 200 ms (0.42, -0.13) 2.6x. Every
+divergence measured is refused, and so are some degraded but finite runs (Table 1 at 200 ms,
+4.1x). A refused scenario names the model, its pole and the largest ``dt`` that passes; the
+continuous engine (``"interconnect"``) has no such limit. A loop with a voltage limit
+(``settings.v_limit``) is not refused: saturation keeps its signals bounded however fast the plant
+(``tests/test_robustness`` runs plants up to 16x faster than Table 1 that way), and its metrics
+(``saturated_fraction``, ``diverged``) say how well it tracks.
 """
 
 from __future__ import annotations
@@ -27,15 +54,75 @@ import control as ct
 import numpy as np
 
 from .. import compiled
-from .._validate import check_choice, check_float
+from .._validate import check_choice, check_float, check_sample_time
 from ..regulator import blocks
 from ..regulator.digital import DigitalSTR
 from ..regulator.oracle import OracleTheta
 from . import digital_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, loop_initial_state
+from .scenario import prepare_level_reductions
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
-           "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS"]
+           "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS", "SAMPLED_POLE_DT",
+           "SAMPLED_GAIN_DT", "sampling_models", "fastest_pole", "check_sampling"]
+
+#: Largest ``|pole| dt`` [1] of the loop's models the sampled engines accept when the law's
+#: feedback of ``y`` is strong too (module docstring, :func:`check_sampling`).
+SAMPLED_POLE_DT = 0.15
+
+#: Largest ``(a1 - a1m) dt`` [1] (the law's feedback of ``y``, sampled) accepted when the model's
+#: pole is fast too.
+SAMPLED_GAIN_DT = 0.1
+
+
+def _largest_root(a1, a2) -> np.ndarray:
+    """``max |root|`` [rad/s] of ``s^2 + a1 s + a2`` for arrays ``a1``, ``a2``."""
+    a1, a2 = np.asarray(a1, float), np.asarray(a2, float)
+    disc = a1 * a1 - 4.0 * a2
+    real = np.abs(a1) / 2.0 + np.sqrt(np.maximum(disc, 0.0)) / 2.0
+    return np.where(disc >= 0, real, np.sqrt(np.abs(a2)))
+
+
+def sampling_models(scenario) -> list[tuple[str, float, float]]:
+    """``[(what, |p|, a1 - a1m), ...]`` for the models the sampled law works with: the design
+    model ``settings.theta0`` and the plant's ``"paper"`` reduction at each level of its schedule
+    (:attr:`Scenario.level_reductions`, the models the estimator moves towards): the fastest
+    pole ``|p|`` [rad/s] and the law's feedback of ``y``, ``a1 - a1m`` [1/s], ``a1m`` that of the
+    reference model."""
+    st = scenario.str_settings
+    a1m = st.model_coefficients[0][0]
+    c = scenario.level_reductions
+    rows = np.vstack([st.theta0[None, :2], c[:, :2]])
+    poles = _largest_root(rows[:, 0], rows[:, 1])
+    names = ["the design model (theta0)"] + [
+        "the plant's reduced model" + (f" at level {k} of its schedule" if len(c) > 1 else "")
+        for k in range(len(c))]
+    return [(n, float(p), float(a - a1m)) for n, p, a in zip(names, poles, rows[:, 0])]
+
+
+def fastest_pole(scenario) -> tuple[float, str]:
+    """``(|p|, what)``: the fastest pole [rad/s] of :func:`sampling_models` and its model."""
+    what, pole, _ = max(sampling_models(scenario), key=lambda m: m[1])
+    return pole, what
+
+
+def check_sampling(scenario, dt: float) -> None:
+    """ValueError if a model of :func:`sampling_models` has both ``|p| dt >``
+    :data:`SAMPLED_POLE_DT` and ``(a1 - a1m) dt >`` :data:`SAMPLED_GAIN_DT` at the sample time
+    ``dt`` [s], and no voltage limit bounds the loop; the message names the model, its pole and
+    the largest sample time that passes."""
+    if scenario.str_settings.v_limit is not None:
+        return
+    for what, pole, gain in sampling_models(scenario):
+        if pole * dt > SAMPLED_POLE_DT and gain * dt > SAMPLED_GAIN_DT:
+            need = max(SAMPLED_POLE_DT / pole, SAMPLED_GAIN_DT / gain)
+            raise ValueError(
+                f"scenario {scenario.name or 'scenario'!r}: {what} has a pole at {pole:.4g} "
+                f"rad/s and the law feeds y back with a1 - a1m = {gain:.4g} 1/s, too fast for the "
+                f"sample time dt={dt!r} s (|p| dt = {pole * dt:.3g} > {SAMPLED_POLE_DT}, "
+                f"(a1 - a1m) dt = {gain * dt:.3g} > {SAMPLED_GAIN_DT}): the sampled law and "
+                f"estimator diverge there; dt <= {need:.3g} s passes. Give a smaller dt (one that "
+                f"divides t_end) or run engine='interconnect'")
 
 
 @dataclass(frozen=True)
@@ -76,6 +163,8 @@ class Engine:
     controllers: tuple = CONTROLLERS
     #: Whether :meth:`run` treats many scenarios as one batch (see :meth:`batch_key`).
     batched: bool = False
+    #: Whether the loop runs at a sample time (then :func:`check_sampling` applies).
+    sampled: bool = False
 
     @property
     def option_names(self) -> tuple:
@@ -101,6 +190,24 @@ class Engine:
         """Scenarios with equal keys can share one call of :meth:`run`."""
         return (id(scenario),)
 
+    def preflight(self, scenario, options: dict) -> None:
+        """TypeError or ValueError if ``scenario`` cannot run on this engine with ``options``
+        (checked by :meth:`check_options`), before any work: by default the size of the run on
+        the scenario's grid (:meth:`polyctl.Scenario.check_size`)."""
+        scenario.check_size()
+
+    def preflight_all(self, scenarios, options: dict) -> dict:
+        """:meth:`preflight` of each scenario: ``{index: exception}`` for those refused."""
+        if self.sampled:
+            prepare_level_reductions(scenarios)  # the sampling rule's models, vectorised
+        out = {}
+        for i, sc in enumerate(scenarios):
+            try:
+                self.preflight(sc, options)
+            except (TypeError, ValueError) as exc:
+                out[i] = exc
+        return out
+
     def run(self, scenarios, controller: str, options: dict) -> list[dict]:
         """Raw signals (a dict per scenario, in input order) of ``controller`` on ``scenarios``."""
         raise NotImplementedError
@@ -121,6 +228,7 @@ class SampledEngine(Engine):
 
     name = "sampled"
     batched = True
+    sampled = True
     options = (
         Option("dt", None, "s", "sample time; None is the scenario's dt",
                _optional_positive("dt", "s")),
@@ -133,7 +241,17 @@ class SampledEngine(Engine):
     def batch_key(self, scenario) -> tuple:
         return sampled.batch_key(scenario)
 
+    def preflight(self, scenario, options):
+        """The run's size at the sample time (the ``dt`` option or the scenario's) and the
+        sampling rule (:func:`check_sampling`)."""
+        dt = scenario.dt if options.get("dt") is None else options["dt"]
+        scenario.check_size(dt)
+        check_sample_time(dt, scenario.t_end)
+        check_sampling(scenario, dt)
+
     def run(self, scenarios, controller, options):
+        for sc in scenarios:
+            self.preflight(sc, options)
         return sampled.simulate_batch(scenarios, controller, **options)
 
 
@@ -154,7 +272,13 @@ class InterconnectEngine(Engine):
                lambda v: check_choice(v, "method", SOLVE_IVP_METHODS)),
     )
 
+    def preflight(self, scenario, options):
+        """The run's size on the output grid (``min(dt, 10 ms)``)."""
+        scenario.check_size(min(scenario.dt, 1e-2))
+
     def run(self, scenarios, controller, options):
+        for sc in scenarios:
+            self.preflight(sc, options)
         return [self._one(sc, controller, **options) for sc in scenarios]
 
     @staticmethod
@@ -213,6 +337,7 @@ class DigitalEngine(Engine):
 
     name = "digital"
     controllers = ("str", "fixed")
+    sampled = True
     options = (
         Option("dt", None, "s", "sample time; None is the scenario's dt",
                _optional_positive("dt", "s")),
@@ -221,7 +346,18 @@ class DigitalEngine(Engine):
         Option("dropout_mask", None, "", "bool per sample: True feeds the controller NaN", None),
     )
 
+    def preflight(self, scenario, options):
+        """The run's size at the sample time and the sampling rule, as the sampled engine."""
+        reg = options.get("regulator")
+        dt = (options["dt"] if options.get("dt") is not None
+              else reg.dt if reg is not None else scenario.dt)
+        scenario.check_size(dt)
+        check_sample_time(dt, scenario.t_end)
+        check_sampling(scenario, dt)
+
     def run(self, scenarios, controller, options):
+        for sc in scenarios:
+            self.preflight(sc, options)
         reg = options["regulator"]
         if reg is not None and reg.adapt != (controller == "str"):
             raise ValueError(f"controller={controller!r} but the regulator given has "

@@ -12,18 +12,43 @@ __all__ = ["MultiSine", "SquareWave", "ConstantReference", "paper_reference"]
 
 
 def _times(t) -> np.ndarray:
-    """``t`` [s] as a float array; TypeError naming it otherwise."""
+    """``t`` [s] as a float array: a real number or an array of them, finite. TypeError naming it
+    for None, strings, bools, complex or non-numeric values (never a NaN out); ValueError for NaN
+    or infinite times."""
     try:
-        return np.asarray(t, dtype=float)
+        a = np.asarray(t)
     except (TypeError, ValueError):
+        a = None
+    ok = (a is not None and a.dtype != object and a.dtype != bool and not np.iscomplexobj(a)
+          and np.issubdtype(a.dtype, np.number))
+    if not ok:
         raise TypeError(f"t must be a time or an array of times [s], got {type(t).__name__} "
-                        f"{t!r}") from None
+                        f"{t!r}"[:200])
+    a = a.astype(float)
+    if not np.all(np.isfinite(a)):
+        raise ValueError(f"t must be finite [s], got {t!r}"[:200])
+    return a
+
+
+def _finite(r: np.ndarray, t: np.ndarray, what: str):
+    """``r`` as a float (0-d) or an array, if finite; ValueError naming the first time [s] at
+    which ``what`` (the phase ``f t``) left the float range."""
+    if not np.all(np.isfinite(r)):
+        bad = float(np.asarray(t).ravel()[int(np.argmax(~np.isfinite(np.ravel(r))))])
+        raise ValueError(f"t={bad!r} s is too large for this reference: {what} leaves the float "
+                         f"range [s]")
+    return float(r) if r.ndim == 0 else r
 
 
 def _sequence(x, name: str) -> tuple:
+    """``x`` as a tuple; TypeError naming it for a string, a scalar or a 0-d array."""
     if isinstance(x, (str, bytes)) or not isinstance(x, Iterable):
         raise TypeError(f"{name} must be a sequence of numbers, got {type(x).__name__} {x!r}")
-    return tuple(x)
+    try:
+        return tuple(x)
+    except TypeError:  # a 0-d array is Iterable but does not iterate
+        raise TypeError(f"{name} must be a sequence of numbers, got {type(x).__name__} "
+                        f"{x!r}") from None
 
 
 class MultiSine:
@@ -55,10 +80,11 @@ class MultiSine:
     def __call__(self, t):
         t = _times(t)
         out = np.zeros_like(t)
-        for w, f, ph in zip(self.weights, self.frequencies, self.phases):
-            out = out + w * np.sin(f * t + ph)
-        r = self.offset + self.amplitude * out / self._norm
-        return float(r) if r.ndim == 0 else r
+        with np.errstate(over="ignore", invalid="ignore"):
+            for w, f, ph in zip(self.weights, self.frequencies, self.phases):
+                out = out + w * np.sin(f * t + ph)
+            r = self.offset + self.amplitude * out / self._norm
+        return _finite(r, t, "the phase f t")
 
     @property
     def peak(self) -> float:
@@ -80,9 +106,10 @@ class SquareWave:
 
     def __call__(self, t):
         t = _times(t)
-        r = self.amplitude * np.tanh(np.sin(2 * np.pi * t / self.period) * self.period
-                                     / (np.pi * self.rise))
-        return float(r) if r.ndim == 0 else r
+        with np.errstate(over="ignore", invalid="ignore"):
+            r = self.amplitude * np.tanh(np.sin(2 * np.pi * t / self.period) * self.period
+                                         / (np.pi * self.rise))
+        return _finite(r, t, "the phase 2 pi t / period")
 
     @property
     def peak(self) -> float:
@@ -101,8 +128,9 @@ class ConstantReference:
 
     def __call__(self, t):
         t = _times(t)
-        r = self.value * (1.0 - np.exp(-np.clip(t, 0.0, None) / self.rise))
-        return float(r) if r.ndim == 0 else r
+        with np.errstate(over="ignore", under="ignore"):
+            r = self.value * (1.0 - np.exp(-np.clip(t, 0.0, None) / self.rise))
+        return _finite(r, t, "t / rise")
 
     @property
     def peak(self) -> float:

@@ -10,14 +10,39 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .._validate import check_float, check_int, check_sample_time
+from .._validate import check_float, check_int, check_sample_time, check_str
 from ..model.params import ActuatorParams
 from ..model.plant import mode_count_for_accuracy
+from ..model.reduction import reduced_coefficients_batch
+from ..regulator.digital import Y_MAX_SCALED
 from ..regulator.settings import STRSettings
 from .references import paper_reference
-from .schedules import SCHEDULE_DT, held_schedule
+from .schedules import SCHEDULE_DT, held_schedule, is_piecewise_constant
 
-__all__ = ["Scenario", "check_scenario"]
+__all__ = ["Scenario", "check_scenario", "MAX_SAMPLES", "BYTES_PER_SAMPLE", "MODE_RTOL",
+           "MAX_DEFAULT_MODES", "prepare_level_reductions"]
+
+#: Most samples a scenario may ask for, on each of its grids: the engines' ``t_end/dt + 1``, the
+#: noise's ``t_end/noise_dt + 2`` and the holds ``t_end/schedule_dt`` of a drifting schedule.
+#: Checked when the scenario is made (and by the engines for a ``dt=`` option), before any array
+#: exists: ``Scenario(p, t_end=2, dt=1e-9)`` is a ValueError saying so, not 14.9 GiB asked of numpy.
+#: 10**7 samples are about 2.6 GiB for one run of the sampled engine (:data:`BYTES_PER_SAMPLE`).
+#: ``Scenario(max_samples=...)`` raises it for one scenario; setting this module attribute raises it
+#: for the scenarios made afterwards.
+MAX_SAMPLES = 10_000_000
+
+#: Memory [bytes] one run of the sampled engine takes per sample at its peak (measured with
+#: ``tracemalloc`` on 10**6 samples of the paper scenario: 280): the recorded signals, the inputs,
+#: the result's arrays. Used for the estimate in the messages (:meth:`Scenario.memory_estimate`).
+BYTES_PER_SAMPLE = 280
+
+#: Accuracy [1] of the default plant: the fewest modes within 1% of the exact model over
+#: 0.01-100 rad/s (:func:`polyctl.model.plant.mode_count_for_accuracy`).
+MODE_RTOL = 0.01
+
+#: Most modes of the default plant (and of ``n_modes``): a scenario whose parameters need more is
+#: refused when it is made.
+MAX_DEFAULT_MODES = 400
 
 
 def check_scenario(scenario, name: str = "scenario"):
@@ -62,6 +87,30 @@ class Scenario:
         oracle see the plant of :attr:`plant_schedule` (:class:`~polyctl.sim.schedules.HeldSchedule`:
         holds of this length, each at the parameters of its middle). Piecewise-constant schedules
         are used as they are.
+    max_samples : int, optional
+        Most samples on each grid of the run (see :data:`MAX_SAMPLES`, the default when None).
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the field, its unit and the value, before any work. In particular (all decided
+        here, in well under a second, so that no run starts that cannot finish):
+
+        - a run longer than :attr:`max_samples` samples on any of its grids (the message gives
+          the count and :meth:`memory_estimate`), including ``t_end = 1e300``;
+        - parameters whose default plant (``n_modes=None``) needs more than
+          :data:`MAX_DEFAULT_MODES` modes to be within 1% of the exact model (D x 1e-3 or h x 100
+          of Table 1): give ``n_modes`` to accept a coarser plant;
+        - a reference beyond the regulator's range, ``Y_MAX_SCALED`` (10**6) output scales
+          ``settings.y_scale`` either way (0.1 nm to 100 m on Table 1): its signals would
+          overflow or underflow in the loop;
+        - a reference or schedule that fails at the check times (:meth:`check_times`).
+
+    Notes
+    -----
+    Whether a plant is too fast for the sample time is the sampled engines' rule, checked when
+    they start (:func:`polyctl.sim.engines.check_sampling`): the continuous engine has no such
+    limit.
     """
 
     params: ActuatorParams
@@ -76,6 +125,7 @@ class Scenario:
     noise_dt: float = 1e-2
     name: str = ""
     schedule_dt: float = SCHEDULE_DT
+    max_samples: int | None = None
 
     def __post_init__(self):
         if not isinstance(self.params, ActuatorParams):
@@ -84,26 +134,27 @@ class Scenario:
         object.__setattr__(self, "t_end", t_end)
         object.__setattr__(self, "noise_std",
                            check_float(self.noise_std, "noise_std", "m", nonnegative=True))
-        if isinstance(self.seed, bool) or not isinstance(self.seed, numbers.Integral):
-            raise TypeError(f"seed must be an integer, got {type(self.seed).__name__} "
-                            f"{self.seed!r}")
-        if self.seed < 0:
-            raise ValueError(f"seed must be >= 0 (numpy.random.default_rng), got {self.seed!r}")
+        object.__setattr__(self, "seed", check_int(self.seed, "seed", 0))  # default_rng: >= 0
+        if self.max_samples is not None:
+            object.__setattr__(self, "max_samples", check_int(self.max_samples, "max_samples", 1))
         dt = check_float(self.dt, "dt", "s", positive=True)
         object.__setattr__(self, "dt", dt)
-        check_sample_time(dt, t_end)
         noise_dt = check_float(self.noise_dt, "noise_dt", "s", positive=True)
         object.__setattr__(self, "noise_dt", noise_dt)
-        if noise_dt > t_end:
-            raise ValueError(f"noise_dt={noise_dt!r} s must be at most t_end={t_end!r} s")
-        if self.n_modes is not None:
-            check_int(self.n_modes, "n_modes", 1, 400)
-        if self.settings is not None and not isinstance(self.settings, STRSettings):
-            raise TypeError(f"settings must be an STRSettings, got {type(self.settings).__name__}")
         schedule_dt = check_float(self.schedule_dt, "schedule_dt", "s", positive=True)
         object.__setattr__(self, "schedule_dt", schedule_dt)
-        if not isinstance(self.name, str):
-            raise TypeError(f"name must be a str, got {type(self.name).__name__} {self.name!r}")
+        self.check_size()  # before anything is rounded or allocated
+        check_sample_time(dt, t_end)
+        if noise_dt > t_end:
+            raise ValueError(f"noise_dt={noise_dt!r} s must be at most t_end={t_end!r} s")
+        check_str(self.name, "name")
+        if self.settings is not None and not isinstance(self.settings, STRSettings):
+            raise TypeError(f"settings must be an STRSettings, got {type(self.settings).__name__}")
+        if self.n_modes is not None:
+            object.__setattr__(self, "n_modes",
+                               check_int(self.n_modes, "n_modes", 1, MAX_DEFAULT_MODES))
+        else:
+            self._check_default_modes()
         if self.schedule is not None:
             check_schedule(self.schedule, self.params, self.check_times(
                 getattr(self.schedule, "change_times", ())))
@@ -112,6 +163,79 @@ class Scenario:
             if not self.reference_amplitude > 0:
                 raise ValueError("reference has zero amplitude [m]: the errors are reported relative "
                                  "to it; give a reference with a nonzero peak")
+        self._check_reference_range()
+
+    # -- sizing, before any work ----------------------------------------------------------------
+    @property
+    def sample_limit(self) -> int:
+        """Most samples on each grid: :attr:`max_samples`, or :data:`MAX_SAMPLES` when None."""
+        return self.max_samples if self.max_samples is not None else MAX_SAMPLES
+
+    def sample_counts(self, dt: float | None = None) -> dict:
+        """Samples on each grid of a run at the sample time ``dt`` [s] (None: :attr:`dt`), as
+        floats (``inf`` for an unbounded request): ``"samples"`` (``t_end/dt + 1``), ``"noise"``
+        (``t_end/noise_dt + 2``) and ``"holds"`` (``t_end/schedule_dt``, 0 without a drifting
+        schedule)."""
+        dt = self.dt if dt is None else dt
+        drifting = self.schedule is not None and not is_piecewise_constant(self.schedule)
+        with np.errstate(over="ignore"):
+            return {"samples": self.t_end / dt + 1.0,
+                    "noise": self.t_end / self.noise_dt + 2.0,
+                    "holds": self.t_end / self.schedule_dt if drifting else 0.0}
+
+    def memory_estimate(self, dt: float | None = None) -> float:
+        """Memory [bytes] a run of the sampled engine at the sample time ``dt`` [s] needs at its
+        peak (:data:`BYTES_PER_SAMPLE` per sample and 16 bytes per noise sample), an estimate."""
+        n = self.sample_counts(dt)
+        return BYTES_PER_SAMPLE * n["samples"] + 16.0 * n["noise"]
+
+    def check_size(self, dt: float | None = None) -> None:
+        """ValueError if a run at the sample time ``dt`` [s] (None: :attr:`dt`) would have more
+        than :attr:`sample_limit` samples on any grid; the message gives the counts, the memory
+        and how to raise the limit."""
+        limit = self.sample_limit
+        grids = {"samples": ("dt", self.dt if dt is None else dt),
+                 "noise": ("noise_dt", self.noise_dt), "holds": ("schedule_dt", self.schedule_dt)}
+        for key, n in self.sample_counts(dt).items():
+            if n > limit:
+                what, step = grids[key]
+                mem = self.memory_estimate(dt)
+                raise ValueError(
+                    f"t_end={self.t_end!r} s at {what}={step!r} s asks for {n:.3g} samples "
+                    f"(about {_bytes(mem)} for a run), more than max_samples={limit}: make t_end "
+                    f"shorter or {what} longer, or raise the limit with Scenario(max_samples=...) "
+                    f"(polyctl.sim.scenario.MAX_SAMPLES) if the machine has the memory")
+
+    def _check_default_modes(self) -> None:
+        try:
+            _default_modes(self.params)
+        except ValueError as exc:
+            p = self.params
+            raise ValueError(
+                f"params: the default plant (n_modes=None) needs more than {MAX_DEFAULT_MODES} "
+                f"diffusion modes to be within {MODE_RTOL:.0%} of the exact model over "
+                f"0.01-100 rad/s for D={p.D!r} m^2/s, h={p.h!r} m (first diffusion pole "
+                f"{p.diffusion_pole(0):.3g} rad/s, diffusion gain {p.diffusion_gain:.3g} 1/s; "
+                f"{exc}). Give n_modes (at most {MAX_DEFAULT_MODES}) to accept a coarser "
+                f"plant") from None
+
+    def _check_reference_range(self) -> None:
+        """The reference within ``Y_MAX_SCALED`` output scales of the regulator either way."""
+        ys = self.str_settings.y_scale
+        hi, lo = Y_MAX_SCALED * ys, ys / Y_MAX_SCALED
+        amp = self.reference_amplitude
+        peak = amp
+        if self.reference is not None:
+            vals = [abs(_reference_value(self.reference, t)) for t in self.check_times()]
+            peak = max(amp, *vals)
+        if not peak <= hi:
+            raise ValueError(f"reference reaches {peak:.3g} m, beyond the regulator's range "
+                             f"+-{hi:.3g} m ({Y_MAX_SCALED:g} output scales y_scale="
+                             f"{ys:.3g} m): the loop's signals would overflow")
+        if not amp >= lo:
+            raise ValueError(f"reference amplitude {amp:.3g} m is below the regulator's "
+                             f"resolution {lo:.3g} m (y_scale={ys:.3g} m / {Y_MAX_SCALED:g}): "
+                             f"the loop's signals would underflow")
 
     def check_times(self, extra=()) -> np.ndarray:
         """The instants [s] at which the schedule and the reference are checked before a run:
@@ -136,7 +260,7 @@ class Scenario:
     # -- resolved pieces ------------------------------------------------------------------------
     @property
     def reference_fn(self):
-        return self.reference if self.reference is not None else paper_reference()
+        return self.reference if self.reference is not None else _DEFAULT_REFERENCE
 
     @property
     def str_settings(self) -> STRSettings:
@@ -168,6 +292,13 @@ class Scenario:
         is, or the :class:`~polyctl.sim.schedules.HeldSchedule` of a continuously varying one
         (period :attr:`schedule_dt`)."""
         return held_schedule(self.schedule, self.params, self.t_end, self.schedule_dt)
+
+    @functools.cached_property
+    def level_reductions(self) -> np.ndarray:
+        """``[a1, a2, b1, b2]`` of the ``"paper"`` reduction of each plant level of
+        :meth:`plant_levels` (one row per level, in their order), computed once."""
+        _, levels = self.plant_levels(np.zeros(1))
+        return reduced_coefficients_batch(levels, "paper")
 
     def plant_levels(self, t) -> tuple[np.ndarray, list]:
         """``(index, levels)``: the plant parameters the engines use on each sample interval
@@ -239,8 +370,25 @@ class Scenario:
         return dataclasses.replace(self, **changes)
 
 
+# The reference of scenarios without one (the same values as a new paper_reference()).
+_DEFAULT_REFERENCE = paper_reference()
+
 #: Instants spread over a run at which a schedule and a reference are checked before it starts.
 N_CHECK = 17
+
+
+def prepare_level_reductions(scenarios) -> None:
+    """Fill :attr:`Scenario.level_reductions` of many scenarios in one vectorised pass (as
+    :func:`~polyctl.model.reduction.reduced_coefficients_batch` of all their levels)."""
+    todo = [sc for sc in scenarios if "level_reductions" not in sc.__dict__]
+    if not todo:
+        return
+    levels = [sc.plant_levels(np.zeros(1))[1] for sc in todo]
+    rows = reduced_coefficients_batch([p for lev in levels for p in lev], "paper")
+    k = 0
+    for sc, lev in zip(todo, levels):
+        sc.__dict__["level_reductions"] = rows[k:k + len(lev)]  # what cached_property stores
+        k += len(lev)
 
 
 def check_schedule(schedule, params: ActuatorParams, times) -> None:
@@ -297,14 +445,26 @@ def check_reference(reference, times) -> None:
                              f"agree")
 
 
-@functools.lru_cache(maxsize=4096)
+# Large enough for a Monte Carlo sweep of 10**4 draws: the settings are built when a scenario is
+# made (its reference's range is checked against them) and used again by the engines.
+@functools.lru_cache(maxsize=16384)
 def _default_settings(p: ActuatorParams) -> STRSettings:
     return STRSettings.default(p)
 
 
-@functools.lru_cache(maxsize=4096)
+@functools.lru_cache(maxsize=16384)
 def _default_modes(p: ActuatorParams) -> int:
-    return mode_count_for_accuracy(p, 0.01)
+    return mode_count_for_accuracy(p, MODE_RTOL, max_modes=MAX_DEFAULT_MODES)
+
+
+def _bytes(nbytes: float) -> str:
+    """``nbytes`` in MiB, GiB or TiB, for messages."""
+    if not math.isfinite(nbytes):
+        return "an unbounded amount of memory"
+    for unit, size in (("TiB", 2.0**40), ("GiB", 2.0**30)):
+        if nbytes >= size:
+            return f"{nbytes / size:.3g} {unit}"
+    return f"{nbytes / 2**20:.3g} MiB"
 
 
 def _vectorised(ref) -> bool:

@@ -14,7 +14,7 @@ from collections.abc import Iterable, Mapping, Sequence
 
 import numpy as np
 
-from .._validate import check_float
+from .._validate import check_float, real_scalar
 from ..model.params import ActuatorParams
 
 __all__ = ["is_piecewise_constant", "Schedule", "Constant", "StepChange", "Steps", "LinearDrift",
@@ -39,11 +39,9 @@ def _check_factors(factors, where: str) -> dict:
 
 
 def _check_time(t) -> float:
-    """``t`` [s] as a float; NaN or inf is refused (a schedule is read at finite times only)."""
-    try:
-        v = float(t)
-    except (TypeError, ValueError):
-        raise TypeError(f"t must be a real number [s], got {type(t).__name__} {t!r}") from None
+    """``t`` [s] as a float (:func:`polyctl._validate.real_scalar`); NaN or inf is refused (a
+    schedule is read at finite times only)."""
+    v = real_scalar(t, "t", "s")
     if not math.isfinite(v):
         raise ValueError(f"t must be finite [s], got {t!r}")
     return v
@@ -106,7 +104,14 @@ class Steps(Schedule):
                 raise ValueError(f"two changes at t={a!r} s; merge their factors into one")
         self.changes = tuple(changes)
         self.change_times = tuple(t for t, _ in changes)
-        self._levels = tuple(nominal.scaled(**f) for _, f in changes)
+        levels = []
+        for t, f in changes:
+            try:
+                levels.append(nominal.scaled(**f))
+            except ValueError as exc:  # a product beyond the float range (or rounded to 0)
+                raise ValueError(f"change at t={t}: factors {f} give invalid parameters: "
+                                 f"{exc}") from None
+        self._levels = tuple(levels)
 
     def __call__(self, t: float) -> ActuatorParams:
         t = _check_time(t)

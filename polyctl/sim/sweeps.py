@@ -11,7 +11,31 @@ signals become non-finite, a scenario that cannot be sent to a worker) does not 
 its entry in the returned list is a :class:`SweepFailure` saying which run (index, scenario name,
 controller) and why, and one :class:`SweepWarning` summarises all failures. A chunk that fails as a
 whole is re-run one scenario at a time, so only the failing scenarios are lost. Check with
-``isinstance(r, SweepFailure)`` or :func:`failures`.
+``isinstance(r, SweepFailure)`` or :func:`failures`. A scenario the engine refuses before any work
+(:meth:`polyctl.sim.engines.Engine.preflight`: a run too large, a plant too fast for the sample
+time) is a :class:`SweepFailure` at once and never reaches a worker.
+
+Workers that die. A worker killed while it runs a chunk (SIGKILL, ``os._exit``, a segfault in a
+user callable, the out-of-memory killer) costs only the scenarios it held:
+
+- at most as many chunks are in flight as the executor has workers, so a death loses only the
+  chunks then running. Each lost chunk is split into single scenarios, the *suspects*, which run
+  one at a time with nothing else in flight once the other chunks are done: a death then names its
+  scenario exactly. A suspect lost again is retried up to ``retries`` times, then reported as a
+  :class:`SweepFailure` naming the cause (``BrokenProcessPool: ...``, ``KilledWorker: ...``,
+  ``TimeoutError: ...``); every other scenario runs to the end.
+- a :class:`~concurrent.futures.ProcessPoolExecutor` is broken for good when one of its workers
+  dies: the sweep goes on on a replacement of the same kind (``max_workers``, ``mp_context``,
+  ``initializer``), shuts it down at the end and warns (:class:`BrokenExecutorWarning`) that the
+  executor passed in cannot be used again.
+- a dask cluster (``client.get_executor()``) restarts a dead worker itself and resubmits its tasks
+  up to ``distributed.scheduler.allowed-failures`` times (default 3) before the sweep sees a
+  ``KilledWorker``; each submission has a unique key, so a retry never meets a cached failure.
+- ``timeout`` [s] bounds each chunk from its submission (with at most one chunk per worker in
+  flight, that is from its start): a chunk over time is cancelled and treated as lost. A task
+  running in a process pool cannot be cancelled, so that pool's workers are terminated and the pool
+  replaced; a thread (or a dask worker's thread) keeps running, unseen. Without ``timeout`` a
+  callable that never returns waits forever: give one on clusters.
 
 Everything sent to a worker must pickle. The schedules (:mod:`polyctl.sim.schedules`), references
 (:mod:`polyctl.sim.references`), parameters and settings of polyctl do; a lambda as a reference does
@@ -21,30 +45,43 @@ process).
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures as cf
 import math
+import os
 import time
 import traceback
+import uuid
 import warnings
-from dataclasses import dataclass
+from concurrent.futures.process import BrokenProcessPool, ProcessPoolExecutor
+from dataclasses import dataclass, field
 
 import numpy as np
 
-from .._validate import check_int
+from .._validate import check_bool, check_float, check_int
 from .engines import get_engine
 from .results import build_result, check_and_measure
 from .scenario import check_scenario
 
-__all__ = ["sweep", "SweepResults", "SweepFailure", "SweepWarning", "failures", "metrics_only",
-           "metrics_frame", "common_modes", "DEFAULT_CHUNK"]
+__all__ = ["sweep", "SweepResults", "SweepFailure", "SweepWarning", "BrokenExecutorWarning",
+           "failures", "metrics_only", "metrics_frame", "common_modes", "DEFAULT_CHUNK",
+           "DEFAULT_RETRIES"]
 
 #: Scenarios per batch (and per executor task) by default.
 DEFAULT_CHUNK = 64
 
+#: Times a scenario lost with its worker while running alone is run again by default.
+DEFAULT_RETRIES = 1
 
 
 class SweepWarning(RuntimeWarning):
     """Some runs of a sweep failed; their entries are :class:`SweepFailure` objects."""
+
+
+class BrokenExecutorWarning(SweepWarning):
+    """The executor passed to :func:`sweep` broke (a worker of a process pool died, or was
+    terminated after a timeout): the sweep finished on a replacement, and the executor passed in
+    cannot be used again."""
 
 
 @dataclass
@@ -101,10 +138,11 @@ def _failure_payload(exc: BaseException) -> tuple:
             "".join(traceback.format_exception(type(exc), exc, exc.__traceback__)))
 
 
-def _run_chunk(indices, scenarios, controller, engine, options, keep):
+def _run_chunk(indices, scenarios, controller, engine, options, keep, token=None):
     """Run one chunk; returns ``[(index, ("ok", result) | ("error", message, traceback)), ...]``.
 
-    Module level so that executors can pickle it.
+    Module level so that executors can pickle it. ``token`` (unused) makes every submission a new
+    task for executors that cache results by their arguments (dask's ``pure=True`` keys).
     """
     eng = get_engine(engine)
     out = []
@@ -146,10 +184,13 @@ def _run_chunk(indices, scenarios, controller, engine, options, keep):
     return out
 
 
-def _chunks(scenarios, chunk_size: int, eng):
-    """``[(indices, scenarios), ...]``: compatible groups in first-seen order, each split evenly."""
+def _chunks(scenarios, chunk_size: int, eng, skip=()):
+    """``[(indices, scenarios), ...]``: compatible groups in first-seen order, each split evenly;
+    the indices in ``skip`` are left out."""
     groups = {}
     for i, sc in enumerate(scenarios):
+        if i in skip:
+            continue
         groups.setdefault(eng.batch_key(sc) if eng.batched else ("one",), []).append(i)
     by_grid = {}
     for key in groups if eng.batched else ():  # (t_end, dt, n_modes, ...)
@@ -239,7 +280,8 @@ def metrics_frame(results):
 
 
 def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=None,
-          chunk_size: int = DEFAULT_CHUNK, keep=None, **engine_options):
+          chunk_size: int = DEFAULT_CHUNK, keep=None, timeout: float | None = None,
+          retries: int = DEFAULT_RETRIES, **engine_options):
     """Run many scenarios in closed loop.
 
     Parameters
@@ -249,7 +291,9 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
         ``"str"``, ``"fixed"``, ``"oracle"`` (:data:`polyctl.sim.loops.CONTROLLERS`), or several.
     executor : concurrent.futures.Executor, optional
         None runs in the calling process. Otherwise each chunk is one ``executor.submit`` task:
-        a ``ProcessPoolExecutor``, a dask ``Client(...).get_executor()``, ...
+        a ``ProcessPoolExecutor``, a dask ``Client(...).get_executor()``, ... A worker that dies
+        costs only the scenarios it held (module docstring); a broken ``ProcessPoolExecutor`` is
+        replaced for the rest of the sweep.
     progress : bool
         Show a progress bar over the runs (``tqdm.auto``: a widget in Jupyter, text elsewhere;
         updated per chunk).
@@ -263,6 +307,13 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
         Applied to each result where it is computed (in the worker); its return value takes the
         result's place, e.g. :func:`metrics_only` to keep memory and transfers small. Must pickle
         to go to an executor (a module-level function).
+    timeout : float, optional
+        Most seconds [s] a chunk may take on the executor, from its submission; a chunk over time
+        is lost (and its scenarios retried alone, as for a dead worker). None: no limit. Ignored
+        without an executor.
+    retries : int
+        Times (>= 0) a scenario lost with its worker while running alone is run again before it
+        is reported as a :class:`SweepFailure`. Ignored without an executor.
     **engine_options
         Passed to the engine and checked by it before any run (unknown names: TypeError).
 
@@ -272,14 +323,17 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
         For one controller, a :class:`SweepResults` list with one entry per scenario in input
         order (``.to_pandas()`` gives the metrics as a DataFrame). For a sequence of controllers,
         a dict ``{controller: SweepResults}`` (:func:`metrics_frame` for one DataFrame). If any
-        run failed, one :class:`SweepWarning` is issued.
+        run failed, one :class:`SweepWarning` is issued; if the executor passed in broke, a
+        :class:`BrokenExecutorWarning`.
 
     Notes
     -----
     Scenarios that leave ``n_modes`` to the default get one common mode count (the largest of
     their defaults, :func:`common_modes`), so scenarios with different parameters run as one
     batch; scenarios that still differ in ``t_end``, ``dt`` or ``n_modes`` run as several batches,
-    with a :class:`SweepWarning` naming the split.
+    with a :class:`SweepWarning` naming the split. Every scenario is checked by the engine
+    (:meth:`~polyctl.sim.engines.Engine.preflight`) before any work; one it refuses comes back
+    as a :class:`SweepFailure` without being run.
     """
     scs = [check_scenario(sc, f"scenarios[{i}]") for i, sc in enumerate(scenarios)]
     eng = get_engine(engine)
@@ -300,11 +354,15 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
     if executor is not None and not isinstance(executor, cf.Executor):
         raise TypeError(f"executor must be a concurrent.futures.Executor, got "
                         f"{type(executor).__name__}")
-    if not isinstance(progress, (bool, np.bool_)):
-        raise TypeError(f"progress must be a bool, got {type(progress).__name__} {progress!r}")
+    progress = check_bool(progress, "progress")
+    if timeout is not None:
+        timeout = check_float(timeout, "timeout", "s", positive=True)
+    retries = check_int(retries, "retries", 0)
 
     runs = common_modes(scs) if eng.batched else scs
-    chunks = _chunks(runs, chunk_size, eng) if runs else []
+    # no work started that cannot finish
+    refused = {i: _failure_payload(exc) for i, exc in eng.preflight_all(runs, options).items()}
+    chunks = _chunks(runs, chunk_size, eng, skip=refused) if runs else []
     tasks = [(c, idx, part) for c in ctrls for idx, part in chunks]
     results = {c: SweepResults([None] * len(scs)) for c in ctrls}
     bar = None
@@ -313,7 +371,7 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
 
         bar = tqdm(total=len(scs) * len(ctrls), desc="sweep", unit="run")
 
-    def store(c, idx, part, payload):
+    def store(c, payload):
         for i, entry in payload:
             if entry[0] == "ok":
                 results[c][i] = entry[1]
@@ -321,46 +379,17 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
                 results[c][i] = SweepFailure(index=i, controller=c, scenario=scs[i],
                                              error=entry[1], traceback=entry[2])
         if bar is not None:
-            bar.update(len(part))
+            bar.update(len(payload))
 
     try:
+        for c in ctrls:
+            if refused:
+                store(c, list(refused.items()))
         if executor is None:
             for c, idx, part in tasks:
-                store(c, idx, part, _run_chunk(idx, part, c, eng.name, options, keep))
+                store(c, _run_chunk(idx, part, c, eng.name, options, keep))
         else:
-            pending = {}
-
-            def submit(task):
-                c, idx, part = task
-                try:
-                    fut = executor.submit(_run_chunk, idx, part, c, eng.name, options, keep)
-                except Exception as exc:  # e.g. the executor is shut down or broken
-                    lost(task, exc)
-                else:
-                    pending[fut] = task
-
-            def lost(task, exc):
-                # the task as a whole failed (a scenario that does not pickle, a lost worker):
-                # retry its scenarios one by one, so that only the failing ones are lost
-                c, idx, part = task
-                if len(idx) > 1:
-                    for i, sc in zip(idx, part):
-                        submit((c, [i], [sc]))
-                else:
-                    store(c, idx, part, [(idx[0], _failure_payload(exc))])
-
-            for task in tasks:
-                submit(task)
-            while pending:
-                done, _ = cf.wait(list(pending), return_when=cf.FIRST_COMPLETED)
-                for fut in done:
-                    task = pending.pop(fut)
-                    try:
-                        payload = fut.result()
-                    except Exception as exc:
-                        lost(task, exc)
-                    else:
-                        store(*task, payload)
+            _Dispatcher(executor, eng.name, options, keep, timeout, retries, store).run(tasks)
     finally:
         if bar is not None:
             bar.close()
@@ -373,3 +402,199 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
         warnings.warn(SweepWarning(f"{len(failed)} of {n_runs} runs failed; their entries are "
                                    f"SweepFailure objects. First: {first}"), stacklevel=2)
     return results[ctrls[0]] if single else results
+
+
+# -- running chunks on an executor -----------------------------------------------------------------
+
+@dataclass(eq=False)
+class _Task:
+    """One chunk on its way through an executor."""
+
+    controller: str
+    indices: list
+    scenarios: list
+    suspect: bool = False    # a single scenario from a lost chunk: runs with nothing else in flight
+    losses: int = 0          # times lost while running alone
+    shared: bool = False     # another task was in flight at some time during its flight
+
+
+@dataclass(eq=False)
+class _Flight:
+    task: _Task
+    executor: object
+    deadline: float
+
+
+@dataclass(eq=False)
+class _Dispatcher:
+    """Runs the chunks of a sweep on an executor so that a dead worker costs only what it held
+    (module docstring): bounded flights, suspects alone, retries, timeouts, pool replacement."""
+
+    executor: object
+    engine: str
+    options: dict
+    keep: object
+    timeout: float | None
+    retries: int
+    store: object
+    replacements: list = field(default_factory=list)
+    broke: str = ""
+    abandoned: set = field(default_factory=set)  # timed-out tasks still holding a thread
+
+    def _free_slots(self, slots: int) -> int:
+        self.abandoned = {f for f in self.abandoned if not f.done()}
+        return max(1, slots - len(self.abandoned))
+
+    def run(self, tasks) -> None:
+        normal = collections.deque(_Task(c, list(i), list(p)) for c, i, p in tasks)
+        suspects = collections.deque()
+        flights = {}
+        slots = _slots(self.executor)
+        broken = getattr(self.executor, "_broken", False)
+        if isinstance(self.executor, ProcessPoolExecutor) and broken:  # broken before we start
+            self._replace(self.executor, BrokenProcessPool(broken))
+        try:
+            while normal or suspects or flights:
+                # fill: chunks up to one per free worker; a suspect only with nothing else in
+                # flight (and, if a timed-out task still holds a worker, after waiting for it)
+                while normal and len(flights) < self._free_slots(slots):
+                    self._submit(normal.popleft(), flights, suspects)
+                if not normal and not flights and suspects:
+                    if self.abandoned and len(self.abandoned) >= slots:
+                        cf.wait(list(self.abandoned), timeout=self.timeout,
+                                return_when=cf.FIRST_COMPLETED)
+                    self._submit(suspects.popleft(), flights, suspects)
+                if not flights:
+                    continue
+                wait = None
+                if self.timeout is not None:
+                    wait = max(0.0, min(f.deadline for f in flights.values()) - time.monotonic())
+                done, _ = cf.wait(list(flights), timeout=wait, return_when=cf.FIRST_COMPLETED)
+                for fut in done:
+                    flight = flights.pop(fut)
+                    try:
+                        payload = fut.result()
+                    except BaseException as exc:  # noqa: B036 -- CancelledError is one
+                        if isinstance(exc, (KeyboardInterrupt, SystemExit)):
+                            raise
+                        self._lost(flight, exc, suspects)
+                    else:
+                        self.store(flight.task.controller, payload)
+                now = time.monotonic()
+                for fut, flight in list(flights.items()):
+                    if now >= flight.deadline and not fut.done():
+                        del flights[fut]
+                        self._expire(fut, flight, suspects)
+        finally:
+            for ex in self.replacements:
+                ex.shutdown(wait=True, cancel_futures=True)
+        if self.broke:
+            warnings.warn(BrokenExecutorWarning(
+                f"the executor passed to sweep broke ({self.broke}): the sweep finished on "
+                f"{len(self.replacements)} replacement(s) of the same kind, now shut down; the "
+                f"executor passed in cannot be used again: create a new one"), stacklevel=3)
+
+    # -- one task --------------------------------------------------------------------------------
+    def _submit(self, task, flights, suspects) -> None:
+        ex = self.executor
+        if flights:
+            task.shared = True
+            for f in flights.values():
+                f.task.shared = True
+        try:
+            fut = ex.submit(_run_chunk, task.indices, task.scenarios, task.controller,
+                            self.engine, self.options, self.keep, uuid.uuid4().hex)
+        except Exception as exc:  # the executor is shut down or broken
+            self._lost(_Flight(task, ex, math.inf), exc, suspects)
+            return
+        deadline = math.inf if self.timeout is None else time.monotonic() + self.timeout
+        flights[fut] = _Flight(task, ex, deadline)
+
+    def _expire(self, fut, flight, suspects) -> None:
+        """A task over its timeout: cancelled, or its process pool's workers terminated."""
+        n = len(flight.task.indices)
+        exc = TimeoutError(f"the chunk of {n} scenario(s) took longer than timeout="
+                           f"{self.timeout:g} s on the executor")
+        if not fut.cancel():
+            if isinstance(flight.executor, ProcessPoolExecutor):
+                # a running task of a process pool cannot be stopped but by its process
+                procs = list((getattr(flight.executor, "_processes", None) or {}).values())
+                for proc in procs:
+                    proc.kill()
+                for proc in procs:  # reaped before the sweep goes on (a few ms)
+                    proc.join(5.0)
+                if flight.executor is self.executor:
+                    self._replace(flight.executor, exc)
+            else:  # a thread keeps running it: its worker is not free until it returns
+                self.abandoned.add(fut)
+        self._lost(flight, exc, suspects)
+
+    def _lost(self, flight, exc, suspects) -> None:
+        """A task that the executor lost (not a failing run: those come back as payloads)."""
+        self._replace_if_broken(flight.executor, exc)
+        task = flight.task
+        if len(task.indices) > 1 or task.shared:
+            # which scenario was to blame is not known: each runs again alone, uncharged
+            for i, sc in zip(task.indices, task.scenarios):
+                suspects.append(_Task(task.controller, [i], [sc], suspect=True))
+            return
+        task.losses += 1
+        if task.losses > self.retries:
+            i = task.indices[0]
+            kind, msg, tb = _failure_payload(exc)
+            msg += (f" (lost {task.losses} time(s) while running alone on the executor; "
+                    f"retries={self.retries})")
+            self.store(task.controller, [(i, (kind, msg, tb))])
+        else:
+            suspects.append(_Task(task.controller, task.indices, task.scenarios, suspect=True,
+                                  losses=task.losses))
+
+    def _replace_if_broken(self, ex, exc) -> None:
+        """Replace the current executor if it is a process pool that ``exc`` (or its state)
+        says is broken; once per break."""
+        if ex is not self.executor or not isinstance(ex, ProcessPoolExecutor):
+            return
+        if isinstance(exc, cf.BrokenExecutor) or getattr(ex, "_broken", False):
+            self._replace(ex, exc)
+
+    def _replace(self, ex, exc) -> None:
+        """Go on on a new process pool like ``ex``; shut ``ex`` down if it is one of ours."""
+        new = _replacement_pool(ex)
+        if new is None:
+            return
+        if ex in self.replacements:
+            ex.shutdown(wait=False, cancel_futures=True)
+        elif not self.broke:
+            self.broke = f"{type(exc).__name__}: {exc}"
+        self.replacements.append(new)
+        self.executor = new
+
+
+def _slots(executor) -> int:
+    """Workers of ``executor``: ``max_workers`` of a pool, the threads of a dask cluster, else
+    the CPU count."""
+    n = getattr(executor, "_max_workers", None)
+    if n is None and hasattr(executor, "_client"):
+        try:
+            n = sum(executor._client.nthreads().values())
+        except Exception:
+            n = None
+    return max(1, int(n or os.cpu_count() or 1))
+
+
+def _replacement_pool(ex):
+    """A new :class:`~concurrent.futures.ProcessPoolExecutor` like ``ex`` (same type,
+    ``max_workers``, ``mp_context``, ``initializer``, ``initargs``, ``max_tasks_per_child``), or
+    None if one cannot be made."""
+    kwargs = {"max_workers": getattr(ex, "_max_workers", None),
+              "mp_context": getattr(ex, "_mp_context", None),
+              "initializer": getattr(ex, "_initializer", None),
+              "initargs": getattr(ex, "_initargs", ())}
+    if getattr(ex, "_max_tasks_per_child", None) is not None:
+        kwargs["max_tasks_per_child"] = ex._max_tasks_per_child
+    for make in (lambda: type(ex)(**kwargs), lambda: ProcessPoolExecutor(**kwargs)):
+        try:
+            return make()
+        except Exception:
+            continue
+    return None
