@@ -220,6 +220,13 @@ class Engine:
         return f"<{type(self).__name__} {self.name!r}>"
 
 
+def _preflight(scenario, dt: float) -> None:
+    """Before a sampled run: its size at ``dt``, whole samples, and the sampling rule."""
+    scenario.check_size(dt)
+    check_sample_time(dt, scenario.t_end)
+    check_sampling(scenario, dt)
+
+
 class SampledEngine(Engine):
     """The loop at the sample time ``dt`` with exact discretisation of every linear part; batched
     over scenarios that share ``t_end``, ``dt`` and the plant's mode count. The per-sample loop is
@@ -244,10 +251,7 @@ class SampledEngine(Engine):
     def preflight(self, scenario, options):
         """The run's size at the sample time (the ``dt`` option or the scenario's) and the
         sampling rule (:func:`check_sampling`)."""
-        dt = scenario.dt if options.get("dt") is None else options["dt"]
-        scenario.check_size(dt)
-        check_sample_time(dt, scenario.t_end)
-        check_sampling(scenario, dt)
+        _preflight(scenario, scenario.dt if options.get("dt") is None else options["dt"])
 
     def run(self, scenarios, controller, options):
         for sc in scenarios:
@@ -349,11 +353,8 @@ class DigitalEngine(Engine):
     def preflight(self, scenario, options):
         """The run's size at the sample time and the sampling rule, as the sampled engine."""
         reg = options.get("regulator")
-        dt = (options["dt"] if options.get("dt") is not None
-              else reg.dt if reg is not None else scenario.dt)
-        scenario.check_size(dt)
-        check_sample_time(dt, scenario.t_end)
-        check_sampling(scenario, dt)
+        _preflight(scenario, options["dt"] if options.get("dt") is not None
+                   else reg.dt if reg is not None else scenario.dt)
 
     def run(self, scenarios, controller, options):
         for sc in scenarios:
