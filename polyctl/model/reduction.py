@@ -143,6 +143,22 @@ def reduced_coefficient_rows(rows: np.ndarray, method: str = "paper") -> np.ndar
     return _drop_far_pairs(*_series_rows(np.asarray(rows, float), method == "dc"))
 
 
+def _balancing(Wc: np.ndarray, Wo: np.ndarray, order: int):
+    """Square-root balancing from the Gramians: ``(T, Ti, hsv)`` with ``x = T z``, ``z = Ti x``
+    for the first ``order`` balanced states, and the Hankel singular values; ``T`` and ``Ti`` are
+    None when fewer than ``order`` of them are nonzero."""
+    def factor(W):
+        lam, V = np.linalg.eigh(0.5 * (W + W.T))
+        return V * np.sqrt(np.clip(lam, 0.0, None))
+
+    Lc, Lo = factor(Wc), factor(Wo)
+    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
+    if not hsv[order - 1] > 0:
+        return None, None, hsv
+    S = np.diag(hsv[:order] ** -0.5)
+    return Lc @ Vt[:order].T @ S, S @ U[:, :order].T @ Lo.T, hsv
+
+
 def balanced_truncation(sys: ct.StateSpace, order: int) -> tuple[ct.StateSpace, np.ndarray]:
     """Square-root balanced truncation of a stable state-space model.
 
@@ -172,19 +188,10 @@ def balanced_truncation(sys: ct.StateSpace, order: int) -> tuple[ct.StateSpace, 
     Wc = sla.solve_continuous_lyapunov(A, -B @ B.T)
     Wo = sla.solve_continuous_lyapunov(A.T, -C.T @ C)
 
-    def factor(W):
-        W = 0.5 * (W + W.T)
-        lam, V = np.linalg.eigh(W)
-        return V * np.sqrt(np.clip(lam, 0.0, None))
-
-    Lc, Lo = factor(Wc), factor(Wo)
-    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
-    if not hsv[r - 1] > 0:
+    T, Ti, hsv = _balancing(Wc, Wo, r)
+    if T is None:
         raise ValueError(f"order={r} exceeds the {int(np.sum(hsv > 0))} nonzero Hankel singular "
                          f"values of sys (an uncontrollable or unobservable part)")
-    S = np.diag(hsv[:r] ** -0.5)
-    T = Lc @ Vt[:r].T @ S          # n x r
-    Ti = S @ U[:, :r].T @ Lo.T     # r x n
     red = ct.ss(Ti @ A @ T, Ti @ B, C @ T, Dm, inputs=sys.input_labels,
                 outputs=sys.output_labels)
     return red, hsv
@@ -237,18 +244,10 @@ def _balanced_modal(p: ActuatorParams, n_modes: int, order: int = 2) -> tuple:
     Wc = -np.outer(bz, bz) / pair
     Wo = -np.outer(cz, cz) / pair
 
-    def factor(W):
-        lw, V = np.linalg.eigh(0.5 * (W + W.T))
-        return V * np.sqrt(np.clip(lw, 0.0, None))
-
-    Lc, Lo = factor(Wc), factor(Wo)
-    U, hsv, Vt = np.linalg.svd(Lo.T @ Lc)
-    if not hsv[order - 1] > 0:
+    T, Ti, _ = _balancing(Wc, Wo, order)
+    if T is None:
         raise ValueError(f"reduced model 'balanced' for {p!r}: the modal plant has fewer than "
                          f"{order} nonzero Hankel singular values")
-    S = np.diag(hsv[:order] ** -0.5)
-    T = Lc @ Vt[:order].T @ S
-    Ti = S @ U[:, :order].T @ Lo.T
     G = ct.ss2tf(ct.ss(Ti @ (lam[:, None] * T), Ti @ bz[:, None], cz[None, :] @ T, 0.0))
     num = np.atleast_1d(np.squeeze(G.num[0][0]))
     den = np.atleast_1d(np.squeeze(G.den[0][0]))

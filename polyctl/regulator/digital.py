@@ -78,6 +78,17 @@ def _lambda_matrices(l1: float, l2: float):
     return np.array([[0.0, 1.0], [-l2, -l1]]), np.array([[0.0], [1.0]])
 
 
+def _real(value, what: str) -> float:
+    """``value`` as a float, or TypeError ``what, got <type> <value>`` (str, bytes and bools are
+    not numbers here)."""
+    try:
+        if isinstance(value, (str, bytes, bool, np.bool_)):
+            raise TypeError
+        return float(value)
+    except (TypeError, ValueError):
+        raise TypeError(f"{what}, got {type(value).__name__} {value!r}") from None
+
+
 def _grid(lo: float, hi: float, n: int = 7) -> np.ndarray:
     """``n`` points over ``[lo, hi]``: geometric for positive bounds (the actuator's coefficients
     span decades), linear where the bounds admit zero or negative values."""
@@ -392,16 +403,8 @@ class DigitalSTR:
     def step(self, y, r) -> float:
         """One sample: measured displacement ``y`` [m] (None/NaN/inf: dropout), reference ``r`` [m]
         -> applied voltage ``V`` [V] for the next ``dt`` (always finite)."""
-        if type(r) is float:  # the common case, checked first for speed
-            rv = r
-        else:
-            try:
-                if isinstance(r, (str, bytes, bool, np.bool_)):
-                    raise TypeError
-                rv = float(r)
-            except (TypeError, ValueError):
-                raise TypeError(f"r must be a real number [m], got {type(r).__name__} "
-                                f"{r!r}") from None
+        # floats, the common case, skip the conversion
+        rv = r if type(r) is float else _real(r, "r must be a real number [m]")
         if not math.isfinite(rv):
             raise ValueError(f"r must be finite [m], got {r!r}")
         if abs(rv) > Y_MAX_SCALED * self._ys:
@@ -411,13 +414,7 @@ class DigitalSTR:
         if type(y) is float:
             yv = y if math.isfinite(y) else None
         elif y is not None:
-            try:
-                if isinstance(y, (str, bytes, bool, np.bool_)):
-                    raise TypeError
-                yv = float(y)
-            except (TypeError, ValueError):
-                raise TypeError(f"y must be a real number [m] (None or NaN for a dropout), got "
-                                f"{type(y).__name__} {y!r}") from None
+            yv = _real(y, "y must be a real number [m] (None or NaN for a dropout)")
             if not math.isfinite(yv):
                 yv = None
         ys = self._ys

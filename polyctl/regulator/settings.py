@@ -115,11 +115,7 @@ def _reference_coeffs(Gm) -> tuple[np.ndarray, np.ndarray]:
     if not isinstance(Gm, ct.TransferFunction):
         raise TypeError(f"reference_model must be a control.TransferFunction b2m/(s + a1m) or "
                         f"(b1m s + b2m)/(s^2 + a1m s + a2m), got {type(Gm).__name__}")
-    if Gm.ninputs != 1 or Gm.noutputs != 1:
-        raise ValueError(f"reference_model must be SISO, got {Gm.ninputs} inputs and "
-                         f"{Gm.noutputs} outputs")
-    if Gm.isdtime(strict=True):
-        raise ValueError(f"reference_model must be continuous-time, got dt={Gm.dt!r} s")
+    check_siso_lti(Gm, "reference_model")
     num, den = _poly(Gm.num[0][0]), _poly(Gm.den[0][0])
     if not (np.all(np.isfinite(num)) and np.all(np.isfinite(den))):
         raise ValueError(f"reference_model must have finite coefficients, got num={num}, "
