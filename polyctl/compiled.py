@@ -40,7 +40,7 @@ except ImportError:  # pragma: no cover - exercised in CI without the extra
     AVAILABLE = False
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measured",
-           "DIGITAL_CONSTANTS"]
+           "DIGITAL_CONSTANTS", "gate_sample", "gate_constants"]
 
 #: Backends of the sampled engine.
 BACKENDS = ("numba", "numpy")
@@ -208,7 +208,40 @@ def _monitor(ec, phi, aux):
                 aux[2 + 4 * i + q] = xr * aux[2 + 4 * i + q] + cx * (phi[i] * phi[q])
 
 
+def _gate(d, gs, gc):
+    """:func:`polyctl.regulator.kernels.gate_step` in scalar code; ``gs = [S, W, run]`` updated
+    in place, ``gc = [gate, retain, hold, y_scale, HUBER_CONSISTENCY, HUBER^2 HUBER_CONSISTENCY,
+    GATE_WARM, GATE_FLOOR, GATE_COARSE]``. Returns whether the sample is rejected."""
+    S, W, run = gs[0], gs[1], gs[2]
+    gate, retain, hold, hc = gc[0], gc[1], gc[2], gc[4]
+    d2 = d * d
+    var = S / (W * hc) if W > 0 else d2
+    sigma = math.sqrt(var)
+    warm = W >= gc[6]
+    limit = gate * max(sigma, gc[7]) if warm else gc[8]
+    flagged = gate > 0 and abs(d) > limit
+    restart = flagged and run >= hold
+    reject = flagged and not restart
+    clipped = min(d2, gc[5] * var) if warm else d2
+    if reject and not warm:
+        S_new = S
+        W_new = W
+    else:
+        S_new = retain * S + (1.0 - retain) * clipped
+        W_new = retain * W + (1.0 - retain)
+    if restart:
+        S_new = W_new * hc * d2
+    gs[0] = S_new
+    gs[1] = W_new
+    gs[2] = run + 1.0 if reject else 0.0
+    return reject
+
+
+#: The gate in plain Python (the same source), for one sample where numba is not installed.
+_gate_python = _gate
+
 if AVAILABLE:
+    _gate = njit(cache=True, fastmath=False, nogil=True)(_gate)
     _estimate = njit(cache=True, fastmath=False, nogil=True)(_estimate)
     _monitor = njit(cache=True, fastmath=False, nogil=True)(_monitor)
 
@@ -216,8 +249,8 @@ if AVAILABLE:
 def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
             ev_k, ev_M, ev_C, ev_th, ev_has_th, ev_lo, ev_hi,
             rn, noise, dt, am1, am2, bm1, bm2, lo, up, beta, pmax, normalize, dz, ec, aux,
-            l1, l2, vlim, vclamp, b1min, b2min,
-            rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd):
+            l1, l2, vlim, vclamp, b1min, b2min, gc, gs, x_every,
+            rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x):
     """Advance every scenario ``b`` from sample ``k0`` to ``k1`` (exclusive), recording each sample.
 
     Inputs ``rn``, ``noise`` and the records are scenario-major (``[b, k, ...]``): each thread
@@ -231,6 +264,9 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
     dead zone, the limit and the clamp off. ``ec[b]``: the estimator's constants
     (:data:`~polyctl.regulator.estimators.EST_CONSTANTS`), ``aux[b]`` its other state
     (:data:`~polyctl.regulator.estimators.AUX_NAMES`), both through :func:`_estimate`.
+    ``gc[b]``/``gs[b]``: the outlier gate's constants and state (:func:`_gate`); a rejected
+    measurement is replaced by the prediction through the noise input. Every ``x_every`` samples
+    the excitation (smallest eigenvalue of the monitor) is recorded and held.
     """
     B = s.shape[0]
     j = nl - 4
@@ -249,6 +285,8 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
         Pn = np.empty((4, 4))
         Rm = np.empty((4, 4))
         auxb = aux[b].copy()
+        gsb = gs[b].copy()
+        gcb = gc[b]
         for k in range(k0, k1):
             while e_i < ev_hi[b] and ev_k[e_i] == k:
                 Mb[:, :] = ev_M[e_i]
@@ -256,6 +294,16 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
                 if ev_has_th[e_i]:
                     thb[:] = ev_th[e_i]
                 e_i += 1
+            if gcb[0] > 0:  # the outlier gate on y + noise against the one-step prediction
+                y0 = 0.0
+                for i in range(nl + 2):
+                    y0 += Cb[0, i] * sb[i]
+                wy0, wy1, wv0, wv1 = sb[j], sb[j + 1], sb[j + 2], sb[j + 3]
+                pred = (-wy1 * thb[0] - wy0 * thb[1] + wv1 * thb[2] + wv0 * thb[3]
+                        + l1[b] * wy1 + l2[b] * wy0)
+                if _gate((y0 + sb[nl + 1]) / gcb[3] - pred, gsb, gcb):
+                    sb[nl + 1] = pred * gcb[3] - y0
+                    rec_rej[b, k] = 1.0
             y = 0.0
             yn = 0.0
             for i in range(nl + 2):
@@ -276,6 +324,16 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
                 rec_e[b, k] = err
                 for i in range(4):
                     rec_Pd[b, k, i] = Pb[i, i]
+                if k % x_every == 0:
+                    ok = True
+                    for i in range(4):
+                        for q in range(4):
+                            Rm[i, q] = auxb[2 + 4 * i + q]
+                            ok = ok and math.isfinite(Rm[i, q])
+                    # a run gone non-finite: the record says so (the result then raises)
+                    xk = max(np.linalg.eigvalsh(Rm)[0], 0.0) if ok else math.nan
+                    for q in range(k, min(k + x_every, rec_x.shape[1])):
+                        rec_x[b, q] = xk
             # control_output: signed floor of b1_hat
             sg1 = 1.0 if b1min[b] > 0 else (-1.0 if b1min[b] < 0 else 0.0)
             b1h = sg1 * max(sg1 * thb[2], sg1 * b1min[b])
@@ -326,6 +384,7 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
         th[b] = thb
         P[b] = Pb
         aux[b] = auxb
+        gs[b] = gsb
         M[b] = Mb
         C[b] = Cb
 
@@ -378,17 +437,28 @@ DIGITAL_CONSTANTS = ("Fm00", "Fm01", "Fm02", "Fm10", "Fm11", "Fm12", "Fm20", "Fm
 
 
 def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, adapt, thn, Pn,
-                      ec, aux):
+                      ec, aux, gs, gc):
     """One measured sample of :class:`~polyctl.regulator.DigitalSTR` (its ``_measured``).
 
     ``c``: :data:`DIGITAL_CONSTANTS`; ``th``/``P`` the estimates and covariance (scaled), written
     to ``thn``/``Pn`` (copies unless ``adapt`` is 2). ``adapt``: 0 nothing, 1 the excitation
     monitor only (``enable`` off; the prediction error is still computed), 2 the estimator
     (:func:`_estimate` with the constants ``ec`` and the state ``aux``, updated in place).
-    Returns ``(m0, m1, m2, e, V, Va, xc, wv0, wv1)``: the measurement filter, the prediction
-    error, the commanded and applied voltage, the law's state and the voltage's regressor filter
-    after the sample.
+    Returns ``(m0, m1, m2, e, V, Va, xc, wv0, wv1, rejected)``: the measurement filter, the
+    prediction error, the commanded and applied voltage, the law's state and the voltage's
+    regressor filter after the sample, and 1.0 when the outlier gate (``gs``, ``gc``:
+    :func:`_gate`; ``gc[0] = 0`` is off) rejected the sample: then nothing else is computed and
+    the caller treats the sample as missing.
     """
+    if gc[0] > 0:  # DigitalSTR._prediction, then the gate
+        h0, h1, h2 = (m0, m1, m2) if started else (0.0, 0.0, 0.0)
+        held = h0 if c[17] > 0.5 else yp
+        wy0 = c[39] * h1 + c[40] * h2 + c[43] * held
+        wy1 = c[41] * h1 + c[42] * h2 + c[44] * held
+        pred = (-wy1 * th[0] - wy0 * th[1] + wv1 * th[2] + wv0 * th[3]
+                + c[15] * wy1 + c[16] * wy0)
+        if _gate(yn - pred, gs, gc):
+            return m0, m1, m2, 0.0, 0.0, 0.0, xc, wv0, wv1, 1.0
     if started:
         n0 = c[0] * m0 + c[1] * m1 + c[2] * m2 + c[9] * yp + c[12] * yn
         n1 = c[3] * m0 + c[4] * m1 + c[5] * m2 + c[10] * yp + c[13] * yn
@@ -438,7 +508,7 @@ def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, a
         xn = min(max(xn, -lim - u1c), lim - u1c)
     v0n = c[39] * wv0 + c[40] * wv1 + c[43] * Va
     v1n = c[41] * wv0 + c[42] * wv1 + c[44] * Va
-    return n0, n1, n2, e, V, Va, xn, v0n, v1n
+    return n0, n1, n2, e, V, Va, xn, v0n, v1n, 0.0
 
 
 if AVAILABLE:
@@ -465,6 +535,19 @@ def digital_measured(*args):
         out = _digital(*args)
     _digital_ready.append(True)
     return out
+
+
+def gate_sample(d: float, gs: np.ndarray, gc: np.ndarray) -> bool:
+    """The outlier gate of one sample in Python (the source of the compiled :func:`_gate`, for a
+    caller stepping one sample at a time). ``gs`` (``[S, W, run]``) is updated in place."""
+    return bool(_gate_python(d, gs, gc))
+
+
+def gate_constants(gate: float, retain: float, hold: float, y_scale: float, huber: float,
+                   consistency: float, warm: float, floor: float, coarse: float) -> np.ndarray:
+    """The row ``gc`` of :func:`_gate` from the gate's settings and the kernels' constants."""
+    return np.array([gate, retain, hold, y_scale, consistency, huber * huber * consistency, warm,
+                     floor, coarse], float)
 
 
 def numba_version() -> str | None:

@@ -10,7 +10,7 @@ from hypothesis import strategies as hst
 
 import polyctl as pc
 from polyctl.regulator import kernels as K
-from polyctl.regulator.digital import STATE_NAMES, DigitalSTR
+from polyctl.regulator.digital import GATE_STATE_NAMES, STATE_NAMES, DigitalSTR
 from polyctl.sim.digital_loop import digital_closed_loop, discrete_plant
 from polyctl.sim.simulation import simulate_digital
 
@@ -55,7 +55,7 @@ def test_starts_at_the_design_point_in_si_units(p):
     assert d.P_trace == 4 * st.p0
     V = d.step(0.0, 0.0)
     assert isinstance(V, float) and V == 0.0
-    assert len(d.state) == len(STATE_NAMES)
+    assert len(d.state) == len(d.state_names) == len(STATE_NAMES) + len(GATE_STATE_NAMES)
 
 
 def test_reset_restores_the_initial_state(p):
@@ -87,7 +87,7 @@ def test_the_step_is_the_kernels(p):
     for k in range(50):
         d.step(2e-6 * k, 1e-5)
     x = d.state
-    th, P = x[9:13].copy(), K.unpack_sym(x[13:])
+    th, P = x[9:13].copy(), K.unpack_sym(x[13:23])
     yn_prev, m = x[6], x[0:3]
     y, r = 1.1e-4, 2e-5
     yn, rn = y / st.y_scale, r / st.y_scale
@@ -157,7 +157,8 @@ def test_outliers_are_rejected_as_dropouts(p):
     for huge in (1e3, -1e300, 1.7e308):  # beyond 10^6 output scales (~100 m): not a displacement
         assert math.isfinite(d.step(huge, 1e-5))
     np.testing.assert_array_equal(d.theta, th)
-    assert d.rejected == 3 and d.dropouts == 3
+    # replaced as dropouts are, counted apart
+    assert d.rejected == 3 and d.dropouts == 0
 
 
 def test_closed_loop_rides_through_dropouts(p):
@@ -261,7 +262,7 @@ def test_as_block_in_python_control_matches(continuous_paper, p):
     block = d.as_block()
     assert block.dt == dt and block.isdtime(strict=True)
     assert block.input_labels == ["y", "r"] and block.output_labels == ["V"]
-    assert block.nstates == len(STATE_NAMES)
+    assert block.nstates == len(d.state_names)
     # python-control refuses to wire it to the continuous plant ...
     with pytest.raises(ValueError, match="incompatible timebases"):
         ct.interconnect([pc.modal_plant(p, 8), block], inplist=["r"], outlist=["V"])

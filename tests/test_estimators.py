@@ -600,11 +600,13 @@ def test_digital_str_freeze_unfreeze_reset_and_excitation():
 
 
 def test_digital_str_state_holds_the_reset_counter_and_monitor_when_they_matter():
-    from polyctl.regulator.digital import AUX_STATE_NAMES, STATE_NAMES
+    from polyctl.regulator.digital import AUX_STATE_NAMES, GATE_STATE_NAMES, STATE_NAMES
 
-    assert pc.DigitalSTR(P_ACT, 0.01).state_names == STATE_NAMES
+    assert pc.DigitalSTR(P_ACT, 0.01).state_names == STATE_NAMES + GATE_STATE_NAMES
+    ungated = pc.STRSettings.default(P_ACT, outlier_gate=0.0)
+    assert pc.DigitalSTR(P_ACT, 0.01, ungated).state_names == STATE_NAMES
     d = pc.DigitalSTR(P_ACT, 0.01, pc.STRSettings.default(P_ACT, excitation_floor=1e-7))
-    assert d.state_names == STATE_NAMES + AUX_STATE_NAMES
+    assert d.state_names == STATE_NAMES + GATE_STATE_NAMES + AUX_STATE_NAMES
     for k in range(200):
         d.step(1e-6 * k, 1e-5)
     x = d.state

@@ -185,11 +185,16 @@ def test_unstable_fixed_law_is_flagged_and_never_nan():
     # with a 1 V limit the unstable loop stays bounded (the plant itself is stable)
     limited = run(sc.replace(settings=pc.STRSettings.default(P, v_limit=1.0)), "fixed")
     assert limited.metrics["diverged"] == 0.0
-    # left long enough it overflows: the run raises instead of returning NaN
+    # left long enough it overflows: the run raises instead of returning NaN (outlier gate off:
+    # with it, the growing measurements are rejected in runs, which slows the growth so much
+    # that 800 s end at 1e263 amplitudes, finite and flagged diverged)
     long = sc.replace(t_end=800.0, schedule=StepChange(P, at=5.0, R=0.4, C=2.0, Cm=2.0))
-    with np.errstate(over="ignore", invalid="ignore"), \
-            pytest.raises(FloatingPointError, match=r"produced a non-finite y at t="):
-        pc.simulate(long, "fixed")
+    with np.errstate(over="ignore", invalid="ignore"):
+        gated = pc.simulate(long, "fixed")
+        assert gated.metrics["diverged"] == 1.0 and gated.metrics["rejected_samples"] > 0
+        ungated = long.replace(settings=pc.STRSettings.default(P, outlier_gate=0.0))
+        with pytest.raises(FloatingPointError, match=r"produced a non-finite y at t="):
+            pc.simulate(ungated, "fixed")
 
 
 # -- property tests --------------------------------------------------------------------------------

@@ -109,7 +109,7 @@ def test_a_result_is_a_time_response_with_labelled_outputs(str_run):
     res = str_run
     assert isinstance(res, ct.TimeResponseData)
     assert res.output_labels == ["y", "y_model", "V", "r", "a1_hat", "a2_hat", "b1_hat", "b2_hat",
-                                 "e"]
+                                 "e", "excitation"]
     np.testing.assert_array_equal(res.outputs["y_model"], res.y_model)
     np.testing.assert_array_equal(res.outputs["a1_hat"], res.theta[0])
     # the API's attributes: 1-D arrays of one length

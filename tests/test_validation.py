@@ -224,7 +224,7 @@ def test_digital_step_arguments(p):
     with pytest.raises(TypeError, match=r"y must be a real number \[m\] \(None or NaN for a "
                                         r"dropout\), got str"):
         d.step("0.1", 0.0)
-    with pytest.raises(ValueError, match=r"state must have shape \(23,\)"):
+    with pytest.raises(ValueError, match=rf"state must have shape \({len(d.state_names)},\)"):
         d.state = np.zeros(3)
     with pytest.raises(ValueError, match="inputs must be two signal names"):
         d.as_block(inputs="y")

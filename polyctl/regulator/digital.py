@@ -64,10 +64,15 @@ _N_STATE = len(STATE_NAMES)
 #: excitation and the excitation monitor's information matrix
 #: (:data:`~polyctl.regulator.estimators.AUX_NAMES`).
 AUX_STATE_NAMES = AUX_NAMES
+#: States after :data:`STATE_NAMES` while the outlier gate is on (``settings.outlier_gate > 0``):
+#: the running scale's weighted square sum and weight, and the rejections in a row
+#: (:func:`~polyctl.regulator.kernels.gate_step`).
+GATE_STATE_NAMES = ("gate_S", "gate_W", "gate_run")
 
 #: Samples beyond this many output scales (``settings.y_scale``, the displacement at 0.3 V DC) are
-#: rejected as outliers and treated as dropouts: 10^6 of them is metres of displacement, which no
-#: trilayer bender makes, and it keeps every state of the filters far from floating-point overflow.
+#: always rejected and treated as dropouts, gate or no gate: 10^6 of them is metres of displacement,
+#: which no trilayer bender makes, and it keeps every state of the filters far from floating-point
+#: overflow. Outliers within it are the outlier gate's (``settings.outlier_gate``).
 Y_MAX_SCALED = 1e6
 
 #: Largest spectral radius accepted for the dropout predictor over the bounds of ``a1, a2``.
@@ -155,8 +160,13 @@ class DigitalSTR:
     dropouts : int
         Samples treated as dropouts since the last :meth:`reset`.
     rejected : int
-        Finite samples rejected as outliers (beyond :data:`Y_MAX_SCALED` output scales, or an update
-        that would not be finite) and treated as dropouts.
+        Finite samples rejected since the last :meth:`reset`: by the outlier gate (more than
+        ``settings.outlier_gate`` running scales from the model's one-step prediction;
+        :func:`~polyctl.regulator.kernels.gate_step`), beyond :data:`Y_MAX_SCALED` output scales,
+        or with an update that would not be finite. Each is replaced as a dropout is
+        (``dropout``), without counting as one.
+    last_rejected : bool
+        Whether the last sample was rejected.
     saturated : bool
         Whether the last output was limited.
     enable : bool
@@ -218,6 +228,12 @@ class DigitalSTR:
         self._ec = self._est.constants()[0]
         #: whether the reset counter and the monitor change the dynamics (then part of `state`)
         self._aux_in_state = st.reset_threshold > 0 or st.excitation_floor > 0
+        self._gated = st.outlier_gate > 0
+        self._gc = compiled.gate_constants(
+            st.outlier_gate, math.exp(-dt / st.outlier_window),
+            max(1, math.ceil(st.outlier_hold / dt - 1e-9)), st.y_scale, K.HUBER,
+            K.HUBER_CONSISTENCY, K.GATE_WARM, K.GATE_FLOOR, K.GATE_COARSE)
+        self._gc_off = np.zeros_like(self._gc)
 
         # -- exact discretisations -----------------------------------------------------------------
         AL, BL = _lambda_matrices(l1, l2)
@@ -298,6 +314,8 @@ class DigitalSTR:
         self._aux = self._est.pack_aux(self._est.initial_aux(), 1)[0]  # AUX_NAMES
         self._auxn = np.zeros(N_AUX)
         self.dropouts = 0
+        self._gs = np.zeros(3)
+        self.last_rejected = False
         self.rejected = 0
         self.saturated = False
         self.last_error = 0.0          # prediction error [m] of the last update
@@ -347,9 +365,11 @@ class DigitalSTR:
 
     @property
     def state_names(self) -> tuple:
-        """Names of :attr:`state`: :data:`STATE_NAMES`, followed by :data:`AUX_STATE_NAMES`
-        when the settings reset the covariance or freeze on low excitation."""
-        return STATE_NAMES + (AUX_STATE_NAMES if self._aux_in_state else ())
+        """Names of :attr:`state`: :data:`STATE_NAMES`, then :data:`GATE_STATE_NAMES` with the
+        outlier gate on, then :data:`AUX_STATE_NAMES` when the settings reset the covariance or
+        freeze on low excitation."""
+        return (STATE_NAMES + (GATE_STATE_NAMES if self._gated else ())
+                + (AUX_STATE_NAMES if self._aux_in_state else ()))
 
     @property
     def P_trace(self) -> float:
@@ -367,6 +387,8 @@ class DigitalSTR:
         parts = [self._m, self._wv, (self._xc, self._y_prev, float(self._started),
                                      float(self._recovery_left)),
                  self._theta, K.pack_sym(self._P)]
+        if self._gated:
+            parts.append(self._gs)
         if self._aux_in_state:
             parts.append(self._aux)
         return np.concatenate(parts)
@@ -374,16 +396,20 @@ class DigitalSTR:
     @state.setter
     def state(self, x) -> None:
         x = np.asarray(x, dtype=float)
-        n = _N_STATE + (N_AUX if self._aux_in_state else 0)
+        names = self.state_names
+        n = len(names)
         if x.shape != (n,):
             raise ValueError(f"state must have shape ({n},), got {x.shape}")
         if not np.all(np.isfinite(x)):
             i = int(np.nonzero(~np.isfinite(x))[0][0])
-            name = STATE_NAMES[i] if i < _N_STATE else f"aux{i - _N_STATE}"
-            raise ValueError(f"state must be finite, got {name}={float(x[i])!r}")
+            raise ValueError(f"state must be finite, got {names[i]}={float(x[i])!r}")
+        rest = x[_N_STATE:]
+        if self._gated:
+            self._gs = rest[:3].copy()
+            rest = rest[3:]
         if self._aux_in_state:
-            self._aux = x[_N_STATE:].copy()
-            x = x[:_N_STATE]
+            self._aux = rest.copy()
+        x = x[:_N_STATE]
         self._m = (float(x[0]), float(x[1]), float(x[2]))
         self._wv = (float(x[3]), float(x[4]))
         self._xc = float(x[5])
@@ -419,6 +445,7 @@ class DigitalSTR:
                 yv = None
         ys = self._ys
         rn = rv / ys
+        self.last_rejected = False
         if yv is not None:
             yn = yv / ys
             if -Y_MAX_SCALED <= yn <= Y_MAX_SCALED:
@@ -426,12 +453,17 @@ class DigitalSTR:
                 if out is not None:
                     return out
             self.rejected += 1
+            self.last_rejected = True
+            return self._missing(rn, dropout=False)
         return self._missing(rn)
 
     def _measured(self, yn: float, rn: float):
-        """The update for a valid sample; None (nothing changed) if it would be non-finite."""
+        """The update for a valid sample; None (nothing changed but the gate's scale) if the
+        outlier gate rejects it or the update would be non-finite."""
         if self.backend == "numba":
             return self._measured_compiled(yn, rn)
+        if self._gated and compiled.gate_sample(yn - self._prediction()[0], self._gs, self._gc):
+            return None
         if self._started:
             m0, m1, m2 = self._m
             yp = self._y_prev
@@ -489,10 +521,11 @@ class DigitalSTR:
         mode = (2 if self._enable else 1) if self.adapt and not recovering else 0
         auxn = self._auxn
         auxn[:] = self._aux
-        n0, n1, n2, e, V, Va, xc, v0, v1 = compiled.digital_measured(
+        n0, n1, n2, e, V, Va, xc, v0, v1, rejected = compiled.digital_measured(
             self._cvec, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1, self._xc,
-            self._theta, self._P, mode, self._thn, self._Pn, self._ec, auxn)
-        if not math.isfinite(V + xc + e):
+            self._theta, self._P, mode, self._thn, self._Pn, self._ec, auxn, self._gs,
+            self._gc if self._gated else self._gc_off)
+        if rejected or not math.isfinite(V + xc + e):
             return None
         self._aux, self._auxn = auxn, self._aux
         self._m = (n0, n1, n2)
@@ -509,25 +542,30 @@ class DigitalSTR:
         self.last_V_cmd = V
         return Va
 
-    def _missing(self, rn: float) -> float:
-        """A dropout: estimates and covariance held; the filtered output predicted or held."""
-        self.dropouts += 1
-        l1, l2 = self._l1, self._l2
-        m0, m1, m2 = self._m
-        if not self._started:  # nothing measured yet: the output at rest
-            m0 = m1 = m2 = 0.0
-            self._started = True
+    def _prediction(self):
+        """``(y_f, wy0, wy1, held)``: the model's one-step prediction of the filtered output
+        (:func:`~polyctl.regulator.kernels.prediction`, scaled) with the regressor filter of the
+        output advanced on its last input held over the sample."""
+        m0, m1, m2 = self._m if self._started else (0.0, 0.0, 0.0)  # before any: at rest
         held = m0 if self._lowpass else self._y_prev
-        F, G = self._Fv, self._Gv  # the regressor filter, its input held over the sample
+        F, G = self._Fv, self._Gv
         wy0 = F[0][0] * m1 + F[0][1] * m2 + G[0] * held
         wy1 = F[1][0] * m1 + F[1][1] * m2 + G[1] * held
         th = self._theta
+        wv0, wv1 = self._wv
+        yf = (-wy1 * th[0] - wy0 * th[1] + wv1 * th[2] + wv0 * th[3]
+              + self._l1 * wy1 + self._l2 * wy0)
+        return float(yf), wy0, wy1, held
+
+    def _missing(self, rn: float, dropout: bool = True) -> float:
+        """A dropout (or, ``dropout=False``, a rejected sample): estimates and covariance held;
+        the filtered output predicted or held."""
+        if dropout:
+            self.dropouts += 1
+        yf, wy0, wy1, held = self._prediction()
+        self._started = True
+        th = self._theta
         if self.dropout == "predict":
-            w = self._w
-            w[0], w[1] = wy0, wy1
-            w[2], w[3] = self._wv
-            phi, z = K.regressor(w, 0.0, l1, l2)  # z = -(l1 wy1 + l2 wy0)
-            yf = float(phi @ th) - float(z)
             if not math.isfinite(yf):
                 yf = held
         else:

@@ -3,22 +3,27 @@
 One family of algorithms, each a documented recursion on the kernels of
 :mod:`polyctl.regulator.kernels` (any array shape, any number of parameters):
 
-=========================  =====================================================  ===================
-``estimator, forgetting``  sampled step (weight ``dt/m^2``)                         continuous block
-=========================  =====================================================  ===================
-``rls, bounded_trace``     :func:`~.kernels.rls_step`: forgetting that stops as     :func:`~.kernels.
-                           ``tr P`` reaches ``p_max`` (the default; Ioannou & Sun   rls_derivative`
-                           1996, sec. 4.3)
-``rls, exponential``       :func:`~.kernels.rls_exponential_step`: the textbook     :func:`~.kernels.
-                           recursion (Åström & Wittenmark 1995, sec. 2.2; Ljung     exponential_
-                           1999, sec. 11.2), capped at ``p_max``                     derivative`
-``rls, directional``       :func:`~.kernels.rls_directional_step`: forgetting only  refused (no smooth
-                           along the regressor (Bittanti, Bolzern & Campi 1990)     continuous form)
-``kalman``                 :func:`~.kernels.kalman_step`: random-walk parameters    :func:`~.kernels.
-                           (Ljung 1999, sec. 11.2; MATLAB ``recursiveLS``)           kalman_derivative`
-``gradient``               :func:`~.kernels.gradient_step`: normalised gradient     :func:`~.kernels.
-                           (Åström & Wittenmark sec. 2.2; MATLAB ``recursiveLS``)   gradient_derivative`
-=========================  =====================================================  ===================
+======================  ==========================================  ================
+estimator, forgetting   sampled step (weight ``dt/m^2``)            continuous block
+======================  ==========================================  ================
+``rls, bounded_trace``  :func:`~.kernels.rls_step`: forgetting      :func:`~.kernels.rls_derivative`
+                        that stops as ``tr P`` reaches ``p_max``
+                        (the default; Ioannou & Sun 1996,
+                        sec. 4.3)
+``rls, exponential``    :func:`~.kernels.rls_exponential_step`:     :func:`~.kernels.exponential_derivative`
+                        the textbook recursion (Åström &
+                        Wittenmark 1995, sec. 2.2; Ljung 1999,
+                        sec. 11.2), capped at ``p_max``
+``rls, directional``    :func:`~.kernels.rls_directional_step`:     refused (no smooth continuous form)
+                        forgetting only along the regressor
+                        (Bittanti, Bolzern & Campi 1990)
+``kalman``              :func:`~.kernels.kalman_step`:              :func:`~.kernels.kalman_derivative`
+                        random-walk parameters (Ljung 1999,
+                        sec. 11.2; MATLAB ``recursiveLS``)
+``gradient``            :func:`~.kernels.gradient_step`:            :func:`~.kernels.gradient_derivative`
+                        normalised gradient (Åström & Wittenmark
+                        sec. 2.2; MATLAB ``recursiveLS``)
+======================  ==========================================  ================
 
 Around every method, in this order, each off unless set: the smooth dead zone
 (:func:`~.kernels.dead_zone_factor`), the excitation freeze (the step shortened by
@@ -53,7 +58,8 @@ from .settings import ESTIMATORS, FORGETTING, STRSettings
 
 __all__ = ["ESTIMATORS", "FORGETTING", "METHODS", "method_code", "estimator_key",
            "EST_CONSTANTS", "AUX_NAMES", "SampledEstimator", "check_continuous",
-           "continuous_derivative", "RecursiveEstimator"]
+           "continuous_derivative", "RecursiveEstimator", "EXCITATION_RECORD_DT",
+           "excitation_every"]
 
 #: ``(estimator, forgetting)`` -> code of the compiled kernels (forgetting None unless "rls").
 METHODS = {("rls", "bounded_trace"): 0, ("rls", "exponential"): 1, ("rls", "directional"): 2,
@@ -81,6 +87,16 @@ N_AUX = len(AUX_NAMES)  # 18
 #: change 4.7% instead of 1.9%). Without excitation the start decays to the floor within
 #: ``ln(10) = 2.3`` windows.
 EXCITATION_START = 10.0
+
+
+#: [s] The excitation monitor's smallest eigenvalue is recorded about this often (and held between):
+#: its window is seconds long, and an eigenvalue per sample would double the compiled loop's cost.
+EXCITATION_RECORD_DT = 0.1
+
+
+def excitation_every(dt: float) -> int:
+    """Samples between two records of the excitation (:data:`EXCITATION_RECORD_DT`), at least 1."""
+    return max(1, int(round(EXCITATION_RECORD_DT / dt)))
 
 
 def excitation_start(settings: STRSettings) -> np.ndarray:
@@ -256,8 +272,11 @@ class SampledEstimator:
         return th_n, P_n, e, (count, R, lam)
 
     def excitation(self, aux):
-        """The monitor's excitation [1] (smallest eigenvalue of its information matrix)."""
-        return K.smallest_eigenvalue(aux[1])
+        """The monitor's excitation [1] (smallest eigenvalue of its information matrix); NaN where
+        the matrix is not finite (a run gone non-finite, which its result then reports)."""
+        R = np.asarray(aux[1], float)
+        ok = np.all(np.isfinite(R), axis=(-2, -1))
+        return np.where(ok, K.smallest_eigenvalue(np.where(ok[..., None, None], R, 0.0)), np.nan)
 
     # -- the compiled kernels -------------------------------------------------------------------
     def constants(self) -> np.ndarray:

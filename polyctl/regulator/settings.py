@@ -27,6 +27,14 @@ Defaults, and why:
   resetting, leakage and the excitation floor are off by default, so the default estimator is
   bit for bit today's; ``excitation_floor=3e-7`` is recommended (no cost on any tracking case of
   the study, and noise without excitation no longer walks the estimates).
+- Outlier gate (``outlier_gate = 5``): a measurement more than five running scales from the
+  model's one-step prediction is replaced by the prediction before it reaches the filters, the law
+  or the estimator (:func:`~polyctl.regulator.kernels.gate_step`; the scale is a Huber-clipped
+  mean square of the innovation over ``outlier_window = 2`` s, so outliers barely move it). A
+  change that persists beyond ``outlier_hold = 0.2`` s is accepted as real and the scale restarts.
+  Gaussian noise passes (5 scales: a false alarm per 1.7 million samples); ``outlier_gate=0``
+  turns it off. The continuous-time blocks have no gate (the sampled engine and
+  :class:`~polyctl.regulator.DigitalSTR` do).
 - Initial estimates: the nominal ``"paper"`` reduction. Projection bounds: each coefficient between
   the extremes it takes when D, R, C and Cm each range over 0.4x..2x (corners of that box), widened
   by a factor 2 each way.
@@ -47,6 +55,7 @@ from dataclasses import dataclass, field
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_choice, check_float, check_pair
 from ..model.params import FIELDS, ActuatorParams, check_params
@@ -56,6 +65,7 @@ from ..model.reduction import (
     reduced_coefficients_batch,
     reduced_coefficients_numeric,
 )
+from . import kernels as K
 
 __all__ = ["reference_model", "regressor_filter", "output_filter", "STRSettings",
            "projection_bounds", "check_siso_lti", "plant_coefficients", "plant_bounds",
@@ -79,6 +89,23 @@ def reference_model(omega_m: float = 1.5, zeta: float = 1.0, zero: float | None 
         Damping ratio (> 0).
     zero : float, optional
         Place a zero at ``-zero`` [rad/s] (``b1m > 0``); default none (``b1m = 0``).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``G_m``, input ``r``, output ``y_model``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        A parameter that is not a finite positive number.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import reference_model
+    >>> Gm = reference_model()
+    >>> Gm.den[0][0], float(Gm.dcgain())
+    (array([1.  , 3.  , 2.25]), 1.0)
     """
     omega_m = check_float(omega_m, "omega_m", "rad/s", positive=True)
     zeta = check_float(zeta, "zeta", "1", positive=True)
@@ -92,13 +119,57 @@ def reference_model(omega_m: float = 1.5, zeta: float = 1.0, zero: float | None 
 
 
 def regressor_filter(lam: float = 3.0) -> ct.TransferFunction:
-    """``H_f = 1/(s + lam)^2`` [lam in rad/s], the regressor filter of eq. (18)."""
+    """``H_f = 1/(s + lam)^2`` [lam in rad/s], the regressor filter of eq. (18).
+
+    Parameters
+    ----------
+    lam : float
+        Double pole of the filter at ``-lam`` [rad/s], > 0.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``H_f``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``lam`` is not a finite positive number.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import regressor_filter
+    >>> regressor_filter(3.0).den[0][0]
+    array([1., 6., 9.])
+    """
     lam = check_float(lam, "lam", "rad/s", positive=True)
     return ct.tf([1.0], [1.0, 2 * lam, lam**2], name="H_f")
 
 
 def output_filter(cutoff: float = 20.0) -> ct.TransferFunction:
-    """Fig. 4's low-pass filter ``cutoff/(s + cutoff)`` on the measured output [cutoff in rad/s]."""
+    """Fig. 4's low-pass filter ``cutoff/(s + cutoff)`` on the measured output [cutoff in rad/s].
+
+    Parameters
+    ----------
+    cutoff : float
+        Corner frequency [rad/s], > 0.
+
+    Returns
+    -------
+    control.TransferFunction
+        The filter, input ``y_meas``, output ``y_f``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``cutoff`` is not a finite positive number.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import output_filter
+    >>> output_filter(20.0).den[0][0]
+    array([ 1., 20.])
+    """
     cutoff = check_float(cutoff, "cutoff", "rad/s", positive=True)
     return ct.tf([cutoff], [1.0, cutoff], name="lowpass", inputs="y_meas", outputs="y_f")
 
@@ -134,7 +205,7 @@ def _reference_coeffs(Gm) -> tuple[np.ndarray, np.ndarray]:
     return np.r_[np.zeros(den.size - 1 - num.size), num], den
 
 
-def check_siso_lti(plant, name: str = "plant"):
+def check_siso_lti(plant: object, name: str = "plant") -> ct.TransferFunction | ct.StateSpace:
     """``plant`` if it is a continuous-time SISO :class:`control.TransferFunction` or
     :class:`control.StateSpace`.
 
@@ -145,12 +216,25 @@ def check_siso_lti(plant, name: str = "plant"):
     name : str
         Its name in the error messages.
 
+    Returns
+    -------
+    control.TransferFunction or control.StateSpace
+        ``plant`` itself.
+
     Raises
     ------
     TypeError
         Not a TransferFunction or StateSpace.
     ValueError
         MIMO, or discrete-time (``dt`` other than 0 or None) [s].
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from polyctl.regulator.settings import check_siso_lti
+    >>> G = ct.tf([2.0], [1.0, 1.0])
+    >>> check_siso_lti(G) is G
+    True
     """
     if not isinstance(plant, (ct.TransferFunction, ct.StateSpace)):
         raise TypeError(f"{name} must be a control.TransferFunction or control.StateSpace, got "
@@ -193,6 +277,13 @@ def plant_coefficients(plant, name: str = "plant") -> tuple[np.ndarray, np.ndarr
     ValueError
         MIMO, discrete-time, order not 1 or 2, relative degree not one (``b1 = 0`` or a
         feedthrough), non-finite coefficients.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from polyctl.regulator.settings import plant_coefficients
+    >>> plant_coefficients(ct.tf([1.0, 2.0], [1.0, 3.0, 2.0]))
+    (array([1., 2.]), array([1., 3., 2.]))
     """
     check_siso_lti(plant, name)
     if isinstance(plant, ct.StateSpace):
@@ -230,14 +321,41 @@ def plant_coefficients(plant, name: str = "plant") -> tuple[np.ndarray, np.ndarr
     return num / den[0], den / den[0]
 
 
-def projection_bounds(p: ActuatorParams, method: str = "paper", span=(0.4, 2.0),
-                      widen: float = 2.0):
+def projection_bounds(p: ActuatorParams, method: str = "paper",
+                      span: tuple[float, float] = (0.4, 2.0), widen: float = 2.0
+                      ) -> tuple[np.ndarray, np.ndarray]:
     """Bounds ``(lower, upper)`` on ``[a1, a2, b1, b2]`` from the corners of a parameter box.
 
     Each of D, R, C, Cm is set to ``span[0]`` or ``span[1]`` times nominal (16 corners); each reduced
     coefficient's extremes over the corners are divided / multiplied by ``widen``.
 
-    ``span`` is a pair of finite factors ``0 < low < high`` [1]; ``widen`` is finite and >= 1 [1].
+    Parameters
+    ----------
+    p : ActuatorParams
+        Nominal parameters.
+    method : str
+        Reduction, one of :data:`polyctl.model.reduction.REDUCTION_METHODS`.
+    span : tuple of float
+        Pair of finite factors ``0 < low < high`` [1] on D, R, C and Cm.
+    widen : float
+        Finite margin factor >= 1 [1].
+
+    Returns
+    -------
+    lower, upper : ndarray, shape (4,)
+        Bounds of ``[a1, a2, b1, b2]`` [1/s, 1/s^2, m/(V s), m/(V s^2)].
+
+    Raises
+    ------
+    TypeError, ValueError
+        Invalid parameters, an unknown method, a bad ``span`` or ``widen < 1``.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import projection_bounds
+    >>> lower, upper = projection_bounds(pc.ActuatorParams.paper())
+    >>> bool((lower < upper).all()), f"{lower[0]:.3g}", f"{upper[0]:.3g}"
+    (True, '0.78', '19.6')
     """
     check_params(p, "p")
     check_choice(method, "method", REDUCTION_METHODS)
@@ -259,7 +377,7 @@ def projection_bounds(p: ActuatorParams, method: str = "paper", span=(0.4, 2.0),
     return corners.min(axis=0) / widen, corners.max(axis=0) * widen
 
 
-def plant_bounds(theta, widen: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
+def plant_bounds(theta: ArrayLike, widen: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     """Projection bounds ``(lower, upper)`` around the coefficients ``[a1, a2, b1, b2]`` of a model.
 
     The rule (used by :meth:`STRSettings.for_plant`):
@@ -283,6 +401,18 @@ def plant_bounds(theta, widen: float = 2.0) -> tuple[np.ndarray, np.ndarray]:
     Returns
     -------
     lower, upper : ndarray, shape (4,)
+        Bounds of ``[a1, a2, b1, b2]``, in the units of ``theta``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``theta`` not four finite numbers with ``b1 != 0`` and ``b2/b1 > 0``, or ``widen <= 1``.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import plant_bounds
+    >>> plant_bounds([3.0, 2.0, 1.0, 2.0])
+    (array([ 0. , -2. ,  0.5,  1. ]), array([6., 6., 2., 4.]))
     """
     a1, a2, b1, b2 = _coeff_array(theta, "theta")
     widen = check_float(widen, "widen", "1")
@@ -334,6 +464,77 @@ class STRSettings:
     sign of ``b1`` on the whole box (``b2/b1 > 0``: the law cancels the plant zero, which must be
     stable). ``reference_model`` is a stable ``G_m`` of order 1 or 2 with relative degree >= 1
     and any DC gain (see :attr:`model_coefficients`).
+
+    Attributes
+    ----------
+    theta0 : ndarray, shape (4,)
+        Initial estimates ``[a1, a2, b1, b2]`` [1/s, 1/s^2, m/(V s), m/(V s^2)].
+    lower : ndarray, shape (4,)
+        Lower projection bounds of the estimates, in the units of ``theta0``.
+    upper : ndarray, shape (4,)
+        Upper projection bounds, above ``lower``.
+    reference_model : control.TransferFunction
+        ``G_m`` (default :func:`reference_model`: 1.5 rad/s, critically damped).
+    filter_pole : float
+        ``Lambda = (s + filter_pole)^2`` of the regressor filter [rad/s].
+    lowpass_cutoff : float
+        Corner of Fig. 4's output filter [rad/s]; ``inf`` disables it.
+    beta : float
+        Forgetting rate [1/s].
+    p0 : float
+        Initial covariance ``P0 = p0 I`` (scaled units).
+    p_max : float
+        Bound on ``tr P`` (scaled units), at least ``4 p0``.
+    y_scale : float
+        Output scale of the estimator [m].
+    v_limit : float or None
+        Saturation of the applied voltage [V]; None for none.
+    normalize : bool
+        Normalised least squares.
+    dead_zone : float
+        Prediction errors this small leave the estimator as it is [m]; 0 = off.
+    anti_windup : {"clamp", "applied"}
+        Conditioning of the law's state at the limit, or the observer form only.
+    estimator : {"rls", "kalman", "gradient"}
+        The estimator (:data:`ESTIMATORS`).
+    forgetting : {"bounded_trace", "exponential", "directional"}
+        Forgetting of ``"rls"`` (:data:`FORGETTING`).
+    forgetting_factor : float or None
+        Forgetting factor per sample [1]; None is ``exp(-beta dt)`` at each sample time.
+    process_noise : float
+        ``"kalman"``: random walk of the parameters relative to ``theta0^2`` [1/s].
+    gradient_gain : float
+        ``"gradient"``: adaptation gain [1/s] (sampled: ``dt < 2/gradient_gain``).
+    reset_threshold : float
+        ``|e|`` above it for ``reset_time`` resets ``P`` to ``P0`` [m]; 0 = off.
+    reset_time : float
+        See ``reset_threshold`` [s].
+    leakage : float
+        Sigma-modification towards ``theta0`` [1/s]; 0 = off.
+    excitation_floor : float
+        Freeze the estimator below this excitation [1], ``< 1``; 0 = off.
+    excitation_window : float
+        Memory of the excitation monitor [s].
+    outlier_gate : float
+        Reject measurements this many running scales off the prediction [1]; 0 = off, else
+        above :data:`~polyctl.regulator.kernels.HUBER`.
+    outlier_window : float
+        Memory of the running scale of the innovation [s].
+    outlier_hold : float
+        Rejections in a row after which a change is accepted [s].
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid field (see above for the rules of the coefficient arrays).
+
+    Examples
+    --------
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> np.round(st.scaled(st.theta0), 3), f"{st.y_scale:.3g}"
+    (array([4.219, 1.46 , 1.601, 4.382]), '0.000103')
+    >>> st.replace(beta=0.2).beta, st.model_coefficients
+    (0.2, ((3.0, 2.25), (0.0, 2.25)))
     """
 
     theta0: np.ndarray
@@ -360,6 +561,9 @@ class STRSettings:
     leakage: float = 0.0              # [1/s] sigma-modification towards theta0; 0 = off
     excitation_floor: float = 0.0     # [1] freeze the estimator below this excitation; 0 = off
     excitation_window: float = 10.0   # [s] memory of the excitation monitor
+    outlier_gate: float = 5.0         # [1] reject measurements this many running scales off; 0 = off
+    outlier_window: float = 2.0       # [s] memory of the running scale of the innovation
+    outlier_hold: float = 0.2         # [s] rejections in a row after which a change is accepted
 
     def __post_init__(self):
         th = _coeff_array(self.theta0, "theta0")
@@ -422,10 +626,46 @@ class STRSettings:
             raise ValueError(f"excitation_floor must be < 1 [1] (the excitation of the normalised "
                              f"regressor is below 1), got {self.excitation_floor!r}")
         check_float(self.excitation_window, "excitation_window", "s", positive=True)
+        gate = check_float(self.outlier_gate, "outlier_gate", "1", nonnegative=True)
+        if 0 < gate <= K.HUBER:
+            raise ValueError(f"outlier_gate must be 0 (off) or > {K.HUBER} [1] (running scales of "
+                             f"the innovation; at or below the scale's clip it would reject "
+                             f"ordinary noise), got {self.outlier_gate!r}")
+        check_float(self.outlier_window, "outlier_window", "s", positive=True)
+        check_float(self.outlier_hold, "outlier_hold", "s", positive=True)
 
     @classmethod
     def default(cls, p: ActuatorParams, method: str = "paper", **changes) -> STRSettings:
-        """Settings for a plant with nominal parameters ``p`` (see the module docstring)."""
+        """Settings for a plant with nominal parameters ``p`` (see the module docstring).
+
+        Parameters
+        ----------
+        p : ActuatorParams
+            Nominal parameters: ``theta0`` is their reduction, the bounds come from
+            :func:`projection_bounds` and ``y_scale`` is the displacement at 0.3 V DC [m].
+        method : str
+            Reduction, one of :data:`polyctl.model.reduction.REDUCTION_METHODS`.
+        **changes
+            Any other field.
+
+        Returns
+        -------
+        STRSettings
+            The validated settings.
+
+        Raises
+        ------
+        TypeError
+            Invalid parameters or an unknown field.
+        ValueError
+            An unknown method or an invalid field.
+
+        Examples
+        --------
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), beta=0.2)
+        >>> st.beta, st.estimator
+        (0.2, 'rls')
+        """
         check_params(p, "p")
         if not isinstance(method, str) or method not in REDUCTION_METHODS:
             raise ValueError(f"unknown method {method!r}; valid: {list(REDUCTION_METHODS)}")
@@ -481,6 +721,11 @@ class STRSettings:
         pole of the plant, of ``G_m`` and of ``Lambda``. The other fields (``filter_pole``,
         ``beta``, ``p0``, ...) keep their defaults, tuned for dynamics near 1 rad/s.
 
+        Returns
+        -------
+        STRSettings
+            The validated settings.
+
         Raises
         ------
         TypeError
@@ -488,6 +733,15 @@ class STRSettings:
         ValueError
             MIMO, discrete-time, order not 1 or 2, relative degree not 1 (``b1 = 0``), a zero
             ``-b2/b1`` not in the open left half plane, or an invalid field.
+
+        Examples
+        --------
+        A first-order plant, embedded with ``c = filter_pole = 3`` rad/s:
+
+        >>> import control as ct
+        >>> st = pc.STRSettings.for_plant(ct.tf([0.5], [1.0, 1.0]))
+        >>> st.theta0, float(st.y_scale), st.lowpass_cutoff
+        (array([4. , 3. , 0.5, 1.5]), 0.5, inf)
         """
         _check_field_names(changes)
         if reference_model is not None and "reference_model" in changes:
@@ -523,7 +777,31 @@ class STRSettings:
         return cls(**fields)
 
     def replace(self, **changes) -> STRSettings:
-        """A new validated instance with some fields changed."""
+        """A new validated instance with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name.
+
+        Returns
+        -------
+        STRSettings
+            A copy with the changes, validated.
+
+        Raises
+        ------
+        TypeError
+            An unknown field.
+        ValueError
+            An invalid value.
+
+        Examples
+        --------
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> st.replace(v_limit=1.0).v_limit, st.v_limit
+        (1.0, None)
+        """
         _check_field_names(changes)
         return dataclasses.replace(self, **changes)
 
@@ -576,13 +854,53 @@ class STRSettings:
         """Factors from scaled to SI estimates: ``[1, 1, y_scale, y_scale]``."""
         return np.array([1.0, 1.0, self.y_scale, self.y_scale])
 
-    def scaled(self, arr) -> np.ndarray:
-        """SI coefficients ``[a1, a2, b1, b2]`` to the estimator's scaled units."""
+    def scaled(self, arr: ArrayLike) -> np.ndarray:
+        """SI coefficients ``[a1, a2, b1, b2]`` to the estimator's scaled units.
+
+        Parameters
+        ----------
+        arr : array_like, shape (..., 4)
+            Coefficients [1/s, 1/s^2, m/(V s), m/(V s^2)].
+
+        Returns
+        -------
+        ndarray, shape (..., 4)
+            ``arr / [1, 1, y_scale, y_scale]`` [1/s, 1/s^2, 1/(V s), 1/(V s^2)].
+
+        Examples
+        --------
+        >>> import control as ct
+        >>> st = pc.STRSettings.for_plant(ct.tf([0.5], [1.0, 1.0]))
+        >>> st.scaled(st.theta0)
+        array([4., 3., 1., 3.])
+        """
         return np.asarray(arr, float) / self.scale_vector
 
     def forgetting_factor_at(self, dt: float) -> float:
         """Forgetting factor per sample of length ``dt`` [s]: :attr:`forgetting_factor` when given,
-        else ``exp(-beta dt)`` (a memory of ``1/beta`` seconds at any sample time) [1]."""
+        else ``exp(-beta dt)`` (a memory of ``1/beta`` seconds at any sample time) [1].
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s], > 0.
+
+        Returns
+        -------
+        float
+            The factor per sample [1].
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``dt`` is not a finite positive number.
+
+        Examples
+        --------
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> round(st.forgetting_factor_at(0.01), 6)
+        0.995012
+        """
         dt = check_float(dt, "dt", "s", positive=True)
         if self.forgetting_factor is not None:
             return float(self.forgetting_factor)
@@ -590,7 +908,29 @@ class STRSettings:
 
     def beta_at(self, dt: float) -> float:
         """Forgetting rate [1/s] at samples of ``dt`` [s]: ``beta``, or ``-ln(forgetting_factor)/dt``
-        when a factor per sample is given."""
+        when a factor per sample is given.
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s], > 0.
+
+        Returns
+        -------
+        float
+            The forgetting rate [1/s].
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``dt`` is not a finite positive number.
+
+        Examples
+        --------
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> st.beta_at(0.01), round(st.replace(forgetting_factor=0.99).beta_at(0.01), 6)
+        (0.5, 1.005034)
+        """
         dt = check_float(dt, "dt", "s", positive=True)
         if self.forgetting_factor is None:
             return float(self.beta)

@@ -20,6 +20,7 @@ from ..discretize import foh_lsim, zoh
 from ..model.params import ActuatorParams, check_params
 from ..model.plant import modal_matrices
 from ..regulator.digital import DigitalSTR
+from ..regulator.estimators import excitation_every
 from .scenario import Scenario, check_scenario
 
 __all__ = ["discrete_plant", "digital_closed_loop", "run_digital"]
@@ -150,6 +151,9 @@ def run_digital(scenario: Scenario, adapt: bool = True, dt: float | None = None,
     e = np.empty(nsteps + 1)
     th = np.empty((4, nsteps + 1))
     tr = np.empty(nsteps + 1)
+    rejected = np.zeros(nsteps + 1, bool)
+    excitation = np.empty(nsteps + 1)
+    x_every = excitation_every(dt)
     for k in range(nsteps + 1):
         if k and level[k] != level[k - 1]:
             Ad, Bd, cy = plant(levels[level[k]])
@@ -162,8 +166,12 @@ def run_digital(scenario: Scenario, adapt: bool = True, dt: float | None = None,
         V[k] = vk = d.step(math.nan if mask[k] else meas, r[k])
         Vc[k] = d.last_V_cmd
         e[k] = d.last_error
+        rejected[k] = d.last_rejected
+        if k % x_every == 0:
+            excitation[k:k + x_every] = d.excitation
         x = Ad @ x + Bd * vk
     used = [levels[i] for i in level]
     plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
     return dict(time=t, r=r, y=y, y_model=foh_lsim(st.reference_model, dt, r), V=V, V_cmd=Vc,
-                y_measured=ym, theta=th, e=e, P_trace=tr, plant_params=plant_params)
+                y_measured=ym, theta=th, e=e, P_trace=tr, plant_params=plant_params,
+                rejected=rejected, excitation=excitation if adapt else None)

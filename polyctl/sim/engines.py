@@ -277,8 +277,15 @@ class InterconnectEngine(Engine):
     )
 
     def preflight(self, scenario, options):
-        """The run's size on the output grid (``min(dt, 10 ms)``)."""
+        """The run's size on the output grid (``min(dt, 10 ms)``); outliers only without a gate."""
         scenario.check_size(min(scenario.dt, 1e-2))
+        if scenario.outlier_fraction > 0 and scenario.str_settings.outlier_gate > 0:
+            raise ValueError(f"scenario {scenario.name or scenario!r} has outliers "
+                             f"(outlier_fraction={scenario.outlier_fraction!r}) and the settings "
+                             f"an outlier gate (outlier_gate={scenario.str_settings.outlier_gate!r})"
+                             f", which the continuous-time blocks do not have: use the sampled or "
+                             f"digital engine, or settings with outlier_gate=0 to simulate the "
+                             f"ungated continuous law")
 
     def run(self, scenarios, controller, options):
         for sc in scenarios:

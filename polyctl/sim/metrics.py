@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import real_scalar
 
@@ -62,15 +64,36 @@ def _signal(x, name: str, unit: str, shape, time) -> np.ndarray:
     return a
 
 
-def reachability(r, dc_gain, v_limit=None) -> dict:
+def reachability(r: ArrayLike, dc_gain: ArrayLike, v_limit: float | None = None) -> dict[str, float]:
     """Whether the reference is reachable at all within the voltage limit (a static bound).
 
-    ``r`` [m] and ``dc_gain`` [m/V] (the true plant's ``Cm C (1 + h/delta)`` at each sample) are
-    arrays of one length. Holding ``r`` in steady state needs ``|r| / dc_gain`` volts; following a
-    changing ``r`` needs more, so where this exceeds ``v_limit`` no controller can follow.
+    Holding ``r`` in steady state needs ``|r| / dc_gain`` volts; following a changing ``r`` needs
+    more, so where this exceeds ``v_limit`` no controller can follow.
 
-    Returns ``required_V_dc_max`` [V], ``unreachable_fraction`` (samples with
-    ``|r| > v_limit dc_gain``) and ``reference_unreachable`` (1.0 if any, else 0.0).
+    Parameters
+    ----------
+    r : array_like
+        Reference at each sample [m].
+    dc_gain : array_like
+        The true plant's DC gain ``Cm C (1 + h/delta)`` at each sample [m/V], of the length of ``r``.
+    v_limit : float or None, optional
+        Voltage limit [V]; None for none.
+
+    Returns
+    -------
+    dict of str to float
+        ``required_V_dc_max`` [V], ``unreachable_fraction`` [1] (samples with
+        ``|r| > v_limit dc_gain``) and ``reference_unreachable`` (1.0 if any, else 0.0).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For arrays of other lengths or values that are not finite.
+
+    Examples
+    --------
+    >>> reachability([1e-4, 2e-4], [3e-4, 3e-4], v_limit=0.5)["unreachable_fraction"]
+    0.5
     """
     r = np.abs(np.asarray(r, float))
     g = np.asarray(dc_gain, float)
@@ -84,20 +107,73 @@ def reachability(r, dc_gain, v_limit=None) -> dict:
     return out
 
 
-def tracking_metrics(time, y, y_model, V, theta, amplitude: float, change_times=(),
-                     lower=None, upper=None, v_limit=None, settle: float = SETTLE_AFTER_CHANGE,
-                     *, r=None, dc_gain=None, P_trace=None, p_max=None) -> dict:
+def tracking_metrics(time: ArrayLike, y: ArrayLike, y_model: ArrayLike, V: ArrayLike,
+                     theta: ArrayLike, amplitude: float, change_times: Sequence[float] = (),
+                     lower: ArrayLike | None = None, upper: ArrayLike | None = None,
+                     v_limit: float | None = None, settle: float = SETTLE_AFTER_CHANGE,
+                     *, r: ArrayLike | None = None, dc_gain: ArrayLike | None = None,
+                     P_trace: ArrayLike | None = None, p_max: float | None = None,
+                     excitation: ArrayLike | None = None, excitation_from: float = 0.0,
+                     rejected: ArrayLike | None = None) -> dict[str, float]:
     """Tracking error ``y - y_model`` before the first change and from ``settle`` s after the last.
 
-    Keys (errors in metres and relative to the reference ``amplitude``):
-    ``rms_err_before``, ``max_err_before``, ``rms_err_after``, ``max_err_after`` (and ``*_rel``),
-    ``rms_err_all``, ``max_err_all`` (and ``*_rel``), ``t_after_start``, ``max_abs_V``,
-    ``saturated_fraction`` (samples with the voltage at ``v_limit``), ``theta_final_a1`` ...
-    ``theta_final_b2``, ``finite`` (1.0 when the error and every metric are finite: the signals
-    must be, a metric such as the error of two huge displacements can still leave the float range)
-    and ``diverged`` (1.0 when the error exceeds :data:`DIVERGED_REL` amplitudes). A window without
-    samples (no change, or the run ends before ``settle`` s after it) gives NaN for its entries;
-    no other entry is ever NaN.
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s], 1-D, finite, strictly increasing.
+    y : array_like
+        Plant output [m] at ``time``.
+    y_model : array_like
+        Reference model output [m] at ``time``.
+    V : array_like
+        Applied voltage [V] at ``time``.
+    theta : array_like
+        Estimates ``[a1, a2, b1, b2]`` per sample, shape ``(4, n)`` [1/s, 1/s^2, m/(V s), m/(V s^2)].
+    amplitude : float
+        Reference amplitude [m] the relative errors divide by, > 0.
+    change_times : sequence of float, optional
+        Times of the plant's changes [s].
+    lower, upper : array_like or None, optional
+        Bounds of ``[a1, a2, b1, b2]`` [1/s, 1/s^2, m/(V s), m/(V s^2)].
+    v_limit : float or None, optional
+        Voltage limit [V].
+    settle : float, optional
+        Time after the last change before the "after" window starts [s], >= 0.
+    r : array_like or None, optional
+        Reference [m] per sample (with ``dc_gain``: the keys of :func:`reachability`).
+    dc_gain : array_like or None, optional
+        True plant's DC gain [m/V] per sample.
+    P_trace : array_like or None, optional
+        Trace of the covariance per sample [1].
+    p_max : float or None, optional
+        Trace bound of the estimator [1].
+    excitation : array_like or None, optional
+        Excitation monitor per sample [1].
+    excitation_from : float, optional
+        Time from which ``excitation_min`` is taken [s].
+    rejected : array_like of bool or None, optional
+        Samples the outlier gate rejected.
+
+    Returns
+    -------
+    dict of str to float
+        Keys (errors in metres and relative to the reference ``amplitude``): ``rms_err_before``,
+        ``max_err_before``, ``rms_err_after``, ``max_err_after`` (and ``*_rel``), ``rms_err_all``,
+        ``max_err_all`` (and ``*_rel``), ``t_after_start``, ``max_abs_V``, ``saturated_fraction`` (samples
+        with the voltage at ``v_limit``), ``theta_final_a1`` ... ``theta_final_b2``, ``finite`` (1.0 when
+        the error and every metric are finite: the signals must be, a metric such as the error of two huge
+        displacements can still leave the float range) and ``diverged`` (1.0 when the error exceeds
+        :data:`DIVERGED_REL` amplitudes). A window without samples (no change, or the run ends before
+        ``settle`` s after it) gives NaN for its entries; no other entry is ever NaN.
+
+        With ``lower``/``upper`` (bounds of ``[a1, a2, b1, b2]``): ``theta_within_bounds`` (1.0 or 0.0) and
+        ``theta_at_bound_fraction`` (samples with some estimate at a bound: the estimator pinned, the true
+        plant outside what the bounds allow or no information in the data). With ``r`` [m] and ``dc_gain``
+        [m/V] per sample: the keys of :func:`reachability`. With ``P_trace``: ``P_trace_max``, and with
+        ``p_max`` also ``P_bounded`` (1.0 if ``tr P <= p_max``). With ``excitation`` [1] per sample (the
+        estimator's excitation monitor): ``excitation_min``, its smallest value from ``excitation_from`` [s]
+        on (the monitor's window: before it the monitor is still filling), and ``excitation_median``. With
+        ``rejected`` (bool per sample, the outlier gate): ``rejected_samples`` and ``rejected_fraction``.
 
     Raises
     ------
@@ -107,11 +183,15 @@ def tracking_metrics(time, y, y_model, V, theta, amplitude: float, change_times=
         shape than ``time``, complex or not finite (the time of the first bad sample);
         ``amplitude`` not finite and > 0; ``change_times`` not finite; ``settle`` < 0.
 
-    With ``lower``/``upper`` (bounds of ``[a1, a2, b1, b2]``): ``theta_within_bounds`` (1.0 or 0.0)
-    and ``theta_at_bound_fraction`` (samples with some estimate at a bound: the estimator pinned,
-    the true plant outside what the bounds allow or no information in the data). With ``r`` [m] and
-    ``dc_gain`` [m/V] per sample: the keys of :func:`reachability`. With ``P_trace``:
-    ``P_trace_max``, and with ``p_max`` also ``P_bounded`` (1.0 if ``tr P <= p_max``).
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 30.0, 3001)
+    >>> y_model = 1e-4 * np.sin(t)
+    >>> theta = np.ones((4, t.size))
+    >>> m = tracking_metrics(t, y_model + 1e-6, y_model, 0.1 * np.ones(t.size), theta, 1e-4,
+    ...                      change_times=(10.0,))
+    >>> round(m["rms_err_after_rel"], 9), m["diverged"]
+    (0.01, 0.0)
     """
     t = np.asarray(time)
     if np.iscomplexobj(t) or not np.issubdtype(t.dtype, np.number):
@@ -190,6 +270,15 @@ def tracking_metrics(time, y, y_model, V, theta, amplitude: float, change_times=
             # the sampled step keeps tr P <= p_max exactly for dt beta < 1; the slack covers the
             # rounding of the trace and the integrator's tolerance on the continuous law
             m["P_bounded"] = float(m["P_trace_max"] <= p_max * (1 + 1e-6))
+    if excitation is not None:
+        x = _signal(excitation, "excitation", "1", time.shape, time)
+        late = x[time >= excitation_from]
+        m["excitation_min"] = float(np.min(late if late.size else x))
+        m["excitation_median"] = float(np.median(x))
+    if rejected is not None:
+        rj = _signal(rejected, "rejected", "1", time.shape, time)
+        m["rejected_samples"] = float(np.count_nonzero(rj))
+        m["rejected_fraction"] = m["rejected_samples"] / time.size
     # every signal is finite (checked above); a metric can still leave the float range (an error
     # beyond it, a relative error of a huge error): then the run is not finite either
     defined = [v for k, v in m.items() if k not in _MAY_BE_NAN or not math.isnan(v)]

@@ -22,7 +22,7 @@ __all__ = ["SimulationResult", "build_result", "check_and_measure", "OUTPUT_UNIT
 
 #: Unit of each labelled output.
 OUTPUT_UNITS = {"y": "m", "y_model": "m", "V": "V", "r": "m", "a1_hat": "1/s", "a2_hat": "1/s^2",
-                "b1_hat": "m/(V s)", "b2_hat": "m/(V s^2)", "e": "m"}
+                "b1_hat": "m/(V s)", "b2_hat": "m/(V s^2)", "e": "m", "excitation": "1"}
 
 _BASE_OUTPUTS = ("y", "y_model", "V", "r")
 
@@ -80,8 +80,8 @@ class SimulationResult(ct.TimeResponseData):
     """One closed-loop run: a :class:`control.TimeResponseData` with polyctl's attributes.
 
     Outputs (labelled; ``res.outputs["V"]``): ``y``, ``y_model``, ``V``, ``r`` and, for adaptive
-    controllers, ``a1_hat``, ``a2_hat``, ``b1_hat``, ``b2_hat`` and ``e``. Units in
-    :data:`OUTPUT_UNITS`.
+    controllers, ``a1_hat``, ``a2_hat``, ``b1_hat``, ``b2_hat``, ``e`` and (where the engine
+    records it) ``excitation``. Units in :data:`OUTPUT_UNITS`.
 
     Attributes
     ----------
@@ -98,6 +98,15 @@ class SimulationResult(ct.TimeResponseData):
         Prediction error [m] (zeros for non-adaptive controllers).
     P_trace : ndarray or None
         Trace of the estimator's covariance (scaled units).
+    excitation : ndarray or None
+        The estimator's excitation monitor [1] at each sample: the smallest eigenvalue of the
+        windowed information matrix of the normalised regressor
+        (:func:`~polyctl.regulator.kernels.excitation_update`); near 0 while some direction of
+        the parameters gets no information. None without an estimator.
+    rejected : ndarray of bool or None
+        Samples the outlier gate replaced by the model's prediction
+        (:attr:`STRSettings.outlier_gate <polyctl.STRSettings>`); None where the engine has no
+        gate (the continuous-time one).
     plant_params : dict of ndarray
         ``D``, ``R``, ``C``, ``Cm`` the engine's plant had on each sample interval (SI).
     reference_model : control.TransferFunction
@@ -112,7 +121,7 @@ class SimulationResult(ct.TimeResponseData):
 
     def __init__(self, *, time, r, y, y_model, V, y_measured, theta, e, reference_model,
                  metrics=None, controller="", engine="", scenario=None, wall_time=float("nan"),
-                 V_cmd=None, P_trace=None, plant_params=None):
+                 V_cmd=None, P_trace=None, plant_params=None, excitation=None, rejected=None):
         time = np.asarray(time, float)
         adaptive = controller not in ("fixed", "oracle") and theta is not None
         rows = [y, y_model, V, r]
@@ -120,6 +129,9 @@ class SimulationResult(ct.TimeResponseData):
         if adaptive:
             rows += [*np.asarray(theta), e]
             labels += [*THETA_NAMES, "e"]
+            if excitation is not None:
+                rows.append(excitation)
+                labels.append("excitation")
         matrix = np.array([np.asarray(x, float) for x in rows])
         title = f"{controller} on {getattr(scenario, 'name', '') or 'scenario'} ({engine})"
         self._ready = False  # python-control's __init__ reads self.y as the output matrix
@@ -134,6 +146,8 @@ class SimulationResult(ct.TimeResponseData):
         self.e = np.asarray(e, float)
         self.V_cmd = None if V_cmd is None else np.asarray(V_cmd, float)
         self.P_trace = None if P_trace is None else np.asarray(P_trace, float)
+        self.excitation = None if excitation is None else np.asarray(excitation, float)
+        self.rejected = None if rejected is None else np.asarray(rejected, bool)
         self.plant_params = plant_params if plant_params is not None else {}
         self.reference_model = reference_model
         self.metrics = dict(metrics) if metrics else {}
@@ -226,7 +240,8 @@ class SimulationResult(ct.TimeResponseData):
 
 
 #: Signals of an engine's output that must be finite.
-_CHECKED_SIGNALS = ("y", "V", "theta", "y_model", "y_measured", "V_cmd", "e", "P_trace", "r")
+_CHECKED_SIGNALS = ("y", "V", "theta", "y_model", "y_measured", "V_cmd", "e", "P_trace", "r",
+                    "excitation")
 
 
 def check_and_measure(sc, controller: str, engine: str, data: dict) -> dict:
@@ -249,7 +264,10 @@ def check_and_measure(sc, controller: str, engine: str, data: dict) -> dict:
     return tracking_metrics(t, data["y"], data["y_model"], data["V"], data["theta"],
                             sc.reference_amplitude, sc.change_times, st.lower, st.upper,
                             st.v_limit, r=data.get("r"), dc_gain=sc.dc_gain_samples(t),
-                            P_trace=data.get("P_trace"), p_max=st.p_max)
+                            P_trace=data.get("P_trace"), p_max=st.p_max,
+                            excitation=data.get("excitation"),
+                            excitation_from=st.excitation_window,
+                            rejected=data.get("rejected"))
 
 
 def build_result(sc, controller: str, engine: str, data: dict, wall: float) -> SimulationResult:

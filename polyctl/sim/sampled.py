@@ -28,6 +28,8 @@ chunk of levels.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 import scipy.signal as ss
 
@@ -37,7 +39,13 @@ from ..discretize import foh_filter, taylor_expm
 from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
-from ..regulator.estimators import N_AUX, N_EST_CONSTANTS, SampledEstimator, estimator_key
+from ..regulator.estimators import (
+    N_AUX,
+    N_EST_CONSTANTS,
+    SampledEstimator,
+    estimator_key,
+    excitation_every,
+)
 from ..regulator.oracle import ORACLE_METHOD
 from .loops import check_controller
 from .scenario import Scenario, check_scenario
@@ -378,8 +386,16 @@ def _run(scs, sts, mode, dt, progress, backend):
     th = per([st.scaled(st.theta0) for st in sts])
     P = per([st.p0 * np.eye(4) for st in sts])
     adaptive = mode == "str"
-    est = SampledEstimator(sts, dt, single=single) if adaptive else None  # the estimator's step
+    # the estimator's step, with its excitation monitor always on (recorded)
+    est = SampledEstimator(sts, dt, single=single, monitor=True) if adaptive else None
     aux = est.initial_aux() if adaptive else None
+    gate = per([st.outlier_gate for st in sts])
+    gated = bool(np.any(gate > 0))
+    g_retain = per([math.exp(-dt / st.outlier_window) for st in sts])
+    g_hold = per([max(1, math.ceil(st.outlier_hold / dt - 1e-9)) for st in sts])
+    g_state = (0.0, 0.0, 0.0) if single else (np.zeros(B), np.zeros(B), np.zeros(B))
+    x_every = excitation_every(dt)
+    ysp = per([st.y_scale for st in sts])
     oracle_at = {}
     if mode == "oracle":
         for b, (st, (idx, lev)) in enumerate(zip(sts, levels)):
@@ -407,12 +423,15 @@ def _run(scs, sts, mode, dt, progress, backend):
     # per-sample records as lists of the arrays the kernels return (new objects every sample)
     L_o, L_V, L_Vc, L_th, L_e, L_P = [], [], [], [], [], []
     rec_Pd = np.empty((N, B, 4)) if adaptive and not single else None
+    rec_rej = np.zeros((N, B), bool)
+    rec_x = np.zeros((N, B))
+    cy_row = None
 
     if backend == "numba":
-        rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd = _loop_compiled(
+        rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x = _loop_compiled(
             B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn, noise,
             dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min, b2_min,
-            progress, est)
+            progress, est, (gate, g_retain, g_hold, ysp, x_every))
     else:
         steps = range(N)
         if progress is not None:
@@ -436,6 +455,15 @@ def _run(scs, sts, mode, dt, progress, backend):
                             th[b] = v
                 si += 1
                 next_switch = switches[si] if si < len(switches) else -1
+            if gated:  # the measurement y + noise against the model's one-step prediction
+                cy_row = C[..., 0, :]
+                pred = K.prediction(s[..., j:j + 4], th, l1, l2)
+                y_now = (cy_row * s).sum(axis=-1)
+                d = (y_now + s[..., nl + 1]) / ysp - pred
+                rej, *g_state = K.gate_step(d, *g_state, gate, g_retain, g_hold, K.GATE_FLOOR)
+                if np.any(rej):  # replaced by the prediction: the noise input that gives it
+                    s[..., nl + 1] = np.where(rej, pred * ysp - y_now, s[..., nl + 1])
+                    rec_rej[k] = rej
             if single:
                 o = C @ s
                 yn = o[1]
@@ -446,6 +474,8 @@ def _run(scs, sts, mode, dt, progress, backend):
             if adaptive:
                 phi, z = K.regressor(s[..., j:j + 4], yn, l1, l2)
                 th_new, P_new, e, aux_new = est.step(th, P, aux, phi, z)
+                if k % x_every == 0:
+                    rec_x[k:k + x_every] = est.excitation(aux_new).reshape(-1)
                 L_e.append(e)
                 if single:
                     L_P.append(P)
@@ -498,7 +528,9 @@ def _run(scs, sts, mode, dt, progress, backend):
                         V_cmd=np.ascontiguousarray(rec_Vc[:, b]),
                         y_measured=rec_o[:, b, 1] * st.y_scale,
                         theta=np.ascontiguousarray(rec_th[:, b].T) * st.scale_vector[:, None],
-                        e=rec_e[:, b] * st.y_scale, P_trace=tr))
+                        e=rec_e[:, b] * st.y_scale, P_trace=tr,
+                        rejected=np.ascontiguousarray(rec_rej[:, b]),
+                        excitation=np.ascontiguousarray(rec_x[:, b]) if adaptive else None))
     return out
 
 
@@ -509,11 +541,12 @@ _WINDOW_EVENTS = 2048
 
 def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn,
                    noise, dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min,
-                   b2_min, progress, est=None):
+                   b2_min, progress, est=None, gating=None):
     """The per-sample loop on :func:`polyctl.compiled.advance`, window by window of events.
 
     Same state, inputs and constants as the NumPy loop (scalars of a single run broadcast to one
-    row); returns the records ``(o, V, V_cmd, theta, e, P_diag)`` of shapes ``(N, B, ...)``.
+    row), ``gating = (gate, retain, hold, y_scale, x_every)``; returns the records
+    ``(o, V, V_cmd, theta, e, P_diag, rejected, excitation)`` of shapes ``(N, B, ...)``.
     """
     def rows(x, width=None):
         a = np.asarray(x, float)
@@ -538,6 +571,11 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
               rows(l1),
               rows(l2), rows(inf if vlim is None else vlim), rows(inf if vclamp is None else vclamp),
               rows(b1_min), rows(b2_min))
+    gate, g_retain, g_hold, ysp, x_every = gating
+    gc = np.array([compiled.gate_constants(*row, K.HUBER, K.HUBER_CONSISTENCY, K.GATE_WARM,
+                                           K.GATE_FLOOR, K.GATE_COARSE)
+                   for row in zip(rows(gate), rows(g_retain), rows(g_hold), rows(ysp))])
+    gs = np.zeros((B, 3))
     # scenario-major records: each thread of a batch writes its own rows
     rec_o = np.zeros((B, N, 2))
     rec_V = np.zeros((B, N))
@@ -545,6 +583,8 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
     rec_th = np.zeros((B, N, 4))
     rec_e = np.zeros((B, N))
     rec_Pd = np.zeros((B, N, 4))
+    rec_rej = np.zeros((B, N))
+    rec_x = np.zeros((B, N))
     ticks = iter(progress(range(N))) if progress is not None else None
     k0, si = 0, 0
     while k0 < N:
@@ -576,11 +616,12 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
         ev_lo = np.searchsorted(ev_b, np.arange(B), side="left").astype(np.int64)
         ev_hi = np.searchsorted(ev_b, np.arange(B), side="right").astype(np.int64)
         compiled.advance(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C, ev_k, ev_M, ev_C,
-                         ev_th, ev_has_th, ev_lo, ev_hi, rn2, noise2, *consts, rec_o, rec_V,
-                         rec_Vc, rec_th, rec_e, rec_Pd)
+                         ev_th, ev_has_th, ev_lo, ev_hi, rn2, noise2, *consts, gc, gs,
+                         int(x_every), rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x)
         if ticks is not None:
             for _ in range(k1 - k0):
                 next(ticks, None)
         k0 = k1
     # (N, B, ...) views, the layout of the NumPy loop's records
-    return tuple(np.moveaxis(a, 0, 1) for a in (rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd))
+    return tuple(np.moveaxis(a, 0, 1) for a in (rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd,
+                                                 rec_rej > 0.5, rec_x))

@@ -6,9 +6,11 @@ import dataclasses
 import functools
 import math
 import numbers
+from collections.abc import Iterable
 from dataclasses import dataclass
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_float, check_int, check_sample_time, check_str
 from ..model.params import ActuatorParams
@@ -45,8 +47,33 @@ MODE_RTOL = 0.01
 MAX_DEFAULT_MODES = 400
 
 
-def check_scenario(scenario, name: str = "scenario"):
-    """``scenario`` if it is a :class:`Scenario`, else TypeError naming the argument."""
+def check_scenario(scenario: object, name: str = "scenario") -> Scenario:
+    """``scenario`` if it is a :class:`Scenario`, else TypeError naming the argument.
+
+    Parameters
+    ----------
+    scenario : object
+        The argument.
+    name : str, optional
+        Its name in messages.
+
+    Returns
+    -------
+    Scenario
+        ``scenario``.
+
+    Raises
+    ------
+    TypeError
+        If it is not a :class:`Scenario`.
+
+    Examples
+    --------
+    >>> check_scenario(1.0)
+    Traceback (most recent call last):
+    ...
+    TypeError: scenario must be a polyctl.Scenario, got float
+    """
     if not isinstance(scenario, Scenario):
         raise TypeError(f"{name} must be a polyctl.Scenario, got {type(scenario).__name__}")
     return scenario
@@ -89,6 +116,23 @@ class Scenario:
         are used as they are.
     max_samples : int, optional
         Most samples on each grid of the run (see :data:`MAX_SAMPLES`, the default when None).
+    outlier_fraction : float
+        Share [1] of the noise samples that are outliers (a faulty sensor), in ``[0, 1)``.
+    outlier_size : float
+        Largest outlier [m]: each is of magnitude uniform in ``[outlier_size/5, outlier_size]``
+        with a random sign, added to the noise (seeded by ``seed`` apart from the Gaussian noise,
+        which stays as it is without outliers).
+
+    Attributes
+    ----------
+    reference_fn : callable
+        The reference ``t -> r`` [m] the run uses (``reference`` or the default).
+    str_settings : STRSettings
+        The regulator settings the run uses (``settings`` or the default).
+    plant_modes : int
+        Diffusion modes of the plant (``n_modes`` or the default).
+    change_times : tuple of float
+        Times [s] of the plant's changes, for the metrics.
 
     Raises
     ------
@@ -111,6 +155,12 @@ class Scenario:
     Whether a plant is too fast for the sample time is the sampled engines' rule, checked when
     they start (:func:`polyctl.sim.engines.check_sampling`): the continuous engine has no such
     limit.
+
+    Examples
+    --------
+    >>> sc = Scenario(pc.ActuatorParams.paper(), t_end=2.0, name="short")
+    >>> sc.plant_modes, sc.sample_counts()["samples"]
+    (11, 201.0)
     """
 
     params: ActuatorParams
@@ -126,6 +176,8 @@ class Scenario:
     name: str = ""
     schedule_dt: float = SCHEDULE_DT
     max_samples: int | None = None
+    outlier_fraction: float = 0.0
+    outlier_size: float = 0.0
 
     def __post_init__(self):
         if not isinstance(self.params, ActuatorParams):
@@ -141,6 +193,15 @@ class Scenario:
         object.__setattr__(self, "dt", dt)
         noise_dt = check_float(self.noise_dt, "noise_dt", "s", positive=True)
         object.__setattr__(self, "noise_dt", noise_dt)
+        frac = check_float(self.outlier_fraction, "outlier_fraction", "1", nonnegative=True)
+        if frac >= 1.0:
+            raise ValueError(f"outlier_fraction must be in [0, 1) [1], got "
+                             f"{self.outlier_fraction!r}")
+        object.__setattr__(self, "outlier_fraction", frac)
+        size = check_float(self.outlier_size, "outlier_size", "m", nonnegative=True)
+        object.__setattr__(self, "outlier_size", size)
+        if frac > 0 and size == 0:
+            raise ValueError(f"outlier_fraction={frac!r} needs outlier_size > 0 [m]")
         schedule_dt = check_float(self.schedule_dt, "schedule_dt", "s", positive=True)
         object.__setattr__(self, "schedule_dt", schedule_dt)
         self.check_size()  # before anything is rounded or allocated
@@ -172,10 +233,25 @@ class Scenario:
         return self.max_samples if self.max_samples is not None else MAX_SAMPLES
 
     def sample_counts(self, dt: float | None = None) -> dict:
-        """Samples on each grid of a run at the sample time ``dt`` [s] (None: :attr:`dt`), as
-        floats (``inf`` for an unbounded request): ``"samples"`` (``t_end/dt + 1``), ``"noise"``
-        (``t_end/noise_dt + 2``) and ``"holds"`` (``t_end/schedule_dt``, 0 without a drifting
-        schedule)."""
+        """Samples on each grid of a run at the sample time ``dt``.
+
+        Parameters
+        ----------
+        dt : float or None, optional
+            Sample time [s]; None for :attr:`dt`.
+
+        Returns
+        -------
+        dict of str to float
+            ``"samples"`` (``t_end/dt + 1``), ``"noise"`` (``t_end/noise_dt + 2``) and ``"holds"``
+            (``t_end/schedule_dt``, 0 without a drifting schedule), as floats (``inf`` for an unbounded
+            request).
+
+        Examples
+        --------
+        >>> Scenario(pc.ActuatorParams.paper(), t_end=2.0).sample_counts()
+        {'samples': 201.0, 'noise': 202.0, 'holds': 0.0}
+        """
         dt = self.dt if dt is None else dt
         drifting = self.schedule is not None and not is_piecewise_constant(self.schedule)
         with np.errstate(over="ignore"):
@@ -184,15 +260,50 @@ class Scenario:
                     "holds": self.t_end / self.schedule_dt if drifting else 0.0}
 
     def memory_estimate(self, dt: float | None = None) -> float:
-        """Memory [bytes] a run of the sampled engine at the sample time ``dt`` [s] needs at its
-        peak (:data:`BYTES_PER_SAMPLE` per sample and 16 bytes per noise sample), an estimate."""
+        """Memory a run of the sampled engine at the sample time ``dt`` needs at its peak, an estimate.
+
+        :data:`BYTES_PER_SAMPLE` per sample and 16 bytes per noise sample.
+
+        Parameters
+        ----------
+        dt : float or None, optional
+            Sample time [s]; None for :attr:`dt`.
+
+        Returns
+        -------
+        float
+            Memory [bytes].
+
+        Examples
+        --------
+        >>> Scenario(pc.ActuatorParams.paper(), t_end=2.0).memory_estimate()
+        59512.0
+        """
         n = self.sample_counts(dt)
         return BYTES_PER_SAMPLE * n["samples"] + 16.0 * n["noise"]
 
     def check_size(self, dt: float | None = None) -> None:
-        """ValueError if a run at the sample time ``dt`` [s] (None: :attr:`dt`) would have more
-        than :attr:`sample_limit` samples on any grid; the message gives the counts, the memory
-        and how to raise the limit."""
+        """Refuse a run at the sample time ``dt`` with more than :attr:`sample_limit` samples on a grid.
+
+        Parameters
+        ----------
+        dt : float or None, optional
+            Sample time [s]; None for :attr:`dt`.
+
+        Raises
+        ------
+        ValueError
+            Giving the counts, the memory and how to raise the limit.
+
+        Examples
+        --------
+        >>> sc = Scenario(pc.ActuatorParams.paper(), t_end=2.0)
+        >>> sc.check_size()
+        >>> sc.check_size(1e-9)
+        Traceback (most recent call last):
+        ...
+        ValueError: ...
+        """
         limit = self.sample_limit
         grids = {"samples": ("dt", self.dt if dt is None else dt),
                  "noise": ("noise_dt", self.noise_dt), "holds": ("schedule_dt", self.schedule_dt)}
@@ -237,9 +348,26 @@ class Scenario:
                              f"resolution {lo:.3g} m (y_scale={ys:.3g} m / {Y_MAX_SCALED:g}): "
                              f"the loop's signals would underflow")
 
-    def check_times(self, extra=()) -> np.ndarray:
-        """The instants [s] at which the schedule and the reference are checked before a run:
-        :data:`N_CHECK` spread over ``[0, t_end]``, and each of ``extra`` and just after it."""
+    def check_times(self, extra: Iterable[float] = ()) -> np.ndarray:
+        """The instants at which the schedule and the reference are checked before a run.
+
+        :data:`N_CHECK` instants spread over ``[0, t_end]``, and each of ``extra`` and just after it.
+
+        Parameters
+        ----------
+        extra : sequence of float, optional
+            More instants [s] (change times).
+
+        Returns
+        -------
+        numpy.ndarray
+            The instants [s], sorted.
+
+        Examples
+        --------
+        >>> Scenario(pc.ActuatorParams.paper(), t_end=2.0).check_times()[:3]
+        array([0.   , 0.125, 0.25 ])
+        """
         t = set(np.linspace(0.0, self.t_end, N_CHECK).tolist())
         try:
             extra = tuple(extra)
@@ -277,7 +405,30 @@ class Scenario:
         return tuple(getattr(self.schedule, "change_times", ())) if self.schedule else ()
 
     def params_at(self, t: float) -> ActuatorParams:
-        """The plant's true parameters at ``t`` [s] (checked: an ActuatorParams)."""
+        """The plant's true parameters at ``t`` (checked: an ActuatorParams).
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        ActuatorParams
+            The parameters of the schedule (``params`` without one).
+
+        Raises
+        ------
+        TypeError
+            If the schedule returns something else.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> sc = Scenario(p, schedule=pc.schedules.StepChange(p, 10.0, D=0.8))
+        >>> sc.params_at(12.0).D == 0.8 * p.D
+        True
+        """
         if self.schedule is None:
             return self.params
         p = self.schedule(t)
@@ -300,9 +451,31 @@ class Scenario:
         _, levels = self.plant_levels(np.zeros(1))
         return reduced_coefficients_batch(levels, "paper")
 
-    def plant_levels(self, t) -> tuple[np.ndarray, list]:
-        """``(index, levels)``: the plant parameters the engines use on each sample interval
-        ``[t[k], t[k+1])`` of the grid ``t`` [s] are ``levels[index[k]]``."""
+    def plant_levels(self, t: ArrayLike) -> tuple[np.ndarray, list]:
+        """``(index, levels)``: the plant parameters the engines use on each sample interval of ``t``.
+
+        On ``[t[k], t[k+1])`` the plant is ``levels[index[k]]``.
+
+        Parameters
+        ----------
+        t : array_like
+            Time grid [s].
+
+        Returns
+        -------
+        index : numpy.ndarray
+            Level of each sample, integers.
+        levels : list of ActuatorParams
+            The distinct plants.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> sc = Scenario(p, t_end=20.0, schedule=pc.schedules.StepChange(p, 10.0, D=0.8))
+        >>> index, levels = sc.plant_levels(np.array([0.0, 5.0, 15.0]))
+        >>> index, len(levels)
+        (array([0, 0, 1]), 2)
+        """
         t = np.asarray(t, float)
         sched = self.plant_schedule
         if sched is None:
@@ -316,8 +489,25 @@ class Scenario:
         levels = [self.params_at(float(x)) for x in starts]
         return idx, levels
 
-    def dc_gain_samples(self, t) -> np.ndarray:
-        """The engines' plant DC gain ``Cm C (1 + h/delta)`` [m/V] at the times ``t`` [s]."""
+    def dc_gain_samples(self, t: ArrayLike) -> np.ndarray:
+        """The engines' plant DC gain ``Cm C (1 + h/delta)`` at the times ``t``.
+
+        Parameters
+        ----------
+        t : array_like
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            DC gain [m/V] at each time.
+
+        Examples
+        --------
+        >>> sc = Scenario(pc.ActuatorParams.paper(), t_end=2.0)
+        >>> (sc.dc_gain_samples(np.array([0.0, 1.0])) * 1e3).round(4)
+        array([0.3436, 0.3436])
+        """
         idx, levels = self.plant_levels(t)
         return np.array([p.dc_gain for p in levels])[idx]
 
@@ -333,7 +523,28 @@ class Scenario:
         return float(peak)
 
     def reference_samples(self, t: np.ndarray) -> np.ndarray:
-        """``r`` [m] on the grid ``t`` [s], checked real and finite at every sample."""
+        """``r`` on the grid ``t``, checked real and finite at every sample.
+
+        Parameters
+        ----------
+        t : numpy.ndarray
+            Time grid [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            The reference [m].
+
+        Raises
+        ------
+        ValueError
+            At the first sample that is not real and finite.
+
+        Examples
+        --------
+        >>> Scenario(pc.ActuatorParams.paper(), t_end=2.0).reference_samples(np.array([0.0]))
+        array([0.])
+        """
         t = np.asarray(t, float)
         ref = self.reference_fn
         r = None
@@ -351,22 +562,86 @@ class Scenario:
         return r
 
     def noise_samples(self) -> tuple[np.ndarray, np.ndarray]:
-        """``(t_noise, n)``: the seeded noise on its own grid [s], [m]."""
+        """The seeded noise (and outliers) on its own grid.
+
+        Returns
+        -------
+        t_noise : numpy.ndarray
+            Its grid [s].
+        noise : numpy.ndarray
+            The noise [m]; zeros when ``noise_std`` and the outliers are zero.
+
+        Examples
+        --------
+        >>> t_noise, noise = Scenario(pc.ActuatorParams.paper(), t_end=2.0).noise_samples()
+        >>> t_noise.size, float(abs(noise).max())
+        (202, 0.0)
+        """
         tn = np.arange(0.0, self.t_end + 2 * self.noise_dt, self.noise_dt)
         if self.noise_std == 0:
-            return tn, np.zeros_like(tn)
-        rng = np.random.default_rng(self.seed)
-        return tn, self.noise_std * rng.standard_normal(tn.size)
+            n = np.zeros_like(tn)
+        else:
+            n = self.noise_std * np.random.default_rng(self.seed).standard_normal(tn.size)
+        if self.outlier_fraction > 0:
+            rng = np.random.default_rng([self.seed, 1])  # a stream apart from the noise's
+            hit = rng.random(tn.size) < self.outlier_fraction
+            size = self.outlier_size * rng.uniform(0.2, 1.0, tn.size)
+            sign = np.where(rng.random(tn.size) < 0.5, -1.0, 1.0)
+            n = n + np.where(hit, sign * size, 0.0)
+        return tn, n
 
-    def input_samples(self, t) -> tuple[np.ndarray, np.ndarray]:
-        """``(r, noise)`` [m] on the grid ``t`` [s]: the reference (checked finite) and the seeded
-        noise interpolated linearly from its own grid (:meth:`noise_samples`); every engine
-        prepares its inputs here."""
+    def input_samples(self, t: ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """``(r, noise)`` on the grid ``t``: every engine prepares its inputs here.
+
+        The reference is checked finite; the seeded noise is interpolated linearly from its own grid
+        (:meth:`noise_samples`).
+
+        Parameters
+        ----------
+        t : array_like
+            Time grid [s].
+
+        Returns
+        -------
+        r : numpy.ndarray
+            The reference [m].
+        noise : numpy.ndarray
+            The measurement noise [m].
+
+        Examples
+        --------
+        >>> t = np.linspace(0.0, 2.0, 201)
+        >>> r, noise = Scenario(pc.ActuatorParams.paper(), t_end=2.0).input_samples(t)
+        >>> r.shape, noise.shape
+        ((201,), (201,))
+        """
         t = np.asarray(t, float)
         tn, n = self.noise_samples()
         return self.reference_samples(t), np.interp(t, tn, n)
 
     def replace(self, **changes) -> Scenario:
+        """A new validated scenario with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            New values of fields (``t_end`` [s], ``noise_std`` [m], ...).
+
+        Returns
+        -------
+        Scenario
+            The new scenario.
+
+        Raises
+        ------
+        TypeError, ValueError
+            For an unknown field or a bad value.
+
+        Examples
+        --------
+        >>> Scenario(pc.ActuatorParams.paper(), t_end=2.0).replace(t_end=3.0).t_end
+        3.0
+        """
         return dataclasses.replace(self, **changes)
 
 
@@ -377,9 +652,21 @@ _DEFAULT_REFERENCE = paper_reference()
 N_CHECK = 17
 
 
-def prepare_level_reductions(scenarios) -> None:
-    """Fill :attr:`Scenario.level_reductions` of many scenarios in one vectorised pass (as
-    :func:`~polyctl.model.reduction.reduced_coefficients_batch` of all their levels)."""
+def prepare_level_reductions(scenarios: Iterable[Scenario]) -> None:
+    """Fill :attr:`Scenario.level_reductions` of many scenarios in one vectorised pass.
+
+    As :func:`~polyctl.model.reduction.reduced_coefficients_batch` of all their levels.
+
+    Parameters
+    ----------
+    scenarios : iterable of Scenario
+        The scenarios.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> prepare_level_reductions([Scenario(p, t_end=2.0), Scenario(p.scaled(D=0.8), t_end=2.0)])
+    """
     todo = [sc for sc in scenarios if "level_reductions" not in sc.__dict__]
     if not todo:
         return
