@@ -17,8 +17,10 @@ from __future__ import annotations
 
 import math
 import numbers
+from collections.abc import Collection, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 __all__ = ["real_scalar", "check_float", "check_int", "check_bool", "check_str", "check_choice",
            "check_omega", "check_time_grid", "check_sample_time", "check_pair"]
@@ -35,7 +37,7 @@ def _scalar(value):
     return value
 
 
-def real_scalar(value, name: str, unit: str = "") -> float:
+def real_scalar(value: object, name: str, unit: str = "") -> float:
     """``value`` as a Python float, or TypeError / ValueError naming ``name`` and ``unit``.
 
     Accepts the real numbers of the module docstring; NaN and infinity come back as they are (the
@@ -44,15 +46,33 @@ def real_scalar(value, name: str, unit: str = "") -> float:
     Parameters
     ----------
     value : object
-        The argument.
+        The argument [unit].
     name : str
         Its name in messages.
-    unit : str
+    unit : str, optional
         Its unit in messages (without brackets; empty for none).
 
     Returns
     -------
     float
+        The value.
+
+    Raises
+    ------
+    TypeError
+        For a bool, a complex value, a string, None, an array of more than one element or an object
+        that does not convert.
+    ValueError
+        For an integer too large for a float.
+
+    Examples
+    --------
+    >>> real_scalar(np.array(2.5), "dt", "s")
+    2.5
+    >>> real_scalar(True, "dt", "s")
+    Traceback (most recent call last):
+    ...
+    TypeError: dt must be a real number [s], got bool True
     """
     if type(value) is float:  # the common case, first
         return value
@@ -89,9 +109,44 @@ def _short(value, limit: int = 80) -> str:
     return text if len(text) <= limit else text[:limit - 3] + "..."
 
 
-def check_float(value, name: str, unit: str, *, positive: bool = False,
+def check_float(value: object, name: str, unit: str, *, positive: bool = False,
                 nonnegative: bool = False) -> float:
-    """A finite real number [unit] as a float (:func:`real_scalar`), optionally > 0 or >= 0."""
+    """A finite real number [unit] as a float (:func:`real_scalar`), optionally > 0 or >= 0.
+
+    Parameters
+    ----------
+    value : object
+        The argument [unit].
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages.
+    positive : bool, optional
+        Require ``value > 0``.
+    nonnegative : bool, optional
+        Require ``value >= 0``.
+
+    Returns
+    -------
+    float
+        The value.
+
+    Raises
+    ------
+    TypeError
+        As :func:`real_scalar`.
+    ValueError
+        For NaN, an infinite value or a value out of range.
+
+    Examples
+    --------
+    >>> check_float(np.float32(0.5), "v_limit", "V", positive=True)
+    0.5
+    >>> check_float(-1.0, "v_limit", "V", positive=True)
+    Traceback (most recent call last):
+    ...
+    ValueError: v_limit must be > 0 [V], got -1.0
+    """
     v = real_scalar(value, name, unit)
     if not math.isfinite(v):
         raise ValueError(f"{name} must be finite [{unit}], got {_short(value)}")
@@ -102,9 +157,39 @@ def check_float(value, name: str, unit: str, *, positive: bool = False,
     return v
 
 
-def check_int(value, name: str, minimum: int, maximum: int | None = None) -> int:
-    """An integer (Python, NumPy or a 0-d integer array; not a bool, not a float) as an ``int``
-    within ``[minimum, maximum]``."""
+def check_int(value: object, name: str, minimum: int, maximum: int | None = None) -> int:
+    """An integer within ``[minimum, maximum]`` as an ``int``.
+
+    Python and NumPy integers and 0-d integer arrays are accepted; bools and floats are not.
+
+    Parameters
+    ----------
+    value : object
+        The argument [1].
+    name : str
+        Its name in messages.
+    minimum : int
+        Smallest value allowed [1].
+    maximum : int or None, optional
+        Largest value allowed [1]; None for no limit.
+
+    Returns
+    -------
+    int
+        The value.
+
+    Raises
+    ------
+    TypeError
+        For anything but an integer.
+    ValueError
+        For a value out of range.
+
+    Examples
+    --------
+    >>> check_int(np.int64(11), "n_modes", 1, 2000)
+    11
+    """
     v = _scalar(value)
     if (isinstance(v, (bool, np.bool_)) or isinstance(value, np.ndarray) and value.ndim > 0
             or not isinstance(v, (numbers.Integral, np.integer))):
@@ -117,21 +202,98 @@ def check_int(value, name: str, minimum: int, maximum: int | None = None) -> int
     return v
 
 
-def check_bool(value, name: str) -> bool:
-    """A Python or NumPy bool, or a 0-d bool array (not 0/1)."""
+def check_bool(value: object, name: str) -> bool:
+    """A Python or NumPy bool, or a 0-d bool array (not 0/1), as a ``bool``.
+
+    Parameters
+    ----------
+    value : object
+        The argument.
+    name : str
+        Its name in messages.
+
+    Returns
+    -------
+    bool
+        The value.
+
+    Raises
+    ------
+    TypeError
+        For anything but a bool.
+
+    Examples
+    --------
+    >>> check_bool(np.bool_(True), "progress")
+    True
+    """
     v = _scalar(value)
     if not isinstance(v, (bool, np.bool_)) or isinstance(value, np.ndarray) and value.ndim > 0:
         raise TypeError(f"{name} must be a bool, got {type(value).__name__} {_short(value)}")
     return bool(v)
 
 
-def check_str(value, name: str) -> str:
+def check_str(value: object, name: str) -> str:
+    """``value`` if it is a ``str``.
+
+    Parameters
+    ----------
+    value : object
+        The argument.
+    name : str
+        Its name in messages.
+
+    Returns
+    -------
+    str
+        The value.
+
+    Raises
+    ------
+    TypeError
+        For anything but a ``str``.
+
+    Examples
+    --------
+    >>> check_str("str", "controller")
+    'str'
+    """
     if not isinstance(value, str):
         raise TypeError(f"{name} must be a str, got {type(value).__name__} {_short(value)}")
     return value
 
 
-def check_choice(value, name: str, choices) -> str:
+def check_choice(value: object, name: str, choices: Collection[str]) -> str:
+    """``value`` if it is one of ``choices``.
+
+    Parameters
+    ----------
+    value : object
+        The argument.
+    name : str
+        Its name in messages.
+    choices : collection of str
+        The valid values.
+
+    Returns
+    -------
+    str
+        The value.
+
+    Raises
+    ------
+    ValueError
+        For a value not in ``choices`` (listing them).
+
+    Examples
+    --------
+    >>> check_choice("dc", "method", ("paper", "dc"))
+    'dc'
+    >>> check_choice("x", "method", ("paper", "dc"))
+    Traceback (most recent call last):
+    ...
+    ValueError: unknown method 'x'; valid: ['dc', 'paper']
+    """
     if not isinstance(value, str) or value not in choices:
         raise ValueError(f"unknown {name} {_short(value)}; valid: {sorted(choices)}")
     return value
@@ -157,8 +319,33 @@ def _real_array(x, name: str, unit: str) -> np.ndarray:
     return a.astype(float)
 
 
-def check_omega(omega, name: str = "omega") -> np.ndarray:
-    """A 1-D, finite, strictly increasing array of positive frequencies [rad/s]."""
+def check_omega(omega: ArrayLike, name: str = "omega") -> np.ndarray:
+    """A 1-D, finite, strictly increasing array of positive frequencies [rad/s].
+
+    Parameters
+    ----------
+    omega : array_like
+        Frequencies [rad/s]; a scalar is one frequency.
+    name : str, optional
+        Its name in messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        The frequencies as floats, 1-D.
+
+    Raises
+    ------
+    TypeError
+        For complex or non-numeric values.
+    ValueError
+        For an empty, non-finite, non-positive or non-increasing grid.
+
+    Examples
+    --------
+    >>> check_omega([0.1, 1, 10])
+    array([ 0.1,  1. , 10. ])
+    """
     w = _real_array(omega, name, "rad/s")
     if w.ndim == 0:
         w = w.reshape(1)
@@ -174,8 +361,33 @@ def check_omega(omega, name: str = "omega") -> np.ndarray:
     return w
 
 
-def check_time_grid(t, name: str = "timepts") -> np.ndarray:
-    """A 1-D, finite, strictly increasing, non-negative time grid [s]."""
+def check_time_grid(t: ArrayLike, name: str = "timepts") -> np.ndarray:
+    """A 1-D, finite, strictly increasing, non-negative time grid [s].
+
+    Parameters
+    ----------
+    t : array_like
+        Times [s], at least two.
+    name : str, optional
+        Its name in messages.
+
+    Returns
+    -------
+    numpy.ndarray
+        The times as floats.
+
+    Raises
+    ------
+    TypeError
+        For complex or non-numeric values.
+    ValueError
+        For fewer than two, non-finite, negative or non-increasing times.
+
+    Examples
+    --------
+    >>> check_time_grid([0, 0.5, 1.0])
+    array([0. , 0.5, 1. ])
+    """
     try:
         tt = _real_array(t, name, "s")
     except TypeError as exc:
@@ -195,10 +407,40 @@ def check_time_grid(t, name: str = "timepts") -> np.ndarray:
     return tt
 
 
-def check_sample_time(dt, t_end: float) -> float:
-    """``dt`` [s] must be finite, > 0, at most ``t_end/10`` and divide ``t_end`` into whole samples
-    (an unbounded ``t_end / dt`` is a ValueError, never an OverflowError; the size of a run is
-    :meth:`polyctl.Scenario.check_size`'s to judge)."""
+def check_sample_time(dt: float, t_end: float) -> float:
+    """A sample time [s] that divides ``t_end`` into whole samples.
+
+    ``dt`` must be finite, > 0 and at most ``t_end/10``; an unbounded ``t_end / dt`` is a ValueError,
+    never an OverflowError (the size of a run is :meth:`polyctl.Scenario.check_size`'s to judge).
+
+    Parameters
+    ----------
+    dt : float
+        Sample time [s].
+    t_end : float
+        Duration [s].
+
+    Returns
+    -------
+    float
+        ``dt``.
+
+    Raises
+    ------
+    TypeError
+        As :func:`check_float`.
+    ValueError
+        For a ``dt`` out of range or one that does not divide ``t_end``.
+
+    Examples
+    --------
+    >>> check_sample_time(0.01, 30.0)
+    0.01
+    >>> check_sample_time(0.03, 2.0)
+    Traceback (most recent call last):
+    ...
+    ValueError: dt=0.03 s must divide t_end=2.0 s into whole samples (66.6667 samples)
+    """
     dt = check_float(dt, "dt", "s", positive=True)
     if dt > t_end / 10:
         raise ValueError(f"dt={dt!r} s must be at most t_end/10 = {t_end / 10!r} s")
@@ -211,8 +453,37 @@ def check_sample_time(dt, t_end: float) -> float:
     return dt
 
 
-def check_pair(value, name: str, unit: str, what: str) -> tuple[float, float]:
-    """A pair ``(low, high)`` of finite values with ``0 < low < high`` [unit]."""
+def check_pair(value: Sequence[float], name: str, unit: str, what: str) -> tuple[float, float]:
+    """A pair ``(low, high)`` of finite values with ``0 < low < high`` [unit].
+
+    Parameters
+    ----------
+    value : sequence of two floats
+        The pair [unit].
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages.
+    what : str
+        What the values are, in messages (``"frequencies"``).
+
+    Returns
+    -------
+    tuple of float
+        ``(low, high)``.
+
+    Raises
+    ------
+    TypeError
+        For anything but a sequence of two numbers.
+    ValueError
+        For values out of order or not > 0.
+
+    Examples
+    --------
+    >>> check_pair((0.01, 100), "band", "rad/s", "frequencies")
+    (0.01, 100.0)
+    """
     if isinstance(value, (str, bytes)) or not hasattr(value, "__len__"):
         raise TypeError(f"{name} must be a pair (low, high) of {what} [{unit}], got "
                         f"{type(value).__name__} {_short(value)}")

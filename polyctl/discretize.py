@@ -24,12 +24,33 @@ import control as ct
 import numpy as np
 import scipy.linalg as sla
 import scipy.signal as ss
+from numpy.typing import ArrayLike
 
 __all__ = ["expm", "taylor_expm", "zoh", "foh", "foh_filter", "foh_lsim", "diagonal_zoh_response"]
 
 
-def expm(M) -> np.ndarray:
-    """Matrix exponential of one matrix ``(n, n)`` or of a stack ``(..., n, n)``."""
+def expm(M: ArrayLike) -> np.ndarray:
+    """Matrix exponential of one matrix ``(n, n)`` or of a stack ``(..., n, n)``.
+
+    Parameters
+    ----------
+    M : array_like
+        One square matrix or a stack of them [1].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``exp(M)``, of the shape of ``M``: :func:`scipy.linalg.expm` for one matrix,
+        :func:`taylor_expm` for a stack.
+
+    Examples
+    --------
+    >>> expm(np.zeros((2, 2)))
+    array([[1., 0.],
+           [0., 1.]])
+    >>> expm(np.full((3, 1, 1), np.log(2.0))).ravel().round(12)
+    array([2., 2., 2.])
+    """
     M = np.asarray(M, dtype=float)
     if M.ndim == 2:
         return sla.expm(M)
@@ -46,6 +67,23 @@ def taylor_expm(M: np.ndarray) -> np.ndarray:
     scaling, that of its largest norm. On the loop's ZOH matrices (1-norm ~60 at dt = 10 ms) it is
     within 2e-14 of the largest entry of a 40-digit reference (:func:`scipy.linalg.expm`: 4e-16),
     the rounding of the 7 squarings; far below what the loop needs.
+
+    Parameters
+    ----------
+    M : numpy.ndarray
+        A stack of square matrices ``(..., n, n)`` [1].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``exp(M)`` for each matrix of the stack.
+
+    Examples
+    --------
+    >>> M = np.array([[[0.0, 1.0], [-1.0, 0.0]]])
+    >>> taylor_expm(M).round(6)         # a rotation by 1 rad
+    array([[[ 0.540302,  0.841471],
+            [-0.841471,  0.540302]]])
     """
     M = np.asarray(M, dtype=float)
     n = M.shape[-1]
@@ -89,9 +127,38 @@ def _check_AB(A, B):
     return A, B
 
 
-def zoh(A, B, dt: float):
-    """``(Phi, Gamma)`` of ``dx/dt = A x + B u`` for ``u`` held over ``dt`` [s]:
-    ``x_{k+1} = Phi x_k + Gamma u_k``, exact."""
+def zoh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Zero-order-hold discretisation ``(Phi, Gamma)`` of ``dx/dt = A x + B u``.
+
+    ``x_{k+1} = Phi x_k + Gamma u_k`` exactly for ``u`` held over each sample.
+
+    Parameters
+    ----------
+    A : array_like
+        State matrix ``(n, n)`` [1/s].
+    B : array_like
+        Input matrix ``(n, m)`` or ``(n,)`` [state unit / (input unit s)].
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    Phi : numpy.ndarray
+        ``exp(A dt)``, ``(n, n)``.
+    Gamma : numpy.ndarray
+        ``int_0^dt exp(A s) ds B``, ``(n, m)``.
+
+    Raises
+    ------
+    ValueError
+        If ``A`` is not square or ``B`` has another number of rows.
+
+    Examples
+    --------
+    >>> Phi, Gamma = zoh([[-1.0]], [[1.0]], 0.1)
+    >>> round(float(Phi[0, 0]), 12), round(float(Gamma[0, 0]), 12)    # exp(-0.1), 1 - exp(-0.1)
+    (0.904837418036, 0.095162581964)
+    """
     A, B = _check_AB(A, B)
     n, m = B.shape
     M = np.zeros((n + m, n + m))
@@ -101,9 +168,40 @@ def zoh(A, B, dt: float):
     return E[:n, :n], E[:n, n:]
 
 
-def foh(A, B, dt: float):
-    """``(Phi, G_prev, G_now)`` of ``dx/dt = A x + B u`` (one input) for ``u`` linear between
-    samples: ``x_k = Phi x_{k-1} + G_prev u_{k-1} + G_now u_k``, exact for such an input."""
+def foh(A: ArrayLike, B: ArrayLike, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """First-order-hold discretisation ``(Phi, G_prev, G_now)`` of ``dx/dt = A x + B u`` (one input).
+
+    ``x_k = Phi x_{k-1} + G_prev u_{k-1} + G_now u_k`` exactly for ``u`` linear between samples.
+
+    Parameters
+    ----------
+    A : array_like
+        State matrix ``(n, n)`` [1/s].
+    B : array_like
+        Input matrix ``(n, 1)`` or ``(n,)`` [state unit / (input unit s)].
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    Phi : numpy.ndarray
+        ``exp(A dt)``, ``(n, n)``.
+    G_prev : numpy.ndarray
+        Weight of the previous input sample, ``(n,)``.
+    G_now : numpy.ndarray
+        Weight of the current input sample, ``(n,)``.
+
+    Raises
+    ------
+    ValueError
+        If ``A`` is not square or ``B`` has another number of rows.
+
+    Examples
+    --------
+    >>> Phi, G_prev, G_now = foh([[0.0]], [[1.0]], 1.0)    # an integrator: trapezoidal rule
+    >>> float(G_prev[0]), float(G_now[0])
+    (0.5, 0.5)
+    """
     A, B = _check_AB(A, B)
     n = A.shape[0]
     M = np.zeros((n + 2, n + 2))
@@ -115,11 +213,34 @@ def foh(A, B, dt: float):
     return Phi, G1 - G2, G2
 
 
-def foh_filter(G, dt: float):
-    """``(b, a)`` of the exact discretisation of the SISO system ``G`` (python-control) for inputs
-    linear between samples; with :func:`scipy.signal.lfilter` the output equals the continuous
-    response to the linearly interpolated input at the sample instants. Cached per transfer
-    function and ``dt`` (every run of a sweep filters its reference through the same ``G_m``)."""
+def foh_filter(G: ct.LTI, dt: float) -> tuple[np.ndarray, np.ndarray]:
+    """Exact first-order-hold discretisation of a SISO system as ``(b, a)`` for :func:`scipy.signal.lfilter`.
+
+    With :func:`scipy.signal.lfilter` the output equals the continuous response to the linearly
+    interpolated input at the sample instants. Cached per transfer function and ``dt`` (every run of
+    a sweep filters its reference through the same ``G_m``).
+
+    Parameters
+    ----------
+    G : control.LTI
+        A SISO python-control system (continuous time).
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    b : numpy.ndarray
+        Numerator coefficients.
+    a : numpy.ndarray
+        Denominator coefficients.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> b, a = foh_filter(ct.tf([1.0], [1.0, 1.0]), 0.01)
+    >>> round(float(b.sum() / a.sum()), 12)                # the DC gain is kept
+    1.0
+    """
     tf = ct.tf(G)
     num = tuple(float(v) for v in np.atleast_1d(np.squeeze(tf.num[0][0])))
     den = tuple(float(v) for v in np.atleast_1d(np.squeeze(tf.den[0][0])))
@@ -140,8 +261,30 @@ def _foh_tf(num: tuple, den: tuple, dt: float):
     return np.atleast_1d(np.squeeze(b)), a
 
 
-def foh_lsim(G, dt: float, u) -> np.ndarray:
-    """Response of ``G`` at rest to the samples ``u`` (spacing ``dt`` [s]) interpolated linearly."""
+def foh_lsim(G: ct.LTI, dt: float, u: ArrayLike) -> np.ndarray:
+    """Response of ``G`` at rest to the samples ``u`` interpolated linearly between them.
+
+    Parameters
+    ----------
+    G : control.LTI
+        A SISO python-control system (continuous time).
+    dt : float
+        Spacing of the samples [s].
+    u : array_like
+        Input samples [input unit].
+
+    Returns
+    -------
+    numpy.ndarray
+        Output at the sample instants [output unit].
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> y = foh_lsim(ct.tf([2.0], [1.0, 1.0]), 0.01, np.ones(2001))
+    >>> round(float(y[-1]), 6)                          # 2 (1 - exp(-20))
+    2.0
+    """
     b, a = foh_filter(G, dt)
     return ss.lfilter(b, a, np.asarray(u, float))
 
@@ -150,13 +293,40 @@ def foh_lsim(G, dt: float, u) -> np.ndarray:
 _CHUNK = 4096
 
 
-def diagonal_zoh_response(lam, bz, cz, t, u) -> np.ndarray:
-    """Output of ``dz/dt = diag(lam) z + bz u``, ``y = cz z`` at rest at ``t[0]``, ``u[k]`` held on
-    ``[t[k], t[k+1])``: exact on any grid (each interval propagated by ``exp(lam dt)``).
+def diagonal_zoh_response(lam: ArrayLike, bz: ArrayLike, cz: ArrayLike, t: ArrayLike,
+                          u: ArrayLike) -> np.ndarray:
+    """Zero-order-hold response of a system in modal (diagonal) coordinates, on any time grid.
 
-    On a uniform grid the output is the convolution of ``u`` with the sampled impulse response
-    (:func:`scipy.signal.convolve`); otherwise the intervals are stepped one by one. ``lam`` must be
-    real and nonzero.
+    The system is ``dz/dt = diag(lam) z + bz u``, ``y = cz z``, at rest at ``t[0]``, with ``u[k]``
+    held on ``[t[k], t[k+1])``; each interval is propagated exactly by ``exp(lam dt)``. On a uniform
+    grid the output is the convolution of ``u`` with the sampled impulse response
+    (:func:`scipy.signal.convolve`); otherwise the intervals are stepped one by one.
+
+    Parameters
+    ----------
+    lam : array_like
+        Real, nonzero eigenvalues ``(n,)`` [1/s].
+    bz : array_like
+        Input weights ``(n,)`` [state unit / (input unit s)].
+    cz : array_like
+        Output weights ``(n,)`` [output unit / state unit].
+    t : array_like
+        Time grid [s], increasing.
+    u : array_like
+        Input at each time [input unit].
+
+    Returns
+    -------
+    numpy.ndarray
+        Output at each time [output unit].
+
+    Examples
+    --------
+    >>> t = np.linspace(0.0, 5.0, 501)
+    >>> one = np.ones(1)
+    >>> y = diagonal_zoh_response(-one, one, one, t, np.ones(t.size))
+    >>> round(float(y[-1]), 6)                          # 1 - exp(-5)
+    0.993262
     """
     lam = np.asarray(lam, float)
     t = np.asarray(t, float)

@@ -134,6 +134,16 @@ def controller_label(name: str, short: bool = False) -> str:
         Controller name as in :func:`polyctl.simulate`.
     short : bool
         The short form used in compact text (``"fixed"`` instead of "fixed model following").
+
+    Returns
+    -------
+    str
+        The display name.
+
+    Examples
+    --------
+    >>> controller_label("str"), controller_label("fixed", short=True), controller_label("mine")
+    ('STR', 'fixed', 'mine')
     """
     known = _CONTROLLERS.get(name)
     if known is None:

@@ -6,7 +6,11 @@ works only on checked data.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
+import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_choice, check_float, check_int, check_omega
 from ..model.params import FIELDS, ActuatorParams, check_params
@@ -18,8 +22,33 @@ __all__ = ["MIN_EXTRA_RESIDUALS", "check_fields", "check_complex_data", "check_r
 MIN_EXTRA_RESIDUALS = 4
 
 
-def check_fields(fields, name: str = "fit") -> tuple:
-    """A non-empty tuple of distinct names from :data:`polyctl.model.params.FIELDS`."""
+def check_fields(fields: str | Sequence[str], name: str = "fit") -> tuple:
+    """A non-empty tuple of distinct names from :data:`polyctl.model.params.FIELDS`.
+
+    Parameters
+    ----------
+    fields : str or sequence of str
+        Field names; one name is a tuple of one.
+    name : str, optional
+        Its name in messages.
+
+    Returns
+    -------
+    tuple of str
+        The names.
+
+    Raises
+    ------
+    TypeError
+        For names that are not strings.
+    ValueError
+        For an empty, repeated or unknown name.
+
+    Examples
+    --------
+    >>> check_fields(["D", "R"])
+    ('D', 'R')
+    """
     if isinstance(fields, str):
         fields = (fields,)
     try:
@@ -38,8 +67,37 @@ def check_fields(fields, name: str = "fit") -> tuple:
     return names
 
 
-def check_complex_data(x, name: str, unit: str, shape) -> np.ndarray:
-    """A complex array of ``shape`` (that of ``omega``), finite and nonzero [unit]."""
+def check_complex_data(x: ArrayLike, name: str, unit: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A complex array of ``shape`` (that of ``omega``), finite and nonzero [unit].
+
+    Parameters
+    ----------
+    x : array_like
+        The data [unit].
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages.
+    shape : tuple of int
+        The shape required.
+
+    Returns
+    -------
+    numpy.ndarray
+        The data as a complex array.
+
+    Raises
+    ------
+    TypeError
+        For non-numeric data.
+    ValueError
+        For another shape, or values that are not finite or are zero.
+
+    Examples
+    --------
+    >>> check_complex_data([1 + 1j, 2.0], "displacement", "m/V", (2,))
+    array([1.+1.j, 2.+0.j])
+    """
     arr = np.asarray(x)
     if not np.iscomplexobj(arr):
         raise TypeError(f"{name} must be complex (magnitude and phase) [{unit}], got a "
@@ -55,11 +113,39 @@ def check_complex_data(x, name: str, unit: str, shape) -> np.ndarray:
     return arr
 
 
-def check_frd(frd, name: str, unit: str) -> tuple[np.ndarray, np.ndarray]:
+def check_frd(frd: ct.FrequencyResponseData, name: str, unit: str) -> tuple[np.ndarray, np.ndarray]:
     """``(omega, response)`` of a SISO continuous-time :class:`control.FrequencyResponseData`.
 
     ``omega`` [rad/s] passes :func:`polyctl._validate.check_omega`; ``response`` [unit] is the
     complex response on it, checked by :func:`check_complex_data`.
+
+    Parameters
+    ----------
+    frd : control.FrequencyResponseData
+        The measured response.
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages.
+
+    Returns
+    -------
+    omega : numpy.ndarray
+        Frequencies [rad/s].
+    response : numpy.ndarray
+        Complex response [unit].
+
+    Raises
+    ------
+    TypeError, ValueError
+        For another kind of object, a MIMO or discrete-time response, or bad data.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> w, H = check_frd(ct.frd([1.0, 0.5j], [1.0, 2.0]), "displacement", "m/V")
+    >>> w, H
+    (array([1., 2.]), array([1.+0.j , 0.+0.5j]))
     """
     if frd.ninputs != 1 or frd.noutputs != 1:
         raise ValueError(f"{name} must be a SISO FrequencyResponseData [{unit}], got "
@@ -72,9 +158,29 @@ def check_frd(frd, name: str, unit: str) -> tuple[np.ndarray, np.ndarray]:
 
 
 def check_same_omega(grids: dict) -> np.ndarray:
-    """The one frequency grid [rad/s] that every entry of ``grids`` (name -> array) shares.
+    """The one frequency grid [rad/s] that every entry of ``grids`` shares.
 
     Equal means equal to 1e-12 relative: the same grid, read or computed twice.
+
+    Parameters
+    ----------
+    grids : dict of str to numpy.ndarray
+        Name of each data set -> its frequencies [rad/s].
+
+    Returns
+    -------
+    numpy.ndarray
+        The grid [rad/s].
+
+    Raises
+    ------
+    ValueError
+        If two grids differ.
+
+    Examples
+    --------
+    >>> check_same_omega({"displacement": np.array([1.0, 2.0]), "admittance": np.array([1.0, 2.0])})
+    array([1., 2.])
     """
     (first, w), *rest = grids.items()
     for name, other in rest:
@@ -85,8 +191,37 @@ def check_same_omega(grids: dict) -> np.ndarray:
     return w
 
 
-def check_real_series(x, name: str, unit: str, shape) -> np.ndarray:
-    """A real, finite float array of ``shape`` (that of ``t``) [unit]."""
+def check_real_series(x: ArrayLike, name: str, unit: str, shape: tuple[int, ...]) -> np.ndarray:
+    """A real, finite float array of ``shape`` (that of ``t``) [unit].
+
+    Parameters
+    ----------
+    x : array_like
+        The data [unit].
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages.
+    shape : tuple of int
+        The shape required.
+
+    Returns
+    -------
+    numpy.ndarray
+        The data as floats.
+
+    Raises
+    ------
+    TypeError
+        For complex or non-numeric data.
+    ValueError
+        For another shape or values that are not finite.
+
+    Examples
+    --------
+    >>> check_real_series([0, 1, 2], "V", "V", (3,))
+    array([0., 1., 2.])
+    """
     arr = np.asarray(x)
     if np.iscomplexobj(arr) or not (np.issubdtype(arr.dtype, np.number)
                                     or arr.dtype == bool):
@@ -102,8 +237,37 @@ def check_real_series(x, name: str, unit: str, shape) -> np.ndarray:
     return arr
 
 
-def check_weight(w, name: str, unit: str, shape) -> np.ndarray:
-    """Weights >= 0 [unit], a scalar (broadcast) or an array of ``shape``; at least one > 0."""
+def check_weight(w: ArrayLike, name: str, unit: str, shape: tuple[int, ...]) -> np.ndarray:
+    """Weights >= 0 [unit], a scalar (broadcast) or an array of ``shape``; at least one > 0.
+
+    Parameters
+    ----------
+    w : float or array_like
+        The weights [unit].
+    name : str
+        Its name in messages.
+    unit : str
+        Its unit in messages.
+    shape : tuple of int
+        The shape of the data weighted.
+
+    Returns
+    -------
+    numpy.ndarray
+        The weights, of ``shape``.
+
+    Raises
+    ------
+    TypeError
+        For complex or non-numeric weights.
+    ValueError
+        For another shape, negative or non-finite weights, or all zero.
+
+    Examples
+    --------
+    >>> check_weight(2.0, "weights", "1/m", (3,))
+    array([2., 2., 2.])
+    """
     arr = np.asarray(w)
     if np.iscomplexobj(arr) or not np.issubdtype(arr.dtype, np.number):
         raise TypeError(f"{name} must be real weights [{unit}], got dtype {arr.dtype}")
@@ -122,7 +286,30 @@ def check_weight(w, name: str, unit: str, shape) -> np.ndarray:
 
 
 def check_count(n_residuals: int, n_free: int, what: str) -> None:
-    """At least ``2 n_free + MIN_EXTRA_RESIDUALS`` real residuals of nonzero weight."""
+    """At least ``2 n_free + MIN_EXTRA_RESIDUALS`` real residuals of nonzero weight.
+
+    Parameters
+    ----------
+    n_residuals : int
+        Real residuals of nonzero weight [1].
+    n_free : int
+        Free parameters [1].
+    what : str
+        The data, in the message.
+
+    Raises
+    ------
+    ValueError
+        For too few residuals.
+
+    Examples
+    --------
+    >>> check_count(20, 2, "10 frequencies")
+    >>> check_count(4, 2, "2 frequencies")
+    Traceback (most recent call last):
+    ...
+    ValueError: too few data: 2 frequencies give 4 real residuals, but 2 free parameter(s) need ...
+    """
     need = 2 * n_free + MIN_EXTRA_RESIDUALS
     if n_residuals < need:
         raise ValueError(f"too few data: {what} give {n_residuals} real residuals, but "
@@ -130,10 +317,43 @@ def check_count(n_residuals: int, n_free: int, what: str) -> None:
                          f"(2 per parameter + {MIN_EXTRA_RESIDUALS})")
 
 
-def check_options(initial, fit, singular, rank_rtol, absolute_sigma, max_nfev, bad_fit="flag"):
-    """The options both fits share, validated: ``(initial, free, rank_rtol, max_nfev,
-    absolute_sigma)``. ``absolute_sigma`` is a bool (Python, NumPy or a 0-d array), ``bad_fit``
-    one of ``"flag"``, ``"raise"``."""
+def check_options(initial: ActuatorParams | None, fit: str | Sequence[str], singular: str, rank_rtol: float,
+                  absolute_sigma: bool, max_nfev: int | None, bad_fit: str = "flag") -> tuple:
+    """The options both fits share, validated.
+
+    Parameters
+    ----------
+    initial : ActuatorParams or None
+        Starting point and values of the fixed fields; None for :meth:`ActuatorParams.paper`.
+    fit : str or sequence of str
+        The free fields.
+    singular : {"raise", "fix"}
+        What to do with undetermined directions.
+    rank_rtol : float
+        Relative singular value [1], > 0, below which a direction counts as undetermined.
+    absolute_sigma : bool
+        The weights are inverse noise standard deviations (Python, NumPy or 0-d array bool).
+    max_nfev : int or None
+        Most residual evaluations [1], >= 1; None for the optimiser's default.
+    bad_fit : {"flag", "raise"}, optional
+        What to do with a fit that fails its checks.
+
+    Returns
+    -------
+    tuple
+        ``(initial, free, rank_rtol, max_nfev, absolute_sigma)``, validated.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad option.
+
+    Examples
+    --------
+    >>> initial, free, *_ = check_options(None, "D", "raise", 1e-6, False, None)
+    >>> free
+    ('D',)
+    """
     initial = ActuatorParams.paper() if initial is None else check_params(initial, "initial")
     free = check_fields(fit)
     check_choice(singular, "singular", ("raise", "fix"))

@@ -119,7 +119,28 @@ def identifiability(free: tuple, J: np.ndarray, cov: np.ndarray, values: dict,
 
 
 def remedy(direction: dict, have_displacement: bool, have_admittance: bool) -> str:
-    """A remedy in words for one undetermined direction (dict field -> exponent)."""
+    """A remedy in words for one undetermined direction.
+
+    Parameters
+    ----------
+    direction : dict of str to float
+        Field -> exponent of the direction.
+    have_displacement : bool
+        Displacement data were given.
+    have_admittance : bool
+        Admittance data were given.
+
+    Returns
+    -------
+    str
+        One sentence.
+
+    Examples
+    --------
+    >>> print(remedy({"Cm": 1, "R": 1, "C": -1}, True, False))
+    The displacement alone cannot separate Cm, R and C: hold one of them at `initial`, or add
+    admittance data (fit_frequency_response(admittance=...)).
+    """
     keys = set(direction)
     if keys == {"Cm"} and not have_displacement:
         return "Cm does not enter the admittance: add displacement data."

@@ -28,6 +28,7 @@ check fails, or a ValueError with ``bad_fit="raise"``):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import numpy as np
 import scipy.optimize as so
@@ -68,14 +69,55 @@ _TOL = 1e-12
 
 
 def params_at(initial: ActuatorParams, free: tuple, u: np.ndarray) -> ActuatorParams:
-    """``initial`` with each field of ``free`` multiplied by ``exp(u_i)`` (``u`` clipped)."""
+    """``initial`` with each field of ``free`` multiplied by ``exp(u_i)`` (``u`` clipped).
+
+    Parameters
+    ----------
+    initial : ActuatorParams
+        The starting point.
+    free : tuple of str
+        The free fields.
+    u : numpy.ndarray
+        Log-factor [1] of each free field, clipped to ``+-40``.
+
+    Returns
+    -------
+    ActuatorParams
+        The parameters at ``u``.
+
+    Examples
+    --------
+    >>> p = params_at(pc.ActuatorParams.paper(), ("D",), np.array([np.log(2.0)]))
+    >>> round(p.D / pc.ActuatorParams.paper().D, 12)
+    2.0
+    """
     u = np.clip(u, -_LOG_CLIP, _LOG_CLIP)
     return initial.replace(**{k: getattr(initial, k) * math.exp(float(ui))
                               for k, ui in zip(free, u, strict=True)})
 
 
-def jacobian(fun, u: np.ndarray) -> np.ndarray:
-    """Central-difference Jacobian of ``fun`` at ``u``, step :data:`_FD_STEP`."""
+def jacobian(fun: Callable[[np.ndarray], np.ndarray], u: np.ndarray) -> np.ndarray:
+    """Central-difference Jacobian of ``fun`` at ``u``, step :data:`_FD_STEP`.
+
+    Parameters
+    ----------
+    fun : callable
+        ``u -> residual vector``.
+    u : numpy.ndarray
+        The point [1].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``(n_residuals, u.size)``.
+
+    Examples
+    --------
+    >>> J = jacobian(lambda u: np.array([2.0 * u[0], u[0] + 3.0 * u[1]]), np.zeros(2))
+    >>> J.round(6)
+    array([[2., 0.],
+           [1., 3.]])
+    """
     cols = []
     for i in range(u.size):
         e = np.zeros_like(u)

@@ -10,7 +10,9 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
+import control as ct
 import numpy as np
+from matplotlib.axes import Axes
 
 from ..model.params import UNITS, ActuatorParams
 from ..regulator.settings import STRSettings
@@ -34,6 +36,16 @@ class Combination:
         Value at the fitted parameters [product of the fields' units].
     stderr : float
         Standard error of ``value`` [same units], from the covariance of the log-parameters.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> w = np.logspace(-2, 2, 20)
+    >>> fit = pc.identify.fit_frequency_response(w, displacement=pc.displacement_response(p, 1j * w),
+    ...                                          fit=["D"], initial=p.scaled(D=1.5))
+    >>> c = fit.identifiable.determined[0]
+    >>> c.name, c.exponents
+    ('D', {'D': 1})
     """
 
     name: str
@@ -74,6 +86,15 @@ class Identifiability:
         Free fields with a relative standard error above 50%.
     note : str
         The account in words.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> w = np.logspace(-2, 2, 20)
+    >>> fit = pc.identify.fit_frequency_response(w, displacement=pc.displacement_response(p, 1j * w),
+    ...                                          fit=["D"], initial=p.scaled(D=1.5))
+    >>> fit.identifiable.complete, fit.identifiable.rank
+    (True, 1)
     """
 
     free: tuple
@@ -144,6 +165,15 @@ class FitResult:
         ``chi2_p`` [1].
     at_clip : tuple of str
         Free fields that ran to the search's limit (``exp(+-40)`` times ``initial``).
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> w = np.logspace(-2, 2, 20)
+    >>> fit = pc.identify.fit_frequency_response(w, displacement=pc.displacement_response(p, 1j * w),
+    ...                                          fit=["D"], initial=p.scaled(D=1.5))
+    >>> fit.success, fit.free, round(fit.params.D / p.D, 6)
+    (True, ('D',), 1.0)
     """
 
     params: ActuatorParams
@@ -165,7 +195,22 @@ class FitResult:
     at_clip: tuple = ()
 
     def summary(self) -> str:
-        """A table of the free fields: initial, fitted value, standard error [unit] and relative."""
+        """A table of the free fields: initial, fitted value, standard error [unit] and relative.
+
+        Returns
+        -------
+        str
+            One line per free field, then the residual and the outcome.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> w = np.logspace(-2, 2, 20)
+        >>> fit = pc.identify.fit_frequency_response(w, displacement=pc.displacement_response(p, 1j * w),
+        ...                                          fit=["D"], initial=p.scaled(D=1.5))
+        >>> print(fit.summary().splitlines()[0])
+        param       initial       fitted      stderr      rel  unit
+        """
         head = f"{'param':<6}{'initial':>13}{'fitted':>13}{'stderr':>12}{'rel':>9}  unit"
         lines = [head, "-" * len(head)]
         for k in self.free:
@@ -177,15 +222,34 @@ class FitResult:
                      f"{'converged, checks passed' if self.success else 'FAILED: ' + self.message}")
         return "\n".join(lines)
 
-    def plot(self, ax=None, show_initial: bool = True):
+    def plot(self, ax: Axes | np.ndarray | None = None, show_initial: bool = True) -> ct.ControlPlot:
         """Data against the fitted model: :func:`polyctl.identify.plot.fit_plot` of this fit.
 
-        Returns a :class:`control.ControlPlot`; see :func:`~polyctl.identify.plot.fit_plot` for
-        ``ax`` and ``show_initial``.
+        Parameters
+        ----------
+        ax : matplotlib.axes.Axes or array of them, optional
+            Where to draw, as :func:`~polyctl.identify.plot.fit_plot`.
+        show_initial : bool, optional
+            Also draw the model at :attr:`initial`.
+
+        Returns
+        -------
+        control.ControlPlot
+            The lines, axes and figure.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> w = np.logspace(-2, 2, 20)
+        >>> fit = pc.identify.fit_frequency_response(w, displacement=pc.displacement_response(p, 1j * w),
+        ...                                          fit=["D"], initial=p.scaled(D=1.5))
+        >>> cplt = fit.plot()
+        >>> type(cplt).__name__
+        'ControlPlot'
         """
         return fit_plot(self, ax=ax, show_initial=show_initial)
 
-    def design(self, method: str = "paper", span=(0.4, 2.0), widen: float = 2.0,
+    def design(self, method: str = "paper", span: tuple[float, float] = (0.4, 2.0), widen: float = 2.0,
                k_sigma: float = 3.0, **changes) -> STRSettings:
         """Self-tuning regulator settings for the fitted plant.
 
@@ -220,6 +284,16 @@ class FitResult:
             determine (see :func:`polyctl.identify.design.fit_uncertainty`).
         TypeError
             An unknown field in ``changes``.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> w = np.logspace(-2, 2, 20)
+        >>> fit = pc.identify.fit_frequency_response(w, displacement=pc.displacement_response(p, 1j * w),
+        ...                                          fit=["D"], initial=p.scaled(D=1.5))
+        >>> st = fit.design()
+        >>> bool(np.all(st.lower <= st.theta0) and np.all(st.theta0 <= st.upper))
+        True
         """
         sigma = fit_uncertainty(self.params, self.identifiable, method)
         return design_settings(self.params, sigma, method=method, span=span, widen=widen,

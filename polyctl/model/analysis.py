@@ -10,8 +10,11 @@ of :mod:`polyctl.plotting`.
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_choice, check_float, check_int, check_omega
 from .exact import displacement_response
@@ -26,7 +29,7 @@ __all__ = ["ComparisonBode", "ComparisonStep", "EXACT_LABEL", "default_models",
 EXACT_LABEL = "exact (eq. 14)"
 
 
-def default_models(p: ActuatorParams, methods=("paper", "dc", "fit")) -> dict:
+def default_models(p: ActuatorParams, methods: Sequence[str] = ("paper", "dc", "fit")) -> dict:
     """Series N = 1, 2, 3 and the second-order reductions named in ``methods``.
 
     Parameters
@@ -41,6 +44,16 @@ def default_models(p: ActuatorParams, methods=("paper", "dc", "fit")) -> dict:
     dict
         ``{label: control.TransferFunction}`` of ``y/V`` [m/V], labels ``"series N=1"`` ...
         ``"reduced (paper)"`` ...
+
+    Raises
+    ------
+    ValueError
+        For an unknown method.
+
+    Examples
+    --------
+    >>> list(default_models(pc.ActuatorParams.paper(), methods=("dc",)))
+    ['series N=1', 'series N=2', 'series N=3', 'reduced (dc)']
     """
     check_params(p, "p")
     if isinstance(methods, (str, bytes)) or not hasattr(methods, "__iter__"):
@@ -69,6 +82,13 @@ class ComparisonBode(ct.FrequencyResponseList):
         Complex response of the exact model [m/V].
     models : dict
         ``{label: complex ndarray}`` [m/V] of the rational models.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> resp = bode_comparison_response(p, {"dc": pc.reduced_tf(p, "dc")}, omega=[0.1, 1.0])
+    >>> resp.omega, list(resp.models)
+    (array([0.1, 1. ]), ['dc'])
     """
 
     @property
@@ -87,11 +107,55 @@ class ComparisonBode(ct.FrequencyResponseList):
         return self.exact if name is None else self.models[name]
 
     def magnitude_db(self, name: str | None = None) -> np.ndarray:
-        """``20 log10 |y/V|`` [dB re 1 m/V] of the exact model (``name=None``) or of a model."""
+        """``20 log10 |y/V|`` [dB re 1 m/V] of the exact model or of one of the models.
+
+        Parameters
+        ----------
+        name : str or None, optional
+            A model's label; None for the exact model.
+
+        Returns
+        -------
+        numpy.ndarray
+            The magnitude on :attr:`omega` [dB].
+
+        Raises
+        ------
+        KeyError
+            For an unknown label.
+
+        Examples
+        --------
+        >>> resp = bode_comparison_response(pc.ActuatorParams.paper(), omega=[0.01, 0.1])
+        >>> resp.magnitude_db().round(1)
+        array([-69.3, -69.6])
+        """
         return 20 * np.log10(np.abs(self._values(name)))
 
     def phase_deg(self, name: str | None = None) -> np.ndarray:
-        """Unwrapped phase [deg] of the exact model (``name=None``) or of a model."""
+        """Unwrapped phase [deg] of the exact model or of one of the models.
+
+        Parameters
+        ----------
+        name : str or None, optional
+            A model's label; None for the exact model.
+
+        Returns
+        -------
+        numpy.ndarray
+            The phase on :attr:`omega` [deg].
+
+        Raises
+        ------
+        KeyError
+            For an unknown label.
+
+        Examples
+        --------
+        >>> resp = bode_comparison_response(pc.ActuatorParams.paper(), omega=[0.01, 0.1])
+        >>> resp.phase_deg("reduced (dc)").round(1)
+        array([ -1.4, -13.9])
+        """
         return np.degrees(np.unwrap(np.angle(self._values(name))))
 
 
@@ -100,7 +164,7 @@ def _frd_values(frd: ct.FrequencyResponseData) -> np.ndarray:
 
 
 def bode_comparison_response(p: ActuatorParams, models: dict | None = None,
-                             omega=None) -> ComparisonBode:
+                             omega: ArrayLike | None = None) -> ComparisonBode:
     """Frequency responses of the exact model and of rational models of ``y/V``.
 
     Parameters
@@ -145,6 +209,15 @@ class ComparisonStep(ct.TimeResponseList):
     ``V`` [V] holds the step), so ``resp.plot()``, ``ct.time_response_plot(resp[k])`` and
     ``ct.combine_time_responses(resp)`` work as for any python-control time response list.
 
+    Parameters
+    ----------
+    responses : iterable of control.TimeResponseData, optional
+        The responses, the modal plant's first.
+    amplitude : float, optional
+        Step height [V].
+    n_modes : int, optional
+        Diffusion modes of the modal plant used as the truth [1].
+
     Attributes
     ----------
     amplitude : float
@@ -157,9 +230,16 @@ class ComparisonStep(ct.TimeResponseList):
         Output of the modal plant [m].
     models : dict
         ``{label: ndarray}`` outputs [m] of the rational models.
+
+    Examples
+    --------
+    >>> resp = step_comparison_response(pc.ActuatorParams.paper(), t_end=2.0, n_points=21, n_modes=11)
+    >>> resp.n_modes, resp.time.size, len(resp.models)
+    (11, 21, 6)
     """
 
-    def __init__(self, responses=(), amplitude: float = 1.0, n_modes: int = 0):
+    def __init__(self, responses: Iterable[ct.TimeResponseData] = (), amplitude: float = 1.0,
+                 n_modes: int = 0) -> None:
         super().__init__(responses)
         self.amplitude = amplitude
         self.n_modes = n_modes
@@ -213,6 +293,12 @@ def step_comparison_response(p: ActuatorParams, models: dict | None = None, t_en
     ComparisonStep
         A list of :class:`control.TimeResponseData` (output ``y`` [m], input ``V`` [V]): first
         the modal plant (``sysname`` ``"modal plant (<n> modes)"``), then one per model.
+
+    Examples
+    --------
+    >>> resp = step_comparison_response(pc.ActuatorParams.paper(), t_end=2.0, n_points=21, n_modes=11)
+    >>> [r.sysname for r in resp][:2]
+    ['modal plant (11 modes)', 'series N=1']
     """
     check_params(p, "p")
     t_end = check_float(t_end, "t_end", "s", positive=True)

@@ -21,6 +21,7 @@ import numbers
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_omega
 from .params import ActuatorParams, check_params
@@ -68,10 +69,30 @@ def _complex_array(x, name: str, unit: str) -> np.ndarray:
     return a
 
 
-def tanhc(z):
+def tanhc(z: ArrayLike) -> np.ndarray:
     """``tanh(z)/z`` for complex ``z`` with ``Re z >= 0``, accurate for tiny and huge ``|z|``.
 
-    ``z`` is dimensionless, of any shape; it must be finite with ``Re z >= 0`` (ValueError).
+    Parameters
+    ----------
+    z : array_like of complex
+        Dimensionless argument, any shape; finite with ``Re z >= 0``.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``tanh(z)/z`` (complex), of the shape of ``z``; 1 at ``z = 0``.
+
+    Raises
+    ------
+    ValueError
+        For a non-finite ``z`` or one with ``Re z < 0``.
+
+    Examples
+    --------
+    >>> complex(tanhc(0.0))
+    (1+0j)
+    >>> round(abs(complex(tanhc(1e3))), 12)              # tanh(z) -> 1
+    0.001
     """
     z = _complex_array(z, "z", "1")
     if np.any(z.real < 0):
@@ -142,23 +163,73 @@ def _charge(p: ActuatorParams, s: np.ndarray, admittance: bool = False) -> np.nd
     return out
 
 
-def diffusion_ratio(p: ActuatorParams, s) -> np.ndarray:
-    """``g(s)``: ratio of the diffusion current to the double-layer current (dimensionless).
+def diffusion_ratio(p: ActuatorParams, s: ArrayLike) -> np.ndarray:
+    """``g(s)``: ratio of the diffusion current to the double-layer current [1].
 
-    ``g(0) = h/delta``. ``s`` [rad/s] is any finite complex array (TypeError for non-numbers,
-    ValueError for NaN or inf).
+    ``g(s) = sqrt(D)/(delta sqrt(s)) tanh(h sqrt(s/D))``, with ``g(0) = h/delta``.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    s : array_like of complex
+        Laplace variable [rad/s]; any finite shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``g(s)`` (complex) [1], of the shape of ``s``.
+
+    Raises
+    ------
+    TypeError
+        For values that are not numbers.
+    ValueError
+        For NaN or infinite values.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> complex(diffusion_ratio(p, 0.0))                 # h/delta
+    (1200+0j)
     """
     check_params(p, "p")
     return _g(p, _s(s))
 
 
-def charge_response(p: ActuatorParams, s) -> np.ndarray:
-    """Transferred charge per volt ``Q/V = C (1+g) / (1 + s R C (1+g))`` [C/V] at complex ``s``."""
+def charge_response(p: ActuatorParams, s: ArrayLike) -> np.ndarray:
+    """Transferred charge per volt ``Q/V = C (1+g) / (1 + s R C (1+g))`` [C/V] at complex ``s``.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    s : array_like of complex
+        Laplace variable [rad/s]; any finite shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``Q/V`` (complex) [C/V], of the shape of ``s``.
+
+    Raises
+    ------
+    TypeError
+        For values that are not numbers.
+    ValueError
+        For NaN or infinite values.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> round(float(charge_response(p, 0.0).real), 9)    # C (1 + h/delta)
+    0.0640133
+    """
     check_params(p, "p")
     return _charge(p, _s(s))
 
 
-def displacement_response(p: ActuatorParams, s) -> np.ndarray:
+def displacement_response(p: ActuatorParams, s: ArrayLike) -> np.ndarray:
     """Tip displacement per volt ``y/V = Cm / (s R + 1/(C (1 + g(s))))`` [m/V] at complex ``s``.
 
     Parameters
@@ -184,29 +255,98 @@ def displacement_response(p: ActuatorParams, s) -> np.ndarray:
     return p.Cm * _charge(p, _s(s))
 
 
-def admittance_response(p: ActuatorParams, s) -> np.ndarray:
+def admittance_response(p: ActuatorParams, s: ArrayLike) -> np.ndarray:
     """Admittance ``I/V = 1 / (R + 1/(s C (1+g)))`` [S] at complex ``s`` (eq. 8 corrected).
 
     This is the current whose charge drives eq. (14); with two double layers in series (eq. 9) the
     terminal admittance is half of it.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    s : array_like of complex
+        Laplace variable [rad/s]; any finite shape.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``I/V`` (complex) [S], of the shape of ``s``.
+
+    Raises
+    ------
+    TypeError
+        For values that are not numbers.
+    ValueError
+        For NaN or infinite values.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> round(abs(complex(admittance_response(p, 1e9j))) * p.R, 4)    # 1/R at high frequency
+    1.0
     """
     check_params(p, "p")
     return _charge(p, _s(s), admittance=True)
 
 
-def full_model_frd(p: ActuatorParams, omega) -> ct.FrequencyResponseData:
-    """Exact displacement response ``y/V`` [m/V] on the frequency grid ``omega`` [rad/s].
+def full_model_frd(p: ActuatorParams, omega: ArrayLike) -> ct.FrequencyResponseData:
+    """Exact displacement response ``y/V`` [m/V] on a frequency grid.
 
-    Returns a :class:`control.FrequencyResponseData` named ``'actuator'`` with input ``'V'`` and
-    output ``'y'``.
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    omega : array_like
+        Frequencies [rad/s], positive and increasing.
+
+    Returns
+    -------
+    control.FrequencyResponseData
+        Named ``'actuator'``, with input ``'V'`` and output ``'y'``.
+
+    Raises
+    ------
+    ValueError
+        For a bad frequency grid.
+
+    Examples
+    --------
+    >>> frd = full_model_frd(pc.ActuatorParams.paper(), [0.1, 1.0, 10.0])
+    >>> frd.input_labels, frd.output_labels
+    (['V'], ['y'])
     """
     check_params(p, "p")
     w = check_omega(omega)
     return ct.frd(displacement_response(p, 1j * w), w, name="actuator", inputs="V", outputs="y")
 
 
-def admittance_frd(p: ActuatorParams, omega) -> ct.FrequencyResponseData:
-    """Exact admittance ``I/V`` [S] on ``omega`` [rad/s] as :class:`control.FrequencyResponseData`."""
+def admittance_frd(p: ActuatorParams, omega: ArrayLike) -> ct.FrequencyResponseData:
+    """Exact admittance ``I/V`` [S] on a frequency grid, as :class:`control.FrequencyResponseData`.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    omega : array_like
+        Frequencies [rad/s], positive and increasing.
+
+    Returns
+    -------
+    control.FrequencyResponseData
+        Input ``'V'``, output ``'I'``.
+
+    Raises
+    ------
+    ValueError
+        For a bad frequency grid.
+
+    Examples
+    --------
+    >>> frd = admittance_frd(pc.ActuatorParams.paper(), [0.1, 1.0])
+    >>> frd.omega
+    array([0.1, 1. ])
+    """
     check_params(p, "p")
     w = check_omega(omega)
     return ct.frd(admittance_response(p, 1j * w), w, name="admittance", inputs="V", outputs="I")

@@ -18,10 +18,12 @@ of order one volt.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_float, check_int, check_pair, check_str, check_time_grid
 from ..discretize import diagonal_zoh_response
@@ -42,9 +44,35 @@ MAX_MODES = 2000
 _ROUNDING_FLOOR = 1e-12
 
 
-def check_modes(n_modes, name: str = "n_modes", minimum: int = 1) -> int:
-    """An integer number of diffusion modes ``minimum <= n <= MAX_MODES``; the ValueError for too
-    many names the memory the state matrix would take."""
+def check_modes(n_modes: int, name: str = "n_modes", minimum: int = 1) -> int:
+    """An integer number of diffusion modes ``minimum <= n <= MAX_MODES``.
+
+    Parameters
+    ----------
+    n_modes : int
+        The number of modes [1].
+    name : str, optional
+        Its name in messages.
+    minimum : int, optional
+        Fewest modes allowed [1].
+
+    Returns
+    -------
+    int
+        ``n_modes``.
+
+    Raises
+    ------
+    TypeError
+        For a value that is not an integer.
+    ValueError
+        Out of range; for too many modes the message names the memory the state matrix would take.
+
+    Examples
+    --------
+    >>> check_modes(11)
+    11
+    """
     n = check_int(n_modes, name, minimum)
     if n > MAX_MODES:
         try:
@@ -69,7 +97,31 @@ def _gib(nbytes: float) -> str:
 
 @dataclass(frozen=True)
 class ModalMatrices:
-    """``dx/dt = A x + B V``, ``y = Cy x``, ``I = Ci x + Di V`` for the modal plant (scaled states)."""
+    """``dx/dt = A x + B V``, ``y = Cy x``, ``I = Ci x + Di V`` for the modal plant (scaled states).
+
+    Parameters
+    ----------
+    A : numpy.ndarray
+        State matrix ``(n + 1, n + 1)`` [1/s].
+    B : numpy.ndarray
+        Input matrix ``(n + 1, 1)`` [1/(V s)].
+    Cy : numpy.ndarray
+        Displacement output row ``(1, n + 1)`` [m].
+    Ci : numpy.ndarray
+        Current output row ``(1, n + 1)`` [A].
+    Di : float
+        Feed-through of the current [S].
+    charge_scale : float
+        Charge of one state unit [C].
+    remainder : float
+        Constant remainder ``r`` of the truncated modes [1].
+
+    Examples
+    --------
+    >>> m = modal_matrices(pc.ActuatorParams.paper(), n_modes=5)
+    >>> m.A.shape, m.B.shape, m.Cy.shape
+    ((6, 6), (6, 1), (1, 6))
+    """
 
     A: np.ndarray
     B: np.ndarray
@@ -92,9 +144,32 @@ def modal_matrices(p: ActuatorParams, n_modes: int = 40, remainder: bool = True,
                    charge_scale: float | None = None) -> ModalMatrices:
     """State-space matrices of the modal plant for parameters ``p``.
 
-    ``charge_scale`` [C] (default ``p.C`` times one volt) is the charge of one state unit; pass the
-    nominal value when the parameters vary, so that states keep their meaning. It must be finite and
-    > 0.
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    n_modes : int, optional
+        Number of diffusion modes [1]; the order is ``n_modes + 1``.
+    remainder : bool, optional
+        Hold the truncated modes in quasi-steady state (exact DC gain).
+    charge_scale : float or None, optional
+        Charge of one state unit [C], finite and > 0; default ``p.C`` times one volt. Pass the
+        nominal value when the parameters vary, so that states keep their meaning.
+
+    Returns
+    -------
+    ModalMatrices
+        The matrices.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad argument.
+
+    Examples
+    --------
+    >>> modal_matrices(pc.ActuatorParams.paper(), n_modes=3).A.shape
+    (4, 4)
     """
     check_params(p, "p")
     n = check_modes(n_modes)
@@ -128,16 +203,35 @@ def modal_plant(p: ActuatorParams, n_modes: int = 40, remainder: bool = True,
     Parameters
     ----------
     p : ActuatorParams
-    n_modes : int
-        Number of diffusion modes; order ``n_modes + 1``. Its frequency response converges to the exact
-        model as ``n_modes`` grows (error ~ ``n_modes**-3`` below the first truncated pole with the
-        remainder, ~ ``n_modes**-1`` without).
-    remainder : bool
+        Actuator parameters.
+    n_modes : int, optional
+        Number of diffusion modes [1]; order ``n_modes + 1``. Its frequency response converges to
+        the exact model as ``n_modes`` grows (error ~ ``n_modes**-3`` below the first truncated pole
+        with the remainder, ~ ``n_modes**-1`` without).
+    remainder : bool, optional
         Hold the truncated modes in quasi-steady state (exact DC gain).
-    with_current : bool
+    with_current : bool, optional
         Add the output ``I`` [A], the current through R (eq. 8 corrected).
-    name : str
+    name : str, optional
         System name.
+
+    Returns
+    -------
+    control.StateSpace
+        The plant, with outputs ``y`` (and ``I``).
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad argument.
+
+    Examples
+    --------
+    >>> G = modal_plant(pc.ActuatorParams.paper(), n_modes=11)
+    >>> G.nstates, G.input_labels, G.output_labels
+    (12, ['V'], ['y'])
+    >>> round(float(G.dcgain()) * 1e3, 4)                # exact DC gain [mm/V]
+    0.3436
     """
     check_params(p, "p")
     n_modes = check_modes(n_modes)
@@ -156,7 +250,7 @@ def modal_plant(p: ActuatorParams, n_modes: int = 40, remainder: bool = True,
 
 
 def mode_count_for_accuracy(p: ActuatorParams, rel_tol: float = 0.01,
-                            omega=(1e-2, 1e2), remainder: bool = True,
+                            omega: tuple[float, float] = (1e-2, 1e2), remainder: bool = True,
                             max_modes: int = 400) -> int:
     """Smallest number of modes whose frequency response is within ``rel_tol`` of the exact model
     (relative error of the complex response) on a log grid over the band ``omega`` [rad/s].
@@ -185,6 +279,11 @@ def mode_count_for_accuracy(p: ActuatorParams, rel_tol: float = 0.01,
         the rounding floor of the comparison (1e-12) or when the error's known rate of decrease
         (``n**-3``, ``n**-1`` without the remainder) from the counts tried puts ``max_modes``
         more than 100 times above ``rel_tol``. Each call costs a few milliseconds.
+
+    Examples
+    --------
+    >>> mode_count_for_accuracy(pc.ActuatorParams.paper())
+    11
     """
     check_params(p, "p")
     rel_tol = check_float(rel_tol, "rel_tol", "1", positive=True)
@@ -247,7 +346,7 @@ def _ss_freq(A, B, Cy, w):
     return out
 
 
-def zoh_response(p: ActuatorParams, t, V, n_modes: int = 40) -> np.ndarray:
+def zoh_response(p: ActuatorParams, t: ArrayLike, V: ArrayLike, n_modes: int = 40) -> np.ndarray:
     """Displacement of the modal plant at rest at ``t[0]``, driven by ``V`` under a zero-order hold.
 
     ``V[k]`` is applied on ``[t[k], t[k+1])``. The result is exact for that input (no integration
@@ -278,6 +377,14 @@ def zoh_response(p: ActuatorParams, t, V, n_modes: int = 40) -> np.ndarray:
         ``p`` not an ActuatorParams, complex or non-numeric ``V``, ``n_modes`` not an integer.
     ValueError
         A bad time grid, ``V`` of another shape than ``t`` or not finite, ``n_modes < 1``.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> t = np.linspace(0.0, 200.0, 2001)
+    >>> y = zoh_response(p, t, np.ones(t.size), n_modes=11)
+    >>> round(float(y[-1] / p.dc_gain), 3)              # settled at the DC gain
+    1.0
     """
     check_params(p, "p")
     tt = check_time_grid(t, "t")
@@ -360,26 +467,44 @@ class _ScheduledRHS:
         return np.array([y, current])
 
 
-def scheduled_plant(nominal: ActuatorParams, schedule=None, n_modes: int = 40,
-                    remainder: bool = True, name: str = "plant") -> ct.NonlinearIOSystem:
+def scheduled_plant(nominal: ActuatorParams, schedule: Callable[[float], ActuatorParams] | None = None,
+                    n_modes: int = 40, remainder: bool = True, name: str = "plant") -> ct.NonlinearIOSystem:
     """The modal plant as a :class:`control.NonlinearIOSystem` whose parameters follow a schedule.
+
+    The block has input ``V`` [V], outputs ``y`` [m] and ``I`` [A], and states ``Q_C``, ``q0``...
+    (charges divided by the nominal ``C`` times one volt).
 
     Parameters
     ----------
     nominal : ActuatorParams
         Parameters at ``t = 0``; they fix ``h`` and ``delta`` (the mode shapes) and the state scale.
-    schedule : callable ``t -> ActuatorParams`` or None
-        The plant's true parameters at time ``t`` [s]. Only D, R, C and Cm may change: the modal
-        basis is that of the nominal ``h`` and ``delta``.
-    n_modes : int
-        Number of diffusion modes (>= 1).
-    remainder : bool
+    schedule : callable or None, optional
+        ``t -> ActuatorParams``: the plant's true parameters at time ``t`` [s]. Only D, R, C and Cm
+        may change: the modal basis is that of the nominal ``h`` and ``delta``. None keeps
+        ``nominal``.
+    n_modes : int, optional
+        Number of diffusion modes [1] (>= 1).
+    remainder : bool, optional
         Hold the truncated modes in quasi-steady state (exact DC gain).
-    name : str
+    name : str, optional
         System name.
 
-    The block has input ``V`` [V], outputs ``y`` [m] and ``I`` [A], and states ``Q_C``, ``q0``...
-    (charges divided by the nominal ``C`` times one volt).
+    Returns
+    -------
+    control.NonlinearIOSystem
+        The scheduled plant.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad argument.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> P = scheduled_plant(p, pc.schedules.StepChange(p, 10.0, D=0.8), n_modes=5)
+    >>> P.nstates, P.input_labels, P.output_labels
+    (6, ['V'], ['y', 'I'])
     """
     check_params(nominal, "nominal")
     n = check_modes(n_modes)

@@ -32,11 +32,13 @@ coefficient and the parameters, never an unstable model.
 from __future__ import annotations
 
 import functools
+from collections.abc import Sequence
 
 import control as ct
 import numpy as np
 import scipy.linalg as sla
 import scipy.optimize as so
+from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_choice, check_int, check_omega, check_pair
 from . import symbolic
@@ -59,8 +61,30 @@ def _args(p: ActuatorParams):
 def series_tf(p: ActuatorParams, n_terms: int, with_remainder: bool = False) -> ct.TransferFunction:
     """Series model truncated at ``n_terms`` (eq. 16 for ``n_terms=2``), order ``n_terms + 1``.
 
-    With ``with_remainder`` (a bool) the constant remainder of the series is kept (exact DC gain).
-    ``n_terms`` is an integer from 1 to 12.
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    n_terms : int
+        Terms of the series kept [1], from 1 to 12.
+    with_remainder : bool, optional
+        Keep the constant remainder of the series (exact DC gain).
+
+    Returns
+    -------
+    control.TransferFunction
+        ``y/V`` [m/V], named ``series<n_terms>``, input ``V``, output ``y``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad argument.
+
+    Examples
+    --------
+    >>> G = series_tf(pc.ActuatorParams.paper(), 2)
+    >>> G.name, len(G.den[0][0]) - 1                     # name, order
+    ('series2', 3)
     """
     check_params(p, "p")
     n = check_int(n_terms, "n_terms", 1, 12)
@@ -114,11 +138,36 @@ def _series_rows(rows: np.ndarray, with_remainder: bool) -> tuple[np.ndarray, np
     return num, den
 
 
-def reduced_coefficients_batch(params, method: str = "paper") -> np.ndarray:
-    """``[a1, a2, b1, b2]`` of :func:`reduced_tf` for many parameter sets at once, shape (n, 4).
+def reduced_coefficients_batch(params: Sequence[ActuatorParams], method: str = "paper") -> np.ndarray:
+    """``[a1, a2, b1, b2]`` of :func:`reduced_tf` for many parameter sets at once.
 
     ``"paper"`` and ``"dc"`` are computed in one vectorised pass (the same arithmetic as
     :func:`reduced_tf`); the other methods one set at a time.
+
+    Parameters
+    ----------
+    params : sequence of ActuatorParams
+        The parameter sets.
+    method : str, optional
+        One of :data:`REDUCTION_METHODS`.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n, 4)``: ``a1`` [1/s], ``a2`` [1/s^2], ``b1`` [m/(V s)], ``b2`` [m/(V s^2)].
+
+    Raises
+    ------
+    TypeError
+        For an element that is not an :class:`~polyctl.ActuatorParams`.
+    ValueError
+        For an unknown method or a reduction that is not stable with positive coefficients.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> reduced_coefficients_batch([p, p.scaled(D=0.8)]).shape
+    (2, 4)
     """
     check_choice(method, "method", REDUCTION_METHODS)
     params = [check_params(q, f"params[{i}]") for i, q in enumerate(params)]
@@ -135,9 +184,34 @@ def reduced_coefficients_batch(params, method: str = "paper") -> np.ndarray:
 
 
 def reduced_coefficient_rows(rows: np.ndarray, method: str = "paper") -> np.ndarray:
-    """``[a1, a2, b1, b2]`` of the ``"paper"`` or ``"dc"`` reduction for parameter sets given as
-    rows of :data:`~polyctl.model.params.FIELDS` values (SI), shape (n, 6) -> (n, 4); no checks
-    (the caller's values come from validated parameters)."""
+    """``[a1, a2, b1, b2]`` of the ``"paper"`` or ``"dc"`` reduction for rows of parameter values.
+
+    No checks: the caller's values come from validated parameters.
+
+    Parameters
+    ----------
+    rows : numpy.ndarray
+        Shape ``(n, 6)``: values of :data:`~polyctl.model.params.FIELDS` (SI units).
+    method : {"paper", "dc"}, optional
+        The reduction.
+
+    Returns
+    -------
+    numpy.ndarray
+        Shape ``(n, 4)``: ``a1`` [1/s], ``a2`` [1/s^2], ``b1`` [m/(V s)], ``b2`` [m/(V s^2)].
+
+    Raises
+    ------
+    ValueError
+        For another method.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> rows = np.array([list(p.as_dict().values())])
+    >>> bool(np.allclose(reduced_coefficient_rows(rows, "dc")[0], reduced_coefficients_numeric(p, "dc")))
+    True
+    """
     if method not in ("paper", "dc"):
         raise ValueError(f"method must be 'paper' or 'dc' here, got {method!r}")
     return _drop_far_pairs(*_series_rows(np.asarray(rows, float), method == "dc"))
@@ -162,13 +236,36 @@ def _balancing(Wc: np.ndarray, Wo: np.ndarray, order: int):
 def balanced_truncation(sys: ct.StateSpace, order: int) -> tuple[ct.StateSpace, np.ndarray]:
     """Square-root balanced truncation of a stable state-space model.
 
-    Returns the reduced model and all Hankel singular values. Works on ill-conditioned Gramians
-    (those of a diffusion plant span tens of decades) by factorising them through symmetric
-    eigendecompositions instead of Cholesky.
+    Works on ill-conditioned Gramians (those of a diffusion plant span tens of decades) by
+    factorising them through symmetric eigendecompositions instead of Cholesky.
 
-    ``sys`` must be a continuous-time, stable :class:`control.StateSpace` with finite matrices and
-    ``order`` an integer with ``1 <= order < sys.nstates`` (ValueError if the model has fewer than
-    ``order`` nonzero Hankel singular values).
+    Parameters
+    ----------
+    sys : control.StateSpace
+        Continuous-time, stable, with finite matrices.
+    order : int
+        Order of the reduced model [1], ``1 <= order < sys.nstates``.
+
+    Returns
+    -------
+    reduced : control.StateSpace
+        The reduced model.
+    hsv : numpy.ndarray
+        All Hankel singular values of ``sys``, decreasing.
+
+    Raises
+    ------
+    TypeError
+        If ``sys`` is not a :class:`control.StateSpace`.
+    ValueError
+        For an unstable or discrete-time model, a bad ``order``, or fewer than ``order`` nonzero
+        Hankel singular values.
+
+    Examples
+    --------
+    >>> red, hsv = balanced_truncation(pc.modal_plant(pc.ActuatorParams.paper(), 10), 2)
+    >>> red.nstates, hsv.size
+    (2, 11)
     """
     if not isinstance(sys, ct.StateSpace):
         raise TypeError(f"sys must be a control.StateSpace, got {type(sys).__name__}")
@@ -215,10 +312,35 @@ def _fit_second_order(p: ActuatorParams, start: tuple[np.ndarray, np.ndarray], b
     return np.array([b1, b2]), np.array([1.0, a1, a2])
 
 
-def check_second_order(coefficients, p: ActuatorParams, method: str) -> np.ndarray:
-    """``[a1, a2, b1, b2]`` of ``(b1 s + b2)/(s^2 + a1 s + a2)`` if all are finite and > 0 (stable
-    poles and zero, positive DC gain), else ValueError naming the coefficient, the method and the
-    parameters ``p``."""
+def check_second_order(coefficients: ArrayLike, p: ActuatorParams, method: str) -> np.ndarray:
+    """``[a1, a2, b1, b2]`` of ``(b1 s + b2)/(s^2 + a1 s + a2)`` if all are finite and > 0.
+
+    All positive means stable poles and zero and a positive DC gain.
+
+    Parameters
+    ----------
+    coefficients : array_like
+        ``[a1, a2, b1, b2]`` [1/s, 1/s^2, m/(V s), m/(V s^2)].
+    p : ActuatorParams
+        The parameters reduced, for the message.
+    method : str
+        The reduction method, for the message.
+
+    Returns
+    -------
+    numpy.ndarray
+        The coefficients as floats.
+
+    Raises
+    ------
+    ValueError
+        Naming the coefficient, the method and ``p``, for a coefficient not finite and > 0.
+
+    Examples
+    --------
+    >>> check_second_order([4.2, 1.46, 1.6e-4, 4.5e-4], pc.ActuatorParams.paper(), "paper")
+    array([4.20e+00, 1.46e+00, 1.60e-04, 4.50e-04])
+    """
     c = np.asarray(coefficients, float)
     for name, v in zip(("a1", "a2", "b1", "b2"), c):
         if not (np.isfinite(v) and v > 0):
@@ -255,26 +377,40 @@ def _balanced_modal(p: ActuatorParams, n_modes: int, order: int = 2) -> tuple:
 
 
 def reduced_tf(p: ActuatorParams, method: str = "paper", *, n_modes: int = 60,
-               band=DEFAULT_BAND) -> ct.TransferFunction:
+               band: tuple[float, float] = DEFAULT_BAND) -> ct.TransferFunction:
     """Second-order model ``(b1 s + b2)/(s^2 + a1 s + a2)`` of ``y/V`` [m/V].
+
+    ``n_modes`` and ``band`` are checked whatever the method.
 
     Parameters
     ----------
     p : ActuatorParams
-    method : {"paper", "closed_form", "dc", "balanced", "fit"}
+        Actuator parameters.
+    method : {"paper", "closed_form", "dc", "balanced", "fit"}, optional
         See the module docstring.
-    n_modes : int
-        Modes of the plant reduced by ``"balanced"`` (>= 2).
-    band : (float, float)
+    n_modes : int, optional
+        Modes of the plant reduced by ``"balanced"`` [1] (>= 2).
+    band : (float, float), optional
         Frequency band ``(low, high)`` [rad/s] of the ``"fit"`` method, ``0 < low < high``.
 
-    ``n_modes`` and ``band`` are checked whatever the method.
+    Returns
+    -------
+    control.TransferFunction
+        Named ``reduced_<method>``, input ``V``, output ``y``.
 
     Raises
     ------
     ValueError
         A bad option, or (:func:`check_second_order`) a model that is not stable with every
         coefficient > 0: the method fails for these parameters; never an unstable model.
+
+    Examples
+    --------
+    >>> G = reduced_tf(pc.ActuatorParams.paper(), "dc")
+    >>> G.name, G.input_labels, G.output_labels
+    ('reduced_dc', ['V'], ['y'])
+    >>> round(float(G.dcgain()) * 1e3, 4)               # exact DC gain [mm/V]
+    0.3436
     """
     check_params(p, "p")
     check_choice(method, "method", REDUCTION_METHODS)
@@ -310,7 +446,31 @@ def _coeffs_cached(args: tuple, method: str) -> tuple:
 
 
 def reduced_coefficients_numeric(p: ActuatorParams, method: str = "paper") -> np.ndarray:
-    """``[a1, a2, b1, b2]`` of :func:`reduced_tf` as a float array (cached per parameter set)."""
+    """``[a1, a2, b1, b2]`` of :func:`reduced_tf` as a float array (cached per parameter set).
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Actuator parameters.
+    method : str, optional
+        One of :data:`REDUCTION_METHODS`.
+
+    Returns
+    -------
+    numpy.ndarray
+        ``a1`` [1/s], ``a2`` [1/s^2], ``b1`` [m/(V s)], ``b2`` [m/(V s^2)].
+
+    Raises
+    ------
+    ValueError
+        For an unknown method or a reduction that fails.
+
+    Examples
+    --------
+    >>> a1, a2, b1, b2 = reduced_coefficients_numeric(pc.ActuatorParams.paper())
+    >>> round(float(a1), 4), round(float(a2), 4)
+    (4.2195, 1.4596)
+    """
     check_params(p, "p")
     check_choice(method, "method", REDUCTION_METHODS)
     return np.array(_coeffs_cached(_args(p), method))
@@ -369,7 +529,7 @@ def _order_and_dc(model):
     return int(den.size - 1), float(np.real(ct.dcgain(model)))
 
 
-def error_report(p: ActuatorParams, models: dict | None = None, omega=None) -> list[dict]:
+def error_report(p: ActuatorParams, models: dict | None = None, omega: ArrayLike | None = None) -> list[dict]:
     """Errors of rational models against the exact model over a band.
 
     Parameters
@@ -389,6 +549,18 @@ def error_report(p: ActuatorParams, models: dict | None = None, omega=None) -> l
     ``|G_r/G - 1|`` on the grid) and ``dc_gain`` [m/V]. A :class:`control.FrequencyResponseData`
     model (e.g. measured data) is interpolated on the grid (log-magnitude and phase, linear in
     log-frequency) and reports order -1 and no DC gain.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad parameters, models or frequencies.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> row, = error_report(p, {"paper": reduced_tf(p, "paper")})
+    >>> row["model"], row["order"], round(row["dc_gain_err"], 3)
+    ('paper', 2, -0.099)
     """
     check_params(p, "p")
     w = np.logspace(-2, 2, 400) if omega is None else check_omega(omega)
@@ -421,7 +593,31 @@ _ROW_KEYS = ("model", "order", "max_rel_mag_err", "max_phase_err_deg", "dc_gain_
 
 
 def error_table(rows: list[dict]) -> str:
-    """Format :func:`error_report` rows (a list of dicts) as a plain-text table."""
+    """Format :func:`error_report` rows as a plain-text table.
+
+    Parameters
+    ----------
+    rows : list of dict
+        Rows of :func:`error_report`.
+
+    Returns
+    -------
+    str
+        One line per model: order, errors of magnitude, phase, DC gain and peak relative error.
+
+    Raises
+    ------
+    TypeError
+        For rows that are not a list of :func:`error_report` dicts.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> print(error_table(error_report(p, {"dc": reduced_tf(p, "dc")})))
+    model                  order  max|mag| err  max phase err  DC gain err  Hinf rel err
+    ------------------------------------------------------------------------------------
+    dc                         2        32.15%         9.65deg        0.00%        33.57%
+    """
     if not isinstance(rows, (list, tuple)):
         raise TypeError(f"rows must be a list of error_report rows (dicts), got "
                         f"{type(rows).__name__}")

@@ -23,6 +23,7 @@ costs microseconds after the first call.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 
 import sympy as sp
 
@@ -48,8 +49,19 @@ s = sp.Symbol("s")
 _n = sp.Symbol("n", integer=True, nonnegative=True)
 
 
-def exact_g():
-    """``g(s)`` of the exact model as a SymPy expression."""
+def exact_g() -> sp.Expr:
+    """``g(s)`` of the exact model as a SymPy expression.
+
+    Returns
+    -------
+    sympy.Expr
+        ``sqrt(D)/(delta sqrt(s)) tanh(h sqrt(s/D))`` in the module's symbols.
+
+    Examples
+    --------
+    >>> exact_g()
+    sqrt(D)*tanh(h*sqrt(s)/sqrt(D))/(delta*sqrt(s))
+    """
     return sp.sqrt(D) / (delta * sp.sqrt(s)) * sp.tanh(h * sp.sqrt(s / D))
 
 
@@ -60,11 +72,30 @@ def pole(n: int):
     return sp.pi**2 * (2 * n + 1) ** 2 * D / (4 * h**2)
 
 
-def series_g(n_terms=None, with_remainder: bool = False):
+def series_g(n_terms: int | None = None, with_remainder: bool = False) -> sp.Expr:
     """The Mittag-Leffler series of ``g(s)``.
 
-    With ``n_terms=None`` the infinite :class:`sympy.Sum`; otherwise its first ``n_terms`` terms
-    (an integer >= 1), plus the constant remainder :func:`remainder` when ``with_remainder``.
+    Parameters
+    ----------
+    n_terms : int or None, optional
+        Terms kept [1], ``>= 1``; None for the infinite :class:`sympy.Sum`.
+    with_remainder : bool, optional
+        Add the constant remainder :func:`remainder` of the truncated terms.
+
+    Returns
+    -------
+    sympy.Expr
+        The series in ``s`` and the module's symbols.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad ``n_terms`` or ``with_remainder``.
+
+    Examples
+    --------
+    >>> series_g(1)
+    2*D/(delta*h*(pi**2*D/(4*h**2) + s))
     """
     with_remainder = check_bool(with_remainder, "with_remainder")
     if n_terms is not None:
@@ -78,18 +109,66 @@ def series_g(n_terms=None, with_remainder: bool = False):
     return g
 
 
-def remainder(n_terms: int):
-    """``h/delta - sum_{n<N} k/p_n = (h/delta) (1 - (8/pi^2) sum_{n<N} 1/(2n+1)^2)``: independent of D."""
+def remainder(n_terms: int) -> sp.Expr:
+    """Constant remainder of the series truncated at ``n_terms``: it does not depend on D.
+
+    ``h/delta - sum_{n<N} k/p_n = (h/delta) (1 - (8/pi^2) sum_{n<N} 1/(2n+1)^2)``.
+
+    Parameters
+    ----------
+    n_terms : int
+        Terms kept [1], ``>= 1``.
+
+    Returns
+    -------
+    sympy.Expr
+        The remainder [1] in ``h`` and ``delta``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad ``n_terms``.
+
+    Examples
+    --------
+    >>> remainder(2)
+    -80*h/(9*pi**2*delta) + h/delta
+    """
     n_terms = check_int(n_terms, "n_terms", 0)
     partial = sum((sp.Rational(1, (2 * i + 1) ** 2) for i in range(n_terms)), sp.Integer(0))
     return sp.simplify(h / delta * (1 - 8 / sp.pi**2 * partial))
 
 
-def series_transfer_function(n_terms: int, with_remainder: bool = False):
+def series_transfer_function(n_terms: int, with_remainder: bool = False) -> tuple[sp.Poly, sp.Poly]:
     """``(num, den)``: SymPy polynomials in ``s`` of the truncated model, ``den`` monic.
 
     ``y/V = Cm / (s R + 1/(C (1 + g_N(s))))``; ``den`` has degree ``n_terms + 1`` and ``num`` degree
-    ``n_terms`` (an integer >= 1). Cached.
+    ``n_terms``. Cached.
+
+    Parameters
+    ----------
+    n_terms : int
+        Terms of the series kept [1], ``>= 1``.
+    with_remainder : bool, optional
+        Keep the constant remainder (exact DC gain).
+
+    Returns
+    -------
+    num : sympy.Poly
+        Numerator in ``s``.
+    den : sympy.Poly
+        Monic denominator in ``s``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad ``n_terms`` or ``with_remainder``.
+
+    Examples
+    --------
+    >>> num, den = series_transfer_function(1)
+    >>> num.degree(), den.degree()
+    (1, 2)
     """
     return _series_tf(check_int(n_terms, "n_terms", 1),
                       check_bool(with_remainder, "with_remainder"))
@@ -108,10 +187,34 @@ def _series_tf(n_terms: int, with_remainder: bool):
     return num, den
 
 
-def series_coefficients(n_terms: int = 2, with_remainder: bool = False):
-    """Coefficients of the truncated model: ``{"b1'": ..., "a1'": ...}`` as in eq. (16).
+def series_coefficients(n_terms: int = 2, with_remainder: bool = False) -> dict[str, sp.Expr]:
+    """Coefficients of the truncated model, named as in eq. (16).
 
     Numerator ``b1' s^N + ... + b(N+1)'``; monic denominator ``s^(N+1) + a1' s^N + ... + a(N+1)'``.
+
+    Parameters
+    ----------
+    n_terms : int, optional
+        Terms of the series kept [1], ``>= 1`` (eq. 16 for 2).
+    with_remainder : bool, optional
+        Keep the constant remainder (exact DC gain).
+
+    Returns
+    -------
+    dict of str to sympy.Expr
+        ``{"b1'": ..., "a1'": ...}`` in the module's symbols.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad ``n_terms`` or ``with_remainder``.
+
+    Examples
+    --------
+    >>> sorted(series_coefficients(1))
+    ["a1'", "a2'", "b1'", "b2'"]
+    >>> series_coefficients(1)["b1'"]
+    Cm/R
     """
     num, den = series_transfer_function(n_terms, with_remainder)
     out = {}
@@ -134,20 +237,66 @@ def _reduced(with_remainder: bool):
     }
 
 
-def reduced_coefficients(with_remainder: bool = False) -> dict:
+def reduced_coefficients(with_remainder: bool = False) -> dict[str, sp.Expr]:
     """Closed-form coefficients of eq. (17), ``(b1 s + b2)/(s^2 + a1 s + a2)``.
 
-    Returns ``{"a1", "a2", "b1", "b2"}``: SymPy expressions in the symbols ``D, h, R, delta, C, Cm``
-    (the paper's method). With ``with_remainder`` the series carries the constant remainder, so the DC
-    gain ``b2/a2`` equals the exact ``Cm C (1 + h/delta)``.
+    With ``with_remainder`` the series carries the constant remainder, so the DC gain ``b2/a2``
+    equals the exact ``Cm C (1 + h/delta)``.
+
+    Parameters
+    ----------
+    with_remainder : bool, optional
+        Reduce the series with its constant remainder.
+
+    Returns
+    -------
+    dict of str to sympy.Expr
+        ``{"a1", "a2", "b1", "b2"}``: expressions in the symbols ``D, h, R, delta, C, Cm`` (the
+        paper's method).
+
+    Raises
+    ------
+    TypeError
+        For a ``with_remainder`` that is not a bool.
+
+    Examples
+    --------
+    >>> sorted(reduced_coefficients())
+    ['a1', 'a2', 'b1', 'b2']
     """
     return dict(_reduced(check_bool(with_remainder, "with_remainder")))
 
 
-def coefficient_function(kind: str, n_terms: int = 2, with_remainder: bool = False):
+def coefficient_function(kind: str, n_terms: int = 2,
+                         with_remainder: bool = False) -> Callable[..., tuple[tuple, tuple]]:
     """A cached numeric function ``f(D, h, R, delta, C, Cm) -> (num, den)`` of coefficient tuples.
 
-    ``kind`` is ``"series"`` (eq. 16 for ``n_terms``, an integer >= 1) or ``"reduced"`` (eq. 17).
+    Parameters
+    ----------
+    kind : {"series", "reduced"}
+        ``"series"``: eq. (16) for ``n_terms``; ``"reduced"``: eq. (17).
+    n_terms : int, optional
+        Terms of the series [1], ``>= 1``.
+    with_remainder : bool, optional
+        Keep the constant remainder.
+
+    Returns
+    -------
+    callable
+        ``f(D, h, R, delta, C, Cm)`` (SI values) returning ``(num, den)``, tuples of floats in
+        descending powers of ``s``.
+
+    Raises
+    ------
+    ValueError
+        For an unknown ``kind`` or a bad ``n_terms``.
+
+    Examples
+    --------
+    >>> f = coefficient_function("reduced")
+    >>> num, den = f(*pc.ActuatorParams.paper().as_dict().values())
+    >>> len(num), len(den)
+    (2, 3)
     """
     if not isinstance(kind, str) or kind not in ("reduced", "series"):
         raise ValueError(f"unknown kind {kind!r}; valid: ['reduced', 'series']")

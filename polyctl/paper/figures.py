@@ -33,6 +33,7 @@ from ..plotting import (
     step_comparison_plot,
 )
 from ..sim import scenarios
+from ..sim.results import SimulationResult
 from ..sim.simulation import simulate
 
 __all__ = ["fig5_data", "fig5_plot", "fig6_data", "fig6_plot", "reproduce", "metrics_table",
@@ -172,9 +173,30 @@ def _jsonable(x):
     return x
 
 
-def window_rms(res, t_start: float, t_stop: float = math.inf) -> float:
-    """RMS of the tracking error ``y - y_model`` [m] of a result over ``t_start <= t < t_stop``
-    [s] (NaN for an empty window)."""
+def window_rms(res: SimulationResult, t_start: float, t_stop: float = math.inf) -> float:
+    """RMS of the tracking error ``y - y_model`` of a result over ``t_start <= t < t_stop``.
+
+    Parameters
+    ----------
+    res : SimulationResult
+        A closed-loop result (``time`` [s], ``y`` and ``y_model`` [m]).
+    t_start : float
+        Start of the window [s].
+    t_stop : float, optional
+        End of the window [s], excluded.
+
+    Returns
+    -------
+    float
+        The RMS error [m]; NaN for an empty window.
+
+    Examples
+    --------
+    >>> from types import SimpleNamespace
+    >>> res = SimpleNamespace(time=np.arange(4.0), y=np.array([0.0, 1.0, 1.0, 3.0]), y_model=np.zeros(4))
+    >>> window_rms(res, 1.0, 3.0), window_rms(res, 10.0)
+    (1.0, nan)
+    """
     t = np.asarray(res.time)
     sel = (t >= t_start) & (t < t_stop)
     err = (np.asarray(res.y) - np.asarray(res.y_model))[sel]
@@ -182,9 +204,31 @@ def window_rms(res, t_start: float, t_stop: float = math.inf) -> float:
 
 
 def metrics_table(runs: dict, change_at: float = 10.0, settle: float = 5.0) -> str:
-    """Plain-text table of :func:`fig6_data` output: RMS errors before the change time and from
-    ``settle`` s after it, the same windows for the nominal runs, relative to the reference
-    amplitude."""
+    """Plain-text table of :func:`fig6_data` output.
+
+    RMS errors before the change time and from ``settle`` s after it, the same windows for the
+    nominal runs, relative to the reference amplitude.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{(case, controller): SimulationResult}`` as :func:`fig6_data` returns.
+    change_at : float, optional
+        Time of the change [s].
+    settle : float, optional
+        Time after the change before the second window [s].
+
+    Returns
+    -------
+    str
+        One line per case and controller.
+
+    Examples
+    --------
+    >>> res = simulate(scenarios.paper(t_end=16.0), "fixed", backend="numpy")
+    >>> print(metrics_table({("drop", "fixed"): res}).splitlines()[0])
+    case     controller  RMS t<10s  RMS t>=15s   max |V|
+    """
     head = (f"{'case':<9}{'controller':<11}{'RMS t<' + format(change_at, 'g') + 's':>13}"
             f"{'RMS t>=' + format(change_at + settle, 'g') + 's':>14}{'max |V|':>10}")
     lines = [head, "-" * len(head)]

@@ -20,9 +20,11 @@ projection bounds are built from (:func:`polyctl.design.projection_bounds`).
 
 from __future__ import annotations
 
+import concurrent.futures as cf
 import math
 import time
 import warnings
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -64,6 +66,17 @@ def draw_factors(n: int, seed: int = 0, spread: dict | None = None,
     -------
     dict
         ``{field: ndarray (n,)}`` in the order D, R, C, Cm.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad option.
+
+    Examples
+    --------
+    >>> f = draw_factors(5, seed=1)
+    >>> list(f), f["D"].shape
+    (['D', 'R', 'C', 'Cm'], (5,))
     """
     n = check_int(n, "n", 1)
     factors, _ = _draw(n, seed, spread, distribution)
@@ -98,7 +111,7 @@ def _draw(n, seed, spread, distribution):
 
 def variation_scenarios(factors: dict, change: str = "step", change_at: float = 10.0,
                         t_end: float = 30.0, nominal: ActuatorParams | None = None,
-                        noise_std: float = 0.0, noise_seeds=None, name: str = "mc",
+                        noise_std: float = 0.0, noise_seeds: Sequence[int] | None = None, name: str = "mc",
                         **scenario_options) -> list[Scenario]:
     """One scenario per draw: the controller designed for ``nominal``, the plant changed by the factors.
 
@@ -118,10 +131,28 @@ def variation_scenarios(factors: dict, change: str = "step", change_at: float = 
         Design point; default Table 1.
     noise_std : float
         Measurement noise [m]; the noise of run ``i`` has seed ``noise_seeds[i]`` (default ``i``).
+    noise_seeds : sequence of int or None, optional
+        Seed of the noise of each run; None for ``0, 1, ...``.
     name : str
         Scenario ``i`` is named ``f"{name}{i}"``.
     **scenario_options
         Other :class:`~polyctl.scenarios.Scenario` fields (``reference``, ``settings``, ``dt``, ...).
+
+    Returns
+    -------
+    list of Scenario
+        One per draw, named ``f"{name}{i}"``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad factors or options.
+
+    Examples
+    --------
+    >>> scs = variation_scenarios(draw_factors(3, seed=1), t_end=16.0)
+    >>> [sc.name for sc in scs]
+    ['mc0', 'mc1', 'mc2']
     """
     if change not in CHANGES:
         raise ValueError(f"unknown change {change!r}; valid: {list(CHANGES)}")
@@ -167,6 +198,16 @@ class MonteCarloResult:
         The arguments of the study (seed, spread, distribution, change, ...).
     wall_time : float
         [s] for all runs.
+    controllers : list of str
+        The controllers run.
+    n : int
+        Number of draws.
+
+    Examples
+    --------
+    >>> mc = monte_carlo(n=2, seed=1, t_end=16.0, progress=False, backend="numpy")
+    >>> mc.n, mc.controllers
+    (2, ['str', 'fixed'])
     """
 
     factors: dict
@@ -183,13 +224,32 @@ class MonteCarloResult:
     def n(self) -> int:
         return len(next(iter(self.factors.values())))
 
-    def summary(self, metrics=DEFAULT_METRICS, baseline: str = "fixed",
+    def summary(self, metrics: Sequence[str] = DEFAULT_METRICS, baseline: str = "fixed",
                 challenger: str = "str") -> dict:
         """Statistics of each metric per controller, and how often ``challenger`` beats ``baseline``.
 
-        Returns ``{controller: {metric: {"mean", "median", "p90", "max", "n_ok"}}}`` (over the runs
-        that did not fail), plus, when both controllers ran, ``"wins"``:
-        ``{metric: fraction of runs (where both succeeded) with challenger < baseline}``.
+        Parameters
+        ----------
+        metrics : sequence of str, optional
+            Metric names (relative errors [1]).
+        baseline : str, optional
+            The controller compared against.
+        challenger : str, optional
+            The controller compared.
+
+        Returns
+        -------
+        dict
+            ``{controller: {metric: {"mean", "median", "p90", "max", "n_ok"}}}`` (over the runs that
+            did not fail), plus, when both controllers ran, ``"wins"``:
+            ``{metric: fraction of runs (where both succeeded) with challenger < baseline}``.
+
+        Examples
+        --------
+        >>> mc = monte_carlo(n=2, seed=1, t_end=16.0, progress=False, backend="numpy")
+        >>> s = mc.summary()
+        >>> sorted(s["str"]["rms_err_after_rel"]), s["str"]["rms_err_after_rel"]["n_ok"]
+        (['max', 'mean', 'median', 'n_ok', 'p90'], 2)
         """
         out = {}
         for c, ms in self.metrics.items():
@@ -210,9 +270,30 @@ class MonteCarloResult:
             out["wins"] = {"challenger": challenger, "baseline": baseline, **wins}
         return out
 
-    def table(self, metrics=DEFAULT_METRICS, baseline: str = "fixed",
+    def table(self, metrics: Sequence[str] = DEFAULT_METRICS, baseline: str = "fixed",
               challenger: str = "str") -> str:
-        """:meth:`summary` as a text table (errors in % of the reference amplitude)."""
+        """:meth:`summary` as a text table (errors in % of the reference amplitude).
+
+        Parameters
+        ----------
+        metrics : sequence of str, optional
+            Metric names.
+        baseline : str, optional
+            The controller compared against.
+        challenger : str, optional
+            The controller compared.
+
+        Returns
+        -------
+        str
+            The table.
+
+        Examples
+        --------
+        >>> mc = monte_carlo(n=2, seed=1, t_end=16.0, progress=False, backend="numpy")
+        >>> print(mc.table().splitlines()[0])
+        Monte Carlo: 2 draws, change='step', seed=1; errors in % of the reference amplitude
+        """
         s = self.summary(metrics, baseline, challenger)
         head = f"{'metric':<20} {'controller':<10} {'mean':>8} {'median':>8} {'p90':>8} {'max':>8}"
         lines = [f"Monte Carlo: {self.n} draws, change={self.config.get('change')!r}, "
@@ -236,24 +317,65 @@ class MonteCarloResult:
         return "\n".join(lines)
 
 
-def monte_carlo(n: int = 200, controllers=("str", "fixed"), seed: int = 0,
+def monte_carlo(n: int = 200, controllers: str | Sequence[str] = ("str", "fixed"), seed: int = 0,
                 spread: dict | None = None, distribution: str = "lognormal",
                 change: str = "step", change_at: float = 10.0, t_end: float = 30.0,
                 nominal: ActuatorParams | None = None, noise_std: float = 0.0,
-                executor=None, progress: bool = True, chunk_size: int = 64,
+                executor: cf.Executor | None = None, progress: bool = True, chunk_size: int = 64,
                 backend: str | None = None, **scenario_options) -> MonteCarloResult:
     """Draw ``n`` plant variations, run every controller on each, collect the metrics.
 
-    Parameters are those of :func:`draw_factors` and :func:`variation_scenarios`;
-    ``controllers`` any of ``"str"``, ``"fixed"``, ``"oracle"``; ``executor``, ``progress`` and
-    ``chunk_size`` go to :func:`polyctl.sweep`. Failed runs leave NaN in the metrics and are listed
-    in ``failures``.
+    Failed runs leave NaN in the metrics and are listed in ``failures``.
+
+    Parameters
+    ----------
+    n : int, optional
+        Number of draws [1], >= 1.
+    controllers : str or sequence of str, optional
+        Any of ``"str"``, ``"fixed"``, ``"oracle"``.
+    seed : int, optional
+        Seed of the draws and of the noise.
+    spread : dict or None, optional
+        ``{field: s}`` as :func:`draw_factors`; None for :data:`DEFAULT_SPREAD`.
+    distribution : {"lognormal", "uniform"}, optional
+        As :func:`draw_factors`.
+    change : {"step", "drift", "initial"}, optional
+        As :func:`variation_scenarios`.
+    change_at : float, optional
+        Time of the change [s].
+    t_end : float, optional
+        Duration of each run [s].
+    nominal : ActuatorParams or None, optional
+        Design point; None for Table 1.
+    noise_std : float, optional
+        Measurement noise [m].
+    executor : concurrent.futures.Executor or None, optional
+        As :func:`polyctl.sweep`.
+    progress : bool, optional
+        Show a progress bar.
+    chunk_size : int, optional
+        Scenarios per batch [1], as :func:`polyctl.sweep`.
+    backend : {None, "numba", "numpy"}, optional
+        Backend of the sampled engine; None for numba when installed.
+    **scenario_options
+        Other :class:`~polyctl.Scenario` fields.
+
+    Returns
+    -------
+    MonteCarloResult
+        The factors and the metrics of every run.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad option.
 
     Examples
     --------
-    >>> mc = monte_carlo(n=100, seed=1)                  # doctest: +SKIP
-    >>> print(mc.table())                                # doctest: +SKIP
-    >>> pc.plotting.monte_carlo_plot(mc)                 # doctest: +SKIP
+    >>> mc = monte_carlo(n=2, seed=1, t_end=16.0, progress=False, backend="numpy")
+    >>> sorted(mc.factors), mc.failures
+    (['C', 'Cm', 'D', 'R'], [])
+    >>> cplt = pc.plotting.monte_carlo_plot(mc)          # doctest: +SKIP
     """
     n = check_int(n, "n", 1)
     ctrls = [controllers] if isinstance(controllers, str) else list(controllers)

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
 
 import numpy as np
 
@@ -56,10 +56,40 @@ class MultiSine:
 
     Two or more frequencies excite all four parameters of the second-order model (persistent
     excitation of order 4).
+
+    Parameters
+    ----------
+    amplitude : float, optional
+        Peak bound [m], > 0.
+    frequencies : sequence of float, optional
+        Angular frequencies [rad/s], > 0.
+    weights : sequence of float, optional
+        Weight [1] of each frequency, not all zero.
+    phases : sequence of float or None, optional
+        Phase [rad] of each frequency; None for zeros.
+    offset : float, optional
+        Constant added [m].
+
+    Attributes
+    ----------
+    peak : float
+        Amplitude used to normalise errors [m].
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad values or lengths that differ.
+
+    Examples
+    --------
+    >>> r = MultiSine()
+    >>> r.peak, round(float(r(1.0)), 9)
+    (0.0001, 6.8432e-05)
     """
 
-    def __init__(self, amplitude: float = 1e-4, frequencies=(0.5, 1.7), weights=(0.6, 0.4),
-                 phases=None, offset: float = 0.0):
+    def __init__(self, amplitude: float = 1e-4, frequencies: Sequence[float] = (0.5, 1.7),
+                 weights: Sequence[float] = (0.6, 0.4), phases: Sequence[float] | None = None,
+                 offset: float = 0.0) -> None:
         self.amplitude = check_float(amplitude, "amplitude", "m", positive=True)
         self.frequencies = tuple(check_float(f, "frequency", "rad/s", positive=True)
                                  for f in _sequence(frequencies, "frequencies"))
@@ -97,9 +127,35 @@ class MultiSine:
 
 
 class SquareWave:
-    """Square wave of ``amplitude`` [m] and ``period`` [s], edges smoothed over ``rise`` [s]."""
+    """Square wave of ``amplitude`` [m] and ``period`` [s], edges smoothed over ``rise`` [s].
 
-    def __init__(self, amplitude: float = 1e-4, period: float = 10.0, rise: float = 0.2):
+    Parameters
+    ----------
+    amplitude : float, optional
+        Peak [m], > 0.
+    period : float, optional
+        Period [s], > 0.
+    rise : float, optional
+        Time scale of the smoothed edges [s], > 0.
+
+    Attributes
+    ----------
+    peak : float
+        Amplitude used to normalise errors [m].
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a value that is not finite and > 0.
+
+    Examples
+    --------
+    >>> r = SquareWave(period=10.0)
+    >>> round(float(r(2.5)) * 1e4, 6), round(float(r(7.5)) * 1e4, 6)
+    (1.0, -1.0)
+    """
+
+    def __init__(self, amplitude: float = 1e-4, period: float = 10.0, rise: float = 0.2) -> None:
         self.amplitude = check_float(amplitude, "amplitude", "m", positive=True)
         self.period = check_float(period, "period", "s", positive=True)
         self.rise = check_float(rise, "rise", "s", positive=True)
@@ -120,9 +176,33 @@ class SquareWave:
 
 
 class ConstantReference:
-    """Constant set point ``value`` [m] after a smooth start over ``rise`` [s]."""
+    """Constant set point ``value`` [m] after a smooth start over ``rise`` [s].
 
-    def __init__(self, value: float = 1e-4, rise: float = 1.0):
+    Parameters
+    ----------
+    value : float, optional
+        Set point [m].
+    rise : float, optional
+        Time constant of the start [s], > 0.
+
+    Attributes
+    ----------
+    peak : float
+        ``|value|`` [m], used to normalise errors.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad value.
+
+    Examples
+    --------
+    >>> r = ConstantReference(1e-4, rise=1.0)
+    >>> r.peak, round(float(r(20.0)) * 1e4, 6)
+    (0.0001, 1.0)
+    """
+
+    def __init__(self, value: float = 1e-4, rise: float = 1.0) -> None:
         self.value = check_float(value, "value", "m")
         self.rise = check_float(rise, "rise", "s", positive=True)
 
@@ -141,5 +221,21 @@ class ConstantReference:
 
 
 def paper_reference(amplitude: float = 1e-4) -> MultiSine:
-    """The default reference: two sines (0.5 and 1.7 rad/s) of peak ``amplitude`` [m] (0.1 mm)."""
+    """The default reference: two sines (0.5 and 1.7 rad/s) of peak ``amplitude`` [m] (0.1 mm).
+
+    Parameters
+    ----------
+    amplitude : float, optional
+        Peak bound [m], > 0.
+
+    Returns
+    -------
+    MultiSine
+        The reference.
+
+    Examples
+    --------
+    >>> paper_reference().frequencies
+    (0.5, 1.7)
+    """
     return MultiSine(amplitude=amplitude)

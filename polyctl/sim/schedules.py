@@ -10,9 +10,10 @@ from __future__ import annotations
 
 import bisect
 import math
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Callable, Iterable, Mapping, Sequence
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_float, real_scalar
 from ..model.params import ActuatorParams
@@ -48,7 +49,21 @@ def _check_time(t) -> float:
 
 
 class Schedule:
-    """Base class: the nominal parameters held for all time."""
+    """Base class: the nominal parameters held for all time.
+
+    A schedule is a callable ``t -> ActuatorParams`` (``t`` [s]) with a ``change_times`` tuple.
+
+    Parameters
+    ----------
+    nominal : ActuatorParams
+        The nominal plant: factors multiply its values.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> Schedule(p)(5.0) == p, Schedule(p).describe()
+    (True, 'nominal plant')
+    """
 
     change_times: tuple = ()
 
@@ -65,9 +80,21 @@ class Schedule:
         return f"{type(self).__name__}()"
 
     def describe(self) -> str:
-        """A short label for figures and tables: ``"nominal plant"`` when the schedule holds the
-        nominal parameters; a subclass that changes them and does not override this method is
-        named by its class."""
+        """A short label for figures and tables.
+
+        ``"nominal plant"`` when the schedule holds the nominal parameters; a subclass that changes them
+        and does not override this method is named by its class.
+
+        Returns
+        -------
+        str
+            The label.
+
+        Examples
+        --------
+        >>> Schedule(pc.ActuatorParams.paper()).describe()
+        'nominal plant'
+        """
         if type(self).__call__ is Schedule.__call__:
             return "nominal plant"
         return f"{type(self).__name__} schedule"
@@ -81,9 +108,29 @@ class Steps(Schedule):
     """Piecewise-constant changes: ``[(t1, {"D": 0.8}), (t2, {"R": 1.5, "D": 0.8}), ...]``.
 
     Factors multiply the *nominal* values and hold from ``t_i`` until the next change.
+
+    Parameters
+    ----------
+    nominal : ActuatorParams
+        The nominal plant: factors multiply its values.
+    changes : sequence of (float, dict)
+        ``(t_i [s], {field: factor [1]})`` in increasing time.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad change (unknown field, factor not finite and > 0, times not increasing).
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> s = Steps(p, [(5.0, {"D": 0.8}), (10.0, {"R": 1.5})])
+    >>> s.change_times, s(12.0).R
+    ((5.0, 10.0), 22.5)
     """
 
-    def __init__(self, nominal: ActuatorParams, changes):
+    def __init__(self, nominal: ActuatorParams,
+                 changes: Sequence[tuple[float, Mapping[str, float]]]) -> None:
         super().__init__(nominal)
         if isinstance(changes, (str, bytes, Mapping)) or not isinstance(changes, Iterable):
             raise TypeError(f"changes must be a sequence of (time [s], factors) pairs, got "
@@ -127,15 +174,46 @@ class Steps(Schedule):
         return f"{type(self).__name__}({list(self.changes)})"
 
     def describe(self) -> str:
-        """A short label for figures and tables, e.g. ``"D x 0.8 from t = 10 s"``; several
-        changes are joined by ``"; "``."""
+        """A short label for figures and tables; several changes are joined by ``"; "``.
+
+        Returns
+        -------
+        str
+            E.g. ``"D x 0.8 from t = 10 s"``.
+
+        Examples
+        --------
+        >>> Steps(pc.ActuatorParams.paper(), [(5.0, {"D": 0.8}), (10.0, {"R": 1.5})]).describe()
+        'D x 0.8 from t = 5 s; R x 1.5 from t = 10 s'
+        """
         return "; ".join(
             ", ".join(f"{k} x {v:.3g}" for k, v in f.items()) + f" from t = {t:g} s"
             for t, f in self.changes)
 
 
 class StepChange(Steps):
-    """One change at ``at`` [s]: ``StepChange(p, at=10.0, D=0.8)`` is the paper's case."""
+    """One change at ``at`` [s]: ``StepChange(p, at=10.0, D=0.8)`` is the paper's case.
+
+    Parameters
+    ----------
+    nominal : ActuatorParams
+        The nominal plant: factors multiply its values.
+    at : float
+        Time of the change [s].
+    **factors
+        ``field=factor`` [1] for each changed field.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad time, field or factor.
+
+    Examples
+    --------
+    >>> s = StepChange(pc.ActuatorParams.paper(), 10.0, D=0.8)
+    >>> s.describe(), s.change_times
+    ('D x 0.8 from t = 10 s', (10.0,))
+    """
 
     def __init__(self, nominal: ActuatorParams, at: float, **factors):
         if not factors:
@@ -144,10 +222,32 @@ class StepChange(Steps):
 
 
 class LinearDrift(Schedule):
-    """Factors moving linearly from 1 at ``t_start`` to the given values at ``t_end`` [s], then held.
+    """Factors moving linearly from 1 at ``t_start`` to the given values at ``t_end``, then held.
 
     ``LinearDrift(p, 0.0, 600.0, R=1.5, C=0.7, Cm=0.8, D=0.7)`` mimics solvent evaporation in air
     (resistance up, capacitance, gain and diffusion down).
+
+    Parameters
+    ----------
+    nominal : ActuatorParams
+        The nominal plant: factors multiply its values.
+    t_start : float
+        Start of the drift [s].
+    t_end : float
+        End of the drift [s], after ``t_start``.
+    **final_factors
+        ``field=factor`` [1] reached at ``t_end``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad times, fields or factors.
+
+    Examples
+    --------
+    >>> d = LinearDrift(pc.ActuatorParams.paper(), 0.0, 30.0, R=1.5)
+    >>> d.factors(15.0), d(30.0).R
+    ({'R': 1.25}, 22.5)
     """
 
     def __init__(self, nominal: ActuatorParams, t_start: float, t_end: float, **final_factors):
@@ -159,7 +259,24 @@ class LinearDrift(Schedule):
         self.final = _check_factors(final_factors, "LinearDrift")
         self.change_times = (self.t_start,)
 
-    def factors(self, t: float) -> dict:
+    def factors(self, t: float) -> dict[str, float]:
+        """The factor of each drifting field at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        dict of str to float
+            ``{field: factor [1]}``.
+
+        Examples
+        --------
+        >>> LinearDrift(pc.ActuatorParams.paper(), 0.0, 30.0, R=1.5).factors(15.0)
+        {'R': 1.25}
+        """
         frac = min(1.0, max(0.0, (t - self.t_start) / (self.t_end - self.t_start)))
         return {k: 1.0 + frac * (v - 1.0) for k, v in self.final.items()}
 
@@ -173,16 +290,42 @@ class LinearDrift(Schedule):
         return f"LinearDrift({self.t_start}, {self.t_end}, {self.final})"
 
     def describe(self) -> str:
-        """A short label for figures and tables, e.g.
-        ``"R x 1.5, C x 0.7 drifting over 0-600 s"`` (the final factors)."""
+        """A short label for figures and tables (the final factors).
+
+        Returns
+        -------
+        str
+            E.g. ``"R x 1.5, C x 0.7 drifting over 0-600 s"``.
+
+        Examples
+        --------
+        >>> LinearDrift(pc.ActuatorParams.paper(), 0.0, 30.0, R=1.5).describe()
+        'R x 1.5 drifting over 0-30 s'
+        """
         factors = ", ".join(f"{k} x {v:.3g}" for k, v in self.final.items())
         return f"{factors} drifting over {self.t_start:g}-{self.t_end:g} s"
 
 
-def is_piecewise_constant(schedule) -> bool:
+def is_piecewise_constant(schedule: Callable[[float], ActuatorParams] | None) -> bool:
     """True for schedules known to change only at their ``change_times`` (None, Constant, Steps).
 
     Any other schedule is treated as continuously varying: the engines resample it on a grid.
+
+    Parameters
+    ----------
+    schedule : callable or None
+        The schedule.
+
+    Returns
+    -------
+    bool
+        Whether it is piecewise constant.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> is_piecewise_constant(StepChange(p, 10.0, D=0.8)), is_piecewise_constant(LinearDrift(p, 0, 30, D=0.7))
+    (True, False)
     """
     return (schedule is None or type(schedule) in (Schedule, Constant)
             or isinstance(schedule, (Steps, HeldSchedule)))
@@ -202,15 +345,39 @@ class HeldSchedule(Schedule):
     schedule (:func:`is_piecewise_constant`) needs no sampling: :func:`held_schedule` returns it as
     it is.
 
+    Parameters
+    ----------
+    schedule : callable
+        ``t -> ActuatorParams``, the schedule sampled.
+    nominal : ActuatorParams
+        The nominal plant.
+    t_end : float
+        Duration of the run [s].
+    period : float, optional
+        Length of the holds [s].
+
     Attributes
     ----------
     boundaries : tuple of float
         Start [s] of each hold.
     levels : tuple of ActuatorParams
         Parameters of each hold.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For a bad argument.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> h = HeldSchedule(LinearDrift(p, 0.0, 30.0, R=1.5), p, 30.0)
+    >>> len(h.levels), h.boundaries[:2]
+    (600, (0.0, 0.05))
     """
 
-    def __init__(self, schedule, nominal: ActuatorParams, t_end: float, period: float = SCHEDULE_DT):
+    def __init__(self, schedule: Callable[[float], ActuatorParams], nominal: ActuatorParams,
+                 t_end: float, period: float = SCHEDULE_DT) -> None:
         super().__init__(nominal)
         if not callable(schedule):
             raise TypeError(f"schedule must be a callable t -> ActuatorParams, got "
@@ -243,19 +410,46 @@ class HeldSchedule(Schedule):
         i = bisect.bisect_right(self.boundaries, t + self._tol) - 1
         return self.levels[max(0, i)]
 
-    def level_index(self, t) -> np.ndarray:
-        """Index into :attr:`levels` of the hold that contains each time of ``t`` [s].
+    def level_index(self, t: ArrayLike) -> np.ndarray:
+        """Index into :attr:`levels` of the hold that contains each time of ``t``.
 
-        A time within ``1e-9 period`` before a boundary counts as on it: sample instants
-        ``k dt`` and boundaries ``j period`` carry rounding of a few ulps.
+        A time within ``1e-9 period`` before a boundary counts as on it: sample instants ``k dt`` and
+        boundaries ``j period`` carry rounding of a few ulps.
+
+        Parameters
+        ----------
+        t : array_like
+            Times [s].
+
+        Returns
+        -------
+        numpy.ndarray
+            Integer indices, of the shape of ``t``.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> HeldSchedule(LinearDrift(p, 0.0, 30.0, R=1.5), p, 30.0).level_index([0.0, 0.07, 0.1])
+        array([0, 1, 2])
         """
         return np.clip(np.searchsorted(np.asarray(self.boundaries),
                                        np.asarray(t, float) + self._tol, side="right") - 1,
                        0, len(self.levels) - 1)
 
     def describe(self) -> str:
-        """The source schedule's label and the hold, e.g. ``"D x 0.7 drifting over 0-30 s, held
-        per 0.05 s"``."""
+        """The source schedule's label and the hold.
+
+        Returns
+        -------
+        str
+            E.g. ``"D x 0.7 drifting over 0-30 s, held per 0.05 s"``.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> HeldSchedule(LinearDrift(p, 0.0, 30.0, R=1.5), p, 30.0).describe()
+        'R x 1.5 drifting over 0-30 s, held per 0.05 s'
+        """
         inner = getattr(self.source, "describe", None)
         label = inner() if callable(inner) else type(self.source).__name__
         return f"{label}, held per {self.period:g} s"
@@ -264,9 +458,37 @@ class HeldSchedule(Schedule):
         return f"HeldSchedule({self.source!r}, period={self.period})"
 
 
-def held_schedule(schedule, nominal: ActuatorParams, t_end: float, period: float = SCHEDULE_DT):
-    """``schedule`` as the engines see it: None or a piecewise-constant schedule as it is, anything
-    else a :class:`HeldSchedule` (see there for the rule)."""
+def held_schedule(schedule: Callable[[float], ActuatorParams] | None, nominal: ActuatorParams, t_end: float,
+                  period: float = SCHEDULE_DT) -> Callable[[float], ActuatorParams] | None:
+    """``schedule`` as the engines see it.
+
+    None or a piecewise-constant schedule comes back as it is, anything else as a
+    :class:`HeldSchedule` (see there for the rule).
+
+    Parameters
+    ----------
+    schedule : callable or None
+        ``t -> ActuatorParams``.
+    nominal : ActuatorParams
+        The nominal plant.
+    t_end : float
+        Duration of the run [s].
+    period : float, optional
+        Length of the holds [s].
+
+    Returns
+    -------
+    callable or None
+        The schedule the engines run.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> type(held_schedule(LinearDrift(p, 0.0, 30.0, R=1.5), p, 30.0)).__name__
+    'HeldSchedule'
+    >>> held_schedule(None, p, 30.0) is None
+    True
+    """
     if schedule is None or is_piecewise_constant(schedule):
         return schedule
     return HeldSchedule(schedule, nominal, t_end, period)

@@ -53,15 +53,20 @@ import time
 import traceback
 import uuid
 import warnings
+from collections.abc import Callable, Sequence
 from concurrent.futures.process import BrokenProcessPool, ProcessPoolExecutor
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .._validate import check_bool, check_float, check_int
-from .engines import get_engine
-from .results import build_result, check_and_measure
-from .scenario import check_scenario
+from .engines import Engine, get_engine
+from .results import SimulationResult, build_result, check_and_measure
+from .scenario import Scenario, check_scenario
+
+if TYPE_CHECKING:
+    import pandas
 
 __all__ = ["sweep", "SweepResults", "SweepFailure", "SweepWarning", "BrokenExecutorWarning",
            "failures", "metrics_only", "metrics_frame", "common_modes", "DEFAULT_CHUNK",
@@ -98,6 +103,15 @@ class SweepFailure:
         ``"ExceptionType: message"``.
     traceback : str
         The formatted traceback, from the worker where the run failed.
+    name : str
+        The scenario's name (empty without one).
+
+    Examples
+    --------
+    >>> f = SweepFailure(3, "str", pc.Scenario(pc.ActuatorParams.paper(), t_end=2.0, name="x"),
+    ...                  "ValueError: bad")
+    >>> print(f)
+    run 3 (scenario 'x', controller 'str') failed: ValueError: bad
     """
 
     index: int
@@ -115,18 +129,53 @@ class SweepFailure:
                 f"failed: {self.error}")
 
 
-def failures(results) -> list[SweepFailure]:
-    """The :class:`SweepFailure` entries of a :func:`sweep` result (a list, or a dict of lists)."""
+def failures(results: list | dict) -> list[SweepFailure]:
+    """The :class:`SweepFailure` entries of a :func:`sweep` result.
+
+    Parameters
+    ----------
+    results : list or dict of lists
+        What :func:`sweep` returned.
+
+    Returns
+    -------
+    list of SweepFailure
+        The failed runs, in order.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+    >>> failures(pc.sweep(scs, progress=False, backend="numpy"))
+    []
+    """
     if isinstance(results, dict):
         return [f for v in results.values() for f in failures(v)]
     return [r for r in results if isinstance(r, SweepFailure)]
 
 
-def metrics_only(result) -> dict:
-    """A light summary of a :class:`~polyctl.metrics.SimulationResult` for ``sweep(keep=...)``.
+def metrics_only(result: SimulationResult) -> dict:
+    """A light summary of a :class:`~polyctl.SimulationResult` for ``sweep(keep=...)``.
 
-    ``{"name", "controller", "metrics", "wall_time"}``: no time series, so thousands of runs fit in
-    memory and travel cheaply from workers.
+    No time series, so thousands of runs fit in memory and travel cheaply from workers.
+
+    Parameters
+    ----------
+    result : SimulationResult
+        One run.
+
+    Returns
+    -------
+    dict
+        ``{"name", "controller", "engine", "metrics", "wall_time"}``.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+    >>> res = pc.sweep(scs, keep=metrics_only, progress=False, backend="numpy")
+    >>> sorted(res[0])
+    ['controller', 'engine', 'metrics', 'name', 'wall_time']
     """
     return {"name": result.scenario.name, "controller": result.controller,
             "engine": result.engine, "metrics": dict(result.metrics),
@@ -210,12 +259,29 @@ def _chunks(scenarios, chunk_size: int, eng, skip=()):
     return out
 
 
-def common_modes(scenarios) -> list:
+def common_modes(scenarios: Sequence[Scenario]) -> list[Scenario]:
     """``scenarios`` with one plant mode count for those that leave ``n_modes`` to the default.
 
     The default is the fewest modes within 1% of the exact model, which depends on the
     parameters, so scenarios with different parameters would otherwise need one batch each. They
     get the largest of their defaults (each plant is then at least as accurate as alone).
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The scenarios.
+
+    Returns
+    -------
+    list of Scenario
+        The scenarios, those with a different default mode count replaced.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+    >>> [sc.plant_modes for sc in common_modes(scs)]
+    [11, 11]
     """
     free = [i for i, sc in enumerate(scenarios) if sc.n_modes is None]
     if len(free) < 2:
@@ -229,19 +295,53 @@ def common_modes(scenarios) -> list:
 
 
 class SweepResults(list):
-    """The list :func:`sweep` returns: one entry per scenario, in input order (a result, what
-    ``keep`` made of it, or a :class:`SweepFailure`)."""
+    """The list :func:`sweep` returns: one entry per scenario, in input order.
+
+    Each entry is a result, what ``keep`` made of it, or a :class:`SweepFailure`.
+
+    Attributes
+    ----------
+    failures : list of SweepFailure
+        The failed runs.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+    >>> res = pc.sweep(scs, progress=False, backend="numpy")
+    >>> len(res), res.failures
+    (2, [])
+    """
 
     @property
     def failures(self) -> list[SweepFailure]:
         return failures(self)
 
-    def to_pandas(self):
+    def to_pandas(self) -> pandas.DataFrame:
         """The metrics of every run as a :class:`pandas.DataFrame`, one row per scenario.
 
-        Columns: ``index``, ``name``, ``controller``, ``engine``, ``wall_time`` [s], ``error`` (the
-        failure's message, empty for a run that worked) and one column per metric. Works on full
-        results and on :func:`metrics_only` entries. pandas is optional (ImportError saying so).
+        Works on full results and on :func:`metrics_only` entries. pandas is optional.
+
+        Returns
+        -------
+        pandas.DataFrame
+            Columns ``index``, ``name``, ``controller``, ``engine``, ``wall_time`` [s], ``error`` (the
+            failure's message, empty for a run that worked) and one column per metric.
+
+        Raises
+        ------
+        ImportError
+            Without pandas, saying how to install it.
+        TypeError
+            For an entry without metrics.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+        >>> df = pc.sweep(scs, progress=False, backend="numpy").to_pandas()
+        >>> list(df["name"])
+        ['a', 'b']
         """
         try:
             import pandas
@@ -268,9 +368,32 @@ class SweepResults(list):
         return pandas.DataFrame(rows)
 
 
-def metrics_frame(results):
-    """The metrics of a :func:`sweep` result (a list, or a dict of lists by controller) as one
-    :class:`pandas.DataFrame`."""
+def metrics_frame(results: SweepResults | dict) -> pandas.DataFrame:
+    """The metrics of a :func:`sweep` result as one :class:`pandas.DataFrame`.
+
+    Parameters
+    ----------
+    results : SweepResults or dict of SweepResults
+        A list, or a dict of lists by controller.
+
+    Returns
+    -------
+    pandas.DataFrame
+        One row per run (columns as :meth:`SweepResults.to_pandas`).
+
+    Raises
+    ------
+    ImportError
+        Without pandas.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+    >>> res = pc.sweep(scs, controller=["str", "fixed"], progress=False, backend="numpy")
+    >>> metrics_frame(res).shape[0]
+    4
+    """
     if isinstance(results, dict):
         import pandas
 
@@ -279,9 +402,11 @@ def metrics_frame(results):
     return SweepResults(results).to_pandas()
 
 
-def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=None,
-          chunk_size: int = DEFAULT_CHUNK, keep=None, timeout: float | None = None,
-          retries: int = DEFAULT_RETRIES, **engine_options):
+def sweep(scenarios: Sequence[Scenario], controller: str | Sequence[str] = "str",
+          executor: cf.Executor | None = None, progress: bool = True, *,
+          engine: str | Engine | None = None, chunk_size: int = DEFAULT_CHUNK,
+          keep: Callable[[SimulationResult], object] | None = None, timeout: float | None = None,
+          retries: int = DEFAULT_RETRIES, **engine_options) -> SweepResults | dict[str, SweepResults]:
     """Run many scenarios in closed loop.
 
     Parameters
@@ -334,6 +459,14 @@ def sweep(scenarios, controller="str", executor=None, progress=True, *, engine=N
     with a :class:`SweepWarning` naming the split. Every scenario is checked by the engine
     (:meth:`~polyctl.sim.engines.Engine.preflight`) before any work; one it refuses comes back
     as a :class:`SweepFailure` without being run.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, name="a"), pc.Scenario(p.scaled(Cm=0.8), t_end=2.0, name="b")]
+    >>> res = sweep(scs, controller="str", progress=False, backend="numpy")
+    >>> [r.scenario.name for r in res], res.failures
+    (['a', 'b'], [])
     """
     scs = [check_scenario(sc, f"scenarios[{i}]") for i, sc in enumerate(scenarios)]
     eng = get_engine(engine)
