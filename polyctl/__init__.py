@@ -15,6 +15,8 @@ The top level holds the entry points and the main objects; everything else lives
 subpackage.
 """
 
+from importlib import metadata as _metadata
+
 from . import discretize, identify, model, paper, regulator, sim
 from .model import symbolic
 from .model.exact import admittance_response, displacement_response, full_model_frd
@@ -31,7 +33,10 @@ from .sim.scenario import Scenario
 from .sim.simulation import simulate, simulate_digital
 from .sim.sweeps import SweepFailure, sweep
 
-__version__ = "0.1.0"
+try:
+    __version__ = _metadata.version("polyctl")
+except _metadata.PackageNotFoundError:  # a source tree that is not installed
+    __version__ = "0+unknown"
 
 __all__ = [
     # subpackages and modules

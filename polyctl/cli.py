@@ -1,14 +1,49 @@
-"""Command line: ``polyctl reproduce --out DIR`` and ``polyctl params``."""
+"""Command line: ``polyctl reproduce``, ``bode``, ``simulate``, ``identify`` and ``params``.
+
+Each job is a thin layer over library calls: it checks its arguments (argparse errors name the
+argument and exit with status 2), prints a first line before any heavy work, shows progress on
+anything that takes more than a few seconds, and writes its figures and numbers (JSON, CSV) into
+``--out``.
+"""
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import csv
+import functools
+import inspect
+import json
+import math
+import os
 import sys
+import threading
+import time
 
+import numpy as np
+from tqdm import tqdm
+
+import polyctl
+
+from .identify import fit_step_response
+from .model import analysis
 from .model.params import ActuatorParams
+from .model.reduction import REDUCTION_METHODS, error_report, error_table
+from .paper import figures
 from .paper.figures import reproduce
+from .plotting import bode_comparison_plot, controllers_plot, step_comparison_plot
+from .regulator.settings import STRSettings
+from .sim import engines, loops
+from .sim.scenario import Scenario
+from .sim.schedules import Steps
+from .sim.simulation import simulate
 
 __all__ = ["main"]
+
+#: Seconds a job runs before its progress bar appears.
+PROGRESS_DELAY = 2.0
+
+# -- argument types ---------------------------------------------------------------------------
 
 
 def _horizon(text: str) -> float:
@@ -22,11 +57,361 @@ def _horizon(text: str) -> float:
     return v
 
 
-def main(argv=None) -> int:
+def _number(text: str, what: str, unit: str, positive: bool = True) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected {what} [{unit}], got {text!r}") from None
+    if not math.isfinite(v) or (v <= 0 if positive else v < 0):
+        sign = "> 0" if positive else ">= 0"
+        raise argparse.ArgumentTypeError(f"expected a finite {what} {sign} [{unit}], got {text!r}")
+    return v
+
+
+def _positive(what: str, unit: str):
+    f = functools.partial(_number, what=what, unit=unit, positive=True)
+    f.__name__ = what  # argparse names the type in its messages
+    return f
+
+
+def _nonnegative(what: str, unit: str):
+    f = functools.partial(_number, what=what, unit=unit, positive=False)
+    f.__name__ = what
+    return f
+
+
+def _factors(text: str) -> dict:
+    """``"D=0.8"`` or ``"D=0.8,R=1.5"`` -> ``{"D": 0.8, "R": 1.5}``: factors of parameters."""
+    fields = ActuatorParams.__dataclass_fields__
+    out = {}
+    for item in text.split(","):
+        name, sep, value = item.partition("=")
+        name = name.strip()
+        if not sep or name not in fields:
+            raise argparse.ArgumentTypeError(
+                f"expected NAME=FACTOR[,NAME=FACTOR...] with NAME one of {list(fields)}, got "
+                f"{text!r}")
+        out[name] = _number(value, f"factor of {name}", "1")
+    return out
+
+
+def _change(text: str) -> tuple:
+    """``"D=0.8@10"`` -> ``(10.0, {"D": 0.8})``: factors from a time on."""
+    factors, sep, at = text.rpartition("@")
+    if not sep:
+        raise argparse.ArgumentTypeError(f"expected NAME=FACTOR[,NAME=FACTOR...]@TIME, e.g. "
+                                         f"D=0.8@10, got {text!r}")
+    return _number(at, "change time", "s", positive=False), _factors(factors)
+
+
+def _merged(groups) -> dict:
+    out = {}
+    for g in groups or ():
+        out.update(g)
+    return out
+
+
+# -- output and progress ----------------------------------------------------------------------
+
+
+class _Say:
+    """Prints unless quiet, flushing every line."""
+
+    def __init__(self, quiet: bool = False):
+        self.quiet = quiet
+
+    def __call__(self, msg: str = "", end: str = "\n"):
+        if not self.quiet:
+            print(msg, end=end, flush=True)
+
+
+@contextlib.contextmanager
+def _elapsed(desc: str, quiet: bool = False, delay: float = PROGRESS_DELAY):
+    """A tqdm line with the elapsed time for work without progress of its own, shown once it has
+    taken ``delay`` seconds."""
+    if quiet:
+        yield
+        return
+    done = threading.Event()
+
+    def tick():
+        if done.wait(delay):
+            return
+        with tqdm(desc=desc, initial=delay, unit="s", bar_format="{desc}: {n:.0f} s",
+                  file=sys.stderr) as bar:
+            while not done.wait(0.5):
+                bar.update(0.5)
+
+    worker = threading.Thread(target=tick, daemon=True)
+    worker.start()
+    try:
+        yield
+    finally:
+        done.set()
+        worker.join()
+
+
+def _samples_progress(desc: str, quiet: bool):
+    """The sampled engine's ``progress`` option: a tqdm bar over the samples, shown after
+    :data:`PROGRESS_DELAY` seconds."""
+    if quiet:
+        return None
+    return functools.partial(tqdm, desc=desc, unit="sample", delay=PROGRESS_DELAY,
+                             mininterval=0.5, file=sys.stderr)
+
+
+def _jsonable(x):
+    if isinstance(x, dict):
+        return {str(k): _jsonable(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple, np.ndarray)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, (bool, np.bool_)):
+        return bool(x)
+    if isinstance(x, (int, np.integer)):
+        return int(x)
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(float(x)) else None
+    return x
+
+
+def _write_json(path: str, data) -> None:
+    with open(path, "w") as fh:
+        json.dump(_jsonable(data), fh, indent=2)
+        fh.write("\n")
+
+
+def _save(cplt, path: str, dpi: int) -> None:
+    import matplotlib.pyplot as plt
+
+    cplt.figure.savefig(path, dpi=dpi)
+    plt.close(cplt.figure)
+
+
+def _use_agg() -> None:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+
+
+# -- jobs -------------------------------------------------------------------------------------
+
+
+@contextlib.contextmanager
+def _reported_runs(say: _Say):
+    """Print one line per closed-loop run of :func:`polyctl.paper.figures.reproduce`."""
+    inner = figures.simulate
+    total = len(figures.FIG6_CASES) * len(
+        inspect.signature(figures.fig6_data).parameters["controllers"].default)
+    count = iter(range(1, 10 ** 9))
+
+    def simulate(scenario, controller="str", engine=None, **options):
+        t0 = time.perf_counter()
+        say(f"  run {next(count)}/{total}: {scenario.name}, {controller} ...", end="")
+        res = inner(scenario, controller, engine=engine, **options)
+        say(f" {time.perf_counter() - t0:.1f} s")
+        return res
+
+    figures.simulate = simulate
+    try:
+        yield
+    finally:
+        figures.simulate = inner
+
+
+def _reproduce(args, parser) -> int:
+    with _reported_runs(_Say(args.quiet)):
+        reproduce(args.out, t_end=args.t_end, engine=args.engine, verbose=not args.quiet)
+    return 0
+
+
+def _params(args, parser) -> int:
+    p = ActuatorParams.paper()
+    print(p.describe())
+    print(f"DC gain Cm C (1 + h/delta) = {p.dc_gain:.4g} m/V")
+    print(f"diffusion poles p0, p1 = {p.diffusion_pole(0):.4g}, {p.diffusion_pole(1):.4g} rad/s")
+    return 0
+
+
+def _scaled_params(args, parser) -> ActuatorParams:
+    scale = _merged(args.scale)
+    try:
+        return ActuatorParams.paper().scaled(**scale)
+    except ValueError as exc:
+        parser.error(f"argument --scale: {exc}")
+
+
+def _describe_scale(scale: dict) -> str:
+    return ", ".join(f"{k} x {v:g}" for k, v in scale.items()) or "Table 1"
+
+
+def _bode(args, parser) -> int:
+
+    say = _Say(args.quiet)
+    p = _scaled_params(args, parser)
+    scale = _merged(args.scale)
+    say(f"bode: exact against reduced models, {_describe_scale(scale)} -> {args.out}")
+    _use_agg()
+    os.makedirs(args.out, exist_ok=True)
+    with _elapsed("bode", args.quiet):
+        rows = error_report(p)
+        models = analysis.default_models(p, args.methods)
+        _save(bode_comparison_plot(analysis.bode_comparison_response(p, models)),
+              os.path.join(args.out, "bode_full_vs_reduced.png"), args.dpi)
+        _save(step_comparison_plot(analysis.step_comparison_response(p, models, t_end=args.t_end)),
+              os.path.join(args.out, "step_full_vs_reduced.png"), args.dpi)
+    say(error_table(rows))
+    with open(os.path.join(args.out, "errors.csv"), "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]))
+        w.writeheader()
+        w.writerows(rows)
+    _write_json(os.path.join(args.out, "errors.json"),
+                {"params": p.as_dict(), "scale": scale, "band_rad_s": [1e-2, 1e2], "errors": rows})
+    say(f"wrote bode_full_vs_reduced.png, step_full_vs_reduced.png, errors.csv, errors.json to "
+        f"{args.out}")
+    return 0
+
+
+def _scenario(args, parser):
+    """The Scenario of ``polyctl simulate``'s arguments (parser errors for bad combinations)."""
+
+    p = _scaled_params(args, parser)
+    changes = [] if args.nominal else (args.change or [(10.0, {"D": 0.8})])
+    for t, _ in changes:
+        if t >= args.t_end:
+            parser.error(f"argument --change: a change at {t:g} s is not within --t-end "
+                         f"{args.t_end:g} s")
+    try:
+        settings = STRSettings.default(p, v_limit=args.v_limit)
+        schedule = Steps(p, changes) if changes else None
+        return Scenario(params=p, t_end=args.t_end, schedule=schedule, noise_std=args.noise,
+                        seed=args.seed, settings=settings, name="cli"), changes
+    except (TypeError, ValueError) as exc:
+        parser.error(f"arguments --t-end/--change/--scale/--noise/--v-limit: {exc}")
+
+
+def _simulate(args, parser) -> int:
+
+    say = _Say(args.quiet)
+    engine = engines.get_engine(args.engine)
+    try:
+        engine.check_controller(args.controller)
+    except ValueError as exc:
+        parser.error(f"argument --controller: {exc} on engine {args.engine!r}")
+    sc, changes = _scenario(args, parser)
+    what = ("; ".join(", ".join(f"{k} x {v:g}" for k, v in f.items()) + f" from {t:g} s"
+                      for t, f in changes) or "no change")
+    say(f"simulating {args.controller} on {args.engine}, {args.t_end:g} s, {what} -> {args.out}")
+    _use_agg()
+    os.makedirs(args.out, exist_ok=True)
+    options = {}
+    if "progress" in engine.option_names:
+        options["progress"] = _samples_progress("simulate", args.quiet)
+    with _elapsed("simulate", args.quiet or "progress" in options):
+        res = simulate(sc, args.controller, engine=args.engine, **options)
+    m = res.metrics
+    say(f"RMS error {100 * m['rms_err_all_rel']:.2f}% of the reference amplitude over the run, "
+        f"{100 * m['rms_err_after_rel']:.2f}% from {m['t_after_start']:g} s; max |V| "
+        f"{m['max_abs_V']:.3f} V; {res.wall_time:.2f} s")
+    _save(controllers_plot([res]), os.path.join(args.out, "simulation.png"), args.dpi)
+    labels = list(res.output_labels)
+    np.savetxt(os.path.join(args.out, "timeseries.csv"),
+               np.column_stack([res.time] + [res.outputs[k] for k in labels]), delimiter=",", fmt="%.10g",
+               header=",".join(["time"] + labels), comments="")
+    _write_json(os.path.join(args.out, "simulation.json"), {
+        "controller": args.controller, "engine": args.engine,
+        "scenario": {"params": sc.params.as_dict(), "scale": _merged(args.scale),
+                     "t_end": sc.t_end, "dt": sc.dt,
+                     "changes": [{"t": t, "factors": f} for t, f in changes],
+                     "noise_std": sc.noise_std, "seed": sc.seed, "v_limit": args.v_limit},
+        "metrics": m, "wall_time_s": res.wall_time})
+    say(f"wrote simulation.png, simulation.json, timeseries.csv to {args.out}")
+    return 0
+
+
+#: Accepted column names of ``polyctl identify``'s CSV, by role.
+COLUMNS = {"time": ("time", "t"), "V": ("v", "voltage"), "y": ("y", "displacement"),
+           "current": ("current", "i")}
+
+
+def _read_measurements(path: str, parser) -> dict:
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        parser.error(f"argument DATA: cannot read {path!r}: {exc.strerror}")
+    rows = [r for r in rows if r and not r[0].lstrip().startswith("#")]
+    if len(rows) < 2:
+        parser.error(f"argument DATA: {path!r} needs a header line and data rows")
+    head = [h.strip().lower() for h in rows[0]]
+    cols = {}
+    for role, names in COLUMNS.items():
+        idx = [head.index(n) for n in names if n in head]
+        if idx:
+            cols[role] = idx[0]
+        elif role != "current":
+            parser.error(f"argument DATA: {path!r} has no column {role!r} (header {rows[0]}); "
+                         f"expected columns time, V, y and optionally current")
+    try:
+        data = np.array([[float(r[i]) for i in cols.values()] for r in rows[1:]])
+    except (ValueError, IndexError):
+        parser.error(f"argument DATA: {path!r} has a row that is not {len(cols)} numbers")
+    if not np.all(np.isfinite(data)):
+        parser.error(f"argument DATA: {path!r} holds non-finite values")
+    return {role: data[:, k] for k, role in enumerate(cols)}
+
+
+def _identify(args, parser) -> int:
+
+    say = _Say(args.quiet)
+    data = _read_measurements(args.data, parser)
+    fields = tuple(args.fit or ("D", "C", "Cm"))
+    say(f"identifying {', '.join(fields)} from {len(data['time'])} samples of {args.data} -> "
+        f"{args.out}")
+    initial = ActuatorParams.paper()
+    extra = {}
+    if "current" in data:
+        extra = {"current": "read and checked; not fitted (the time-domain fit uses y)"}
+        say("the current column is read and checked; the time-domain fit uses the displacement y")
+    weights = None if args.sigma is None else 1.0 / args.sigma
+    _use_agg()
+    os.makedirs(args.out, exist_ok=True)
+    try:
+        with _elapsed("fit", args.quiet):
+            fit = fit_step_response(data["time"], data["V"], data["y"], initial=initial, fit=fields,
+                                    weights=weights, absolute_sigma=args.sigma is not None)
+    except (TypeError, ValueError) as exc:
+        parser.error(f"arguments DATA/--fit: {exc}")
+    say(fit.summary())
+    _save(fit.plot(), os.path.join(args.out, "fit.png"), args.dpi)
+    _write_json(os.path.join(args.out, "fit.json"), {
+        "data": os.path.abspath(args.data), "samples": len(data["time"]), "free": list(fit.free),
+        "params": fit.params.as_dict(), "initial": fit.initial.as_dict(),
+        "stderr": fit.stderr, "rel_stderr": fit.rel_stderr, **extra,
+        "residual_std": fit.residual_std, "success": fit.success, "problems": list(fit.problems),
+        "message": fit.message, "nfev": fit.nfev})
+    say(f"wrote fit.json, fit.png to {args.out}")
+    return 0
+
+
+# -- parser -----------------------------------------------------------------------------------
+
+
+def _parser() -> argparse.ArgumentParser:
+
     parser = argparse.ArgumentParser(
         prog="polyctl",
-        description="Control design for conjugated-polymer (polypyrrole trilayer) actuators.")
-    sub = parser.add_subparsers(dest="command", required=True)
+        description="Control design for conjugated-polymer (polypyrrole trilayer) actuators.",
+        epilog="Each command writes its figures and numbers into --out. 'polyctl COMMAND -h' "
+               "lists a command's options.")
+    parser.add_argument("--version", action="version", version=f"polyctl {polyctl.__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+
+    def common(p, default_out="out"):
+        p.add_argument("--out", default=default_out, help=f"output folder (default: ./{default_out})")
+        p.add_argument("--dpi", type=_positive("resolution", "dots per inch"), default=120,
+                       help="resolution of the PNG files (default 120)")
+        p.add_argument("--quiet", action="store_true", help="print nothing")
+
     rep = sub.add_parser("reproduce", help="reproduce the paper's figures and metrics")
     rep.add_argument("--out", default="out", help="output folder (default: ./out)")
     rep.add_argument("--t-end", type=_horizon, default=30.0,
@@ -34,19 +419,86 @@ def main(argv=None) -> int:
     rep.add_argument("--engine", choices=["sampled", "interconnect"], default=None,
                      help="simulation engine (default: sampled)")
     rep.add_argument("--quiet", action="store_true", help="print nothing")
-    sub.add_parser("params", help="print Table 1 parameters and derived quantities")
-    args = parser.parse_args(argv)
 
-    if args.command == "reproduce":
-        reproduce(args.out, t_end=args.t_end, engine=args.engine, verbose=not args.quiet)
+    scale_help = ("scale the Table 1 parameters, NAME=FACTOR[,NAME=FACTOR...] with NAME in "
+                  f"{', '.join(ActuatorParams.__dataclass_fields__)}; repeatable (e.g. --scale D=0.8)")
+    bode = sub.add_parser("bode", help="exact against reduced models: Bode and step figures, "
+                                       "error table (CSV, JSON)")
+    bode.add_argument("--scale", type=_factors, action="append", metavar="NAME=FACTOR",
+                      help=scale_help)
+    bode.add_argument("--methods", nargs="+", choices=REDUCTION_METHODS, metavar="METHOD",
+                      default=["paper", "dc", "fit"],
+                      help=f"second-order reductions drawn beside the series N = 1, 2, 3, of "
+                           f"{', '.join(REDUCTION_METHODS)} (default: paper dc fit; the table "
+                           f"lists all)")
+    bode.add_argument("--t-end", type=_positive("duration", "s"), default=20.0,
+                      help="step response horizon [s] (default 20)")
+    common(bode)
+
+    sim = sub.add_parser("simulate", help="one closed-loop run: figure, metrics (JSON), time "
+                                          "series (CSV)")
+    sim.add_argument("--controller", choices=list(loops.CONTROLLERS), default="str",
+                     help="controller (default: str)")
+    sim.add_argument("--engine", choices=list(engines.ENGINES), default=engines.DEFAULT_ENGINE,
+                     help=f"simulation engine (default: {engines.DEFAULT_ENGINE})")
+    sim.add_argument("--t-end", type=_positive("duration", "s"), default=30.0,
+                     help="horizon [s], a whole number of 10 ms samples (default 30)")
+    group = sim.add_mutually_exclusive_group()
+    group.add_argument("--change", type=_change, action="append", metavar="NAME=FACTOR@TIME",
+                       help="a step change of the plant from a time [s] on, factors of the nominal "
+                            "values; repeatable (default: the paper's D=0.8@10)")
+    group.add_argument("--nominal", action="store_true", help="no change of the plant")
+    sim.add_argument("--scale", type=_factors, action="append", metavar="NAME=FACTOR",
+                     help="nominal plant: " + scale_help)
+    sim.add_argument("--noise", type=_nonnegative("noise level", "m"), default=0.0,
+                     help="standard deviation of the measurement noise on y [m] (default 0)")
+    sim.add_argument("--seed", type=int, default=0, help="seed of the noise (default 0)")
+    sim.add_argument("--v-limit", type=_positive("voltage limit", "V"), default=None,
+                     help="saturation of the applied voltage [V] (default: none)")
+    common(sim)
+
+    ide = sub.add_parser("identify", help="fit the physical parameters to measured time data: "
+                                          "parameters with standard errors (JSON), figure")
+    ide.add_argument("data", metavar="DATA",
+                     help="CSV with a header: time [s], V [V] (held from each sample to the "
+                          "next), y [m] and optionally current [A] (checked, not fitted)")
+    ide.add_argument("--fit", nargs="+", choices=list(ActuatorParams.__dataclass_fields__),
+                     metavar="NAME", help="parameters to fit, of D h R delta C Cm (default D C Cm)")
+    ide.add_argument("--sigma", type=_positive("noise level", "m"), default=None,
+                     help="standard deviation of the noise on y [m]: weights the residuals and "
+                          "scales the standard errors by it (default: from the residuals)")
+    common(ide)
+
+    sub.add_parser("params", help="print Table 1 parameters and derived quantities")
+    for p in sub.choices.values():
+        p.set_defaults(subparser=p)
+    return parser
+
+
+_JOBS = {"reproduce": _reproduce, "params": _params, "bode": _bode, "simulate": _simulate,
+         "identify": _identify}
+
+
+def main(argv=None) -> int:
+    """Run the ``polyctl`` command line.
+
+    Parameters
+    ----------
+    argv : list of str, optional
+        The arguments after the program name; None reads ``sys.argv[1:]``.
+
+    Returns
+    -------
+    int
+        The exit status: 0 on success. Bad arguments, ``--help`` and ``--version`` raise
+        ``SystemExit`` (status 2 for an error naming the argument, 0 otherwise).
+    """
+    parser = _parser()
+    args = parser.parse_args(argv)
+    if args.command is None:
+        parser.print_help()
         return 0
-    if args.command == "params":
-        p = ActuatorParams.paper()
-        print(p.describe())
-        print(f"DC gain Cm C (1 + h/delta) = {p.dc_gain:.4g} m/V")
-        print(f"diffusion poles p0, p1 = {p.diffusion_pole(0):.4g}, {p.diffusion_pole(1):.4g} rad/s")
-        return 0
-    return 2  # pragma: no cover
+    return _JOBS[args.command](args, args.subparser)
 
 
 if __name__ == "__main__":  # pragma: no cover

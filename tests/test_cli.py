@@ -1,11 +1,19 @@
 """The command line and the reproduce job."""
 
+import csv
 import json
+import math
+import sys
+import time
 
 import matplotlib.pyplot as plt
+import numpy as np
 import pytest
 
+import polyctl as pc
 from polyctl.cli import main
+from polyctl.paper import figures
+from polyctl.sim.simulation import simulate
 
 
 def test_reproduce_writes_every_artifact(tmp_path, capsys):
@@ -22,6 +30,9 @@ def test_reproduce_writes_every_artifact(tmp_path, capsys):
     assert "RMS t>=15s" in printed and "reduced paper" in printed
     # the table's note names the cases by their scenarios
     assert "'nominal': nominal plant; 'changed': paper: D x 0.8 from t = 10 s" in printed
+    # one progress line per closed-loop run, and the library's simulate is itself again after
+    assert "run 1/6: nominal, str" in printed and "run 6/6: paper, oracle" in printed
+    assert figures.simulate is simulate
     assert plt.get_fignums() == []  # every figure written is closed
 
 
@@ -46,3 +57,194 @@ def test_reproduce_refuses_a_horizon_without_an_after_window(tmp_path):
     with pytest.raises(ValueError, match="must exceed 15"):
         reproduce(str(tmp_path), t_end=12.0, verbose=False)
     assert not any(tmp_path.iterdir())  # refused before any work
+
+
+def test_version_prints_the_package_version(capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(["--version"])
+    assert exc.value.code == 0
+    assert capsys.readouterr().out == f"polyctl {pc.__version__}\n"
+
+
+def test_no_command_prints_help_and_succeeds(capsys):
+    assert main([]) == 0
+    text = capsys.readouterr().out
+    assert text.startswith("usage: polyctl")
+    for command in ("reproduce", "bode", "simulate", "identify", "params"):
+        assert command in text
+
+
+def test_simulate_offers_every_controller_and_engine_of_the_library(capsys):
+    with pytest.raises(SystemExit):
+        main(["simulate", "-h"])
+    text = capsys.readouterr().out
+    for name in tuple(pc.sim.loops.CONTROLLERS) + tuple(pc.sim.engines.ENGINES):
+        assert name in text
+
+
+def _json_value(x):
+    """A metric as the CLI's JSON holds it: non-finite numbers are null."""
+    return x if not isinstance(x, float) or math.isfinite(x) else None
+
+
+def test_bode_writes_figures_and_the_error_table(tmp_path, capsys):
+    out = tmp_path / "bode"
+    assert main(["bode", "--scale", "D=0.8", "--methods", "paper", "dc", "--t-end", "5",
+                 "--out", str(out)]) == 0
+    for name in ("bode_full_vs_reduced.png", "step_full_vs_reduced.png"):
+        assert (out / name).stat().st_size > 1000, name
+    data = json.loads((out / "errors.json").read_text())
+    p = pc.ActuatorParams.paper().scaled(D=0.8)
+    assert data["params"] == p.as_dict()
+    assert data["errors"] == pc.error_report(p)  # the library's table, number for number
+    with open(out / "errors.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    assert [r["model"] for r in rows] == [r["model"] for r in data["errors"]]
+    assert [float(r["dc_gain_err"]) for r in rows] == [r["dc_gain_err"] for r in data["errors"]]
+    for r in data["errors"]:
+        assert all(math.isfinite(r[k]) for k in ("max_rel_mag_err", "max_phase_err_deg",
+                                                 "hinf_rel_err", "dc_gain"))
+    assert "reduced dc" in capsys.readouterr().out
+    assert plt.get_fignums() == []
+
+
+@pytest.mark.parametrize("controller", pc.sim.loops.CONTROLLERS)
+def test_simulate_writes_what_the_library_computes(controller, tmp_path):
+    out = tmp_path / "sim"
+    argv = ["simulate", "--controller", controller, "--t-end", "12", "--change", "D=0.8,R=1.2@6",
+            "--noise", "2e-7", "--seed", "3", "--v-limit", "1.0", "--out", str(out), "--quiet"]
+    assert main(argv) == 0
+    for name in ("simulation.png", "simulation.json", "timeseries.csv"):
+        assert (out / name).stat().st_size > 100, name
+    p = pc.ActuatorParams.paper()
+    sc = pc.Scenario(params=p, t_end=12.0, schedule=pc.schedules.Steps(p, [(6.0, {"D": 0.8, "R": 1.2})]),
+                     noise_std=2e-7, seed=3, settings=pc.STRSettings.default(p, v_limit=1.0))
+    res = pc.simulate(sc, controller)
+    data = json.loads((out / "simulation.json").read_text())
+    assert data["controller"] == controller and data["engine"] == "sampled"
+    assert data["metrics"] == {k: _json_value(v) for k, v in res.metrics.items()}
+    # sensible: finite, and the run tracks (the metrics' own divergence flag is off)
+    assert math.isfinite(data["metrics"]["rms_err_after_rel"]) and not data["metrics"]["diverged"]
+    table = np.loadtxt(out / "timeseries.csv", delimiter=",", skiprows=1)
+    header = (out / "timeseries.csv").read_text().splitlines()[0].split(",")
+    assert header == ["time"] + list(res.output_labels) and table.shape[0] == res.time.size
+    # written with 10 significant digits: within 1e-9 of each column's peak
+    for k, label in enumerate(header[1:], start=1):
+        ref = np.asarray(res.outputs[label])
+        assert np.allclose(table[:, k], ref, rtol=0, atol=1e-9 * np.max(np.abs(ref)) + 1e-300)
+    assert plt.get_fignums() == []
+
+
+def test_simulate_nominal_on_the_interconnect_engine(tmp_path):
+    out = tmp_path / "sim"
+    assert main(["simulate", "--engine", "interconnect", "--nominal", "--t-end", "3",
+                 "--out", str(out), "--quiet"]) == 0
+    data = json.loads((out / "simulation.json").read_text())
+    res = pc.simulate(pc.Scenario(params=pc.ActuatorParams.paper(), t_end=3.0), "str",
+                      engine="interconnect")
+    assert data["scenario"]["changes"] == [] and data["engine"] == "interconnect"
+    assert data["metrics"]["rms_err_all"] == res.metrics["rms_err_all"]
+
+
+def _measurement(path, current: bool = False):
+    """A noisy voltage-step experiment on a plant away from Table 1, written as a CSV."""
+    p = pc.ActuatorParams.paper().scaled(D=0.7, C=1.2)
+    t = np.arange(0.0, 10.0, 0.02)
+    V = np.where(t >= 0.5, 0.5, 0.0)
+    y = pc.model.plant.zoh_response(p, t, V, 40)
+    y = y + 1e-3 * np.max(np.abs(y)) * np.random.default_rng(1).standard_normal(t.size)
+    cols, names = [t, V, y], ["time", "V", "y"]
+    if current:
+        cols.append(V / p.R)  # any finite column: it is read and checked only
+        names.append("current")
+    np.savetxt(path, np.column_stack(cols), delimiter=",", header=",".join(names), comments="",
+               fmt="%.17g")
+    return p, t, V, y
+
+
+@pytest.mark.parametrize("current", [False, True])
+def test_identify_writes_the_library_fit(current, tmp_path):
+    csv_path = tmp_path / "step.csv"
+    truth, t, V, y = _measurement(csv_path, current)
+    out = tmp_path / "fit"
+    assert main(["identify", str(csv_path), "--out", str(out), "--quiet"]) == 0
+    assert (out / "fit.png").stat().st_size > 1000
+    data = json.loads((out / "fit.json").read_text())
+    fit = pc.identify.fit_step_response(t, V, y)
+    assert data["params"] == fit.params.as_dict() and data["stderr"] == fit.stderr
+    assert data["success"] is True and data["free"] == ["D", "C", "Cm"]
+    assert ("current" in data) == current
+    for k in data["free"]:
+        assert math.isfinite(data["stderr"][k]) and data["stderr"][k] > 0
+        # the truth within 5 standard errors (a 5.7e-7 chance for a Gaussian estimate)
+        assert abs(data["params"][k] - getattr(truth, k)) < 5 * data["stderr"][k], k
+    assert plt.get_fignums() == []
+
+
+@pytest.mark.parametrize("argv, argument", [
+    (["bode", "--scale", "D=0"], "--scale"),
+    (["bode", "--scale", "Q=2"], "--scale"),
+    (["bode", "--methods", "best"], "--methods"),
+    (["bode", "--t-end", "-1"], "--t-end"),
+    (["simulate", "--controller", "pid"], "--controller"),
+    (["simulate", "--engine", "euler"], "--engine"),
+    (["simulate", "--t-end", "nan"], "--t-end"),
+    (["simulate", "--change", "D=0.8"], "--change"),
+    (["simulate", "--change", "D=0.8@40"], "--change"),
+    (["simulate", "--noise", "-1e-7"], "--noise"),
+    (["simulate", "--v-limit", "0"], "--v-limit"),
+    (["simulate", "--engine", "digital", "--controller", "oracle"], "--controller"),
+    (["simulate", "--t-end", "12.005"], "--t-end"),
+    (["identify", "does-not-exist.csv"], "DATA"),
+    (["identify"], "DATA"),
+])
+def test_bad_input_is_an_argparse_error(argv, argument, tmp_path, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv + ["--out", str(tmp_path / "out")])
+    assert exc.value.code == 2
+    assert argument in capsys.readouterr().err
+    assert not (tmp_path / "out").exists()  # refused before any work
+
+
+@pytest.mark.parametrize("header, row", [("time,V", "0,1"), ("time,V,y", "0,1,x"),
+                                          ("time,V,y", "0,1,nan")])
+def test_identify_refuses_a_bad_csv(header, row, tmp_path, capsys):
+    path = tmp_path / "bad.csv"
+    path.write_text(f"{header}\n{row}\n")
+    with pytest.raises(SystemExit) as exc:
+        main(["identify", str(path), "--out", str(tmp_path / "out")])
+    assert exc.value.code == 2 and "DATA" in capsys.readouterr().err
+
+
+class _FirstWrite:
+    """A stdout that records when it is first written to."""
+
+    def __init__(self):
+        self.first = None
+        self.text = []
+
+    def write(self, s):
+        if self.first is None and s.strip():
+            self.first = time.perf_counter()
+        self.text.append(s)
+        return len(s)
+
+    def flush(self):
+        pass
+
+
+def test_every_job_prints_its_first_line_within_a_second(tmp_path, monkeypatch):
+    csv_path = tmp_path / "step.csv"
+    _measurement(csv_path)
+    jobs = {"bode": ["bode", "--t-end", "2"], "simulate": ["simulate", "--t-end", "2", "--nominal"],
+            "identify": ["identify", str(csv_path)],
+            "reproduce": ["reproduce", "--t-end", "16"]}
+    for name, argv in jobs.items():
+        out = _FirstWrite()
+        monkeypatch.setattr(sys, "stdout", out)
+        t0 = time.perf_counter()
+        assert main(argv + ["--out", str(tmp_path / name)]) == 0
+        monkeypatch.undo()
+        # the brief of the command line: a first line within 1 s, before the heavy work
+        assert out.first is not None and out.first - t0 < 1.0, name
+    assert "".join(out.text).startswith("model reduction")
