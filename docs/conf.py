@@ -212,10 +212,7 @@ copy_notebooks()
 
 #: Docstrings that are not yet valid reST (their modules are being rewritten), shown as plain text
 #: until they are; remove an entry when its docstring builds.
-VERBATIM_DOCSTRINGS = {
-    "polyctl.regulator.estimators",
-    "polyctl.regulator.digital.DigitalSTR",
-}
+VERBATIM_DOCSTRINGS: set[str] = set()
 
 
 def _verbatim(app, what, name, obj, options, lines):

@@ -46,9 +46,35 @@ __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measu
 BACKENDS = ("numba", "numpy")
 
 
-def resolve_backend(backend) -> str:
+def resolve_backend(backend: str | None) -> str:
     """``"numba"`` or ``"numpy"``: None picks numba when it is importable; asking for numba without
-    it is an ImportError saying how to install it."""
+    it is an ImportError saying how to install it.
+
+    Parameters
+    ----------
+    backend : {None, "numba", "numpy"}
+        The backend asked for.
+
+    Returns
+    -------
+    str
+        ``"numba"`` or ``"numpy"``.
+
+    Raises
+    ------
+    ValueError
+        An unknown backend.
+    ImportError
+        ``"numba"`` without numba installed.
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> compiled.resolve_backend("numpy")
+    'numpy'
+    >>> compiled.resolve_backend(None) == ("numba" if compiled.AVAILABLE else "numpy")
+    True
+    """
     if backend is None:
         return "numba" if AVAILABLE else "numpy"
     if not isinstance(backend, str) or backend not in BACKENDS:
@@ -402,7 +428,25 @@ _said = set()
 
 def advance(*args) -> None:
     """Run :func:`_kernel` compiled (serial for one scenario, parallel for a batch). The first call
-    in a process that compiles says so once on stderr; later processes load numba's cache."""
+    in a process that compiles says so once on stderr; later processes load numba's cache.
+
+    Parameters
+    ----------
+    *args
+        The arguments of :func:`_kernel`, arrays it updates in place (the state and the
+        records of every scenario of the batch); :func:`polyctl.sim.sampled.simulate_batch`
+        assembles them.
+
+    Examples
+    --------
+    :func:`~polyctl.sim.sampled.simulate_batch` calls it for ``backend="numba"``; with
+    ``backend="numpy"`` the same loop runs without it, to the same numbers:
+
+    >>> from polyctl.sim.sampled import simulate_batch
+    >>> runs = simulate_batch([pc.scenarios.paper(t_end=1.0, change_at=0.5)], backend="numpy")
+    >>> runs[0]["y"].shape
+    (101,)
+    """
     fn = _serial if args[5].shape[0] == 1 else _parallel
     if id(fn) in _said or fn.signatures:
         fn(*args)
@@ -520,9 +564,33 @@ else:  # pragma: no cover
 _digital_ready = []  # non-empty once the kernel is compiled or loaded in this process
 
 
-def digital_measured(*args):
+def digital_measured(*args) -> tuple:
     """:func:`_digital_measured`, compiled (numba is then required). The first call in a process
-    compiles the kernel, saying so, or loads it from numba's cache."""
+    compiles the kernel, saying so, or loads it from numba's cache.
+
+    Parameters
+    ----------
+    *args
+        The arguments of :func:`_digital_measured`: the constant vector of
+        :data:`DIGITAL_CONSTANTS`, the controller's states (scaled units) and the buffers it
+        writes; :class:`~polyctl.regulator.DigitalSTR` passes them.
+
+    Returns
+    -------
+    tuple
+        ``(m0, m1, m2, e, V, Va, xc, wv0, wv1, rejected)`` of :func:`_digital_measured`: the
+        measurement filter, the prediction error [1], the commanded and applied voltage [V], the
+        law's state, the voltage's regressor filter and 1.0 for a sample the gate rejected.
+
+    Examples
+    --------
+    :meth:`DigitalSTR.step <polyctl.regulator.DigitalSTR.step>` calls it with
+    ``backend="numba"``; its constant vector has one entry per name:
+
+    >>> from polyctl import compiled
+    >>> len(compiled.DIGITAL_CONSTANTS), compiled.DIGITAL_CONSTANTS[:3]
+    (45, ('Fm00', 'Fm01', 'Fm02'))
+    """
     if _digital_ready:
         return _digital(*args)
     if not _cached(_digital):
@@ -539,13 +607,70 @@ def digital_measured(*args):
 
 def gate_sample(d: float, gs: np.ndarray, gc: np.ndarray) -> bool:
     """The outlier gate of one sample in Python (the source of the compiled :func:`_gate`, for a
-    caller stepping one sample at a time). ``gs`` (``[S, W, run]``) is updated in place."""
+    caller stepping one sample at a time). ``gs`` (``[S, W, run]``) is updated in place.
+
+    Parameters
+    ----------
+    d : float
+        Innovation, measurement minus prediction (scaled units [1]).
+    gs : ndarray, shape (3,)
+        The gate's state ``[S, W, run]`` (:func:`~polyctl.regulator.kernels.gate_step`), updated
+        in place.
+    gc : ndarray, shape (9,)
+        Its constants (:func:`gate_constants`).
+
+    Returns
+    -------
+    bool
+        Whether the sample is rejected.
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> gc = compiled.gate_constants(5.0, 0.99, 20, 1e-4, 2.0, 0.9, 0.5, 1e-6, 1e3)
+    >>> gs = np.zeros(3)
+    >>> compiled.gate_sample(0.5, gs, gc), gs
+    (False, array([0.0025, 0.01  , 0.    ]))
+    """
     return bool(_gate_python(d, gs, gc))
 
 
 def gate_constants(gate: float, retain: float, hold: float, y_scale: float, huber: float,
                    consistency: float, warm: float, floor: float, coarse: float) -> np.ndarray:
-    """The row ``gc`` of :func:`_gate` from the gate's settings and the kernels' constants."""
+    """The row ``gc`` of :func:`_gate` from the gate's settings and the kernels' constants.
+
+    Parameters
+    ----------
+    gate : float
+        Rejection threshold in running scales [1]; 0 disables the gate.
+    retain : float
+        Weight of the past per sample, ``exp(-dt / outlier_window)`` [1].
+    hold : float
+        Rejections in a row after which a change is accepted [samples].
+    y_scale : float
+        Output scale [m].
+    huber : float
+        Clip of the scale's update (:data:`~polyctl.regulator.kernels.HUBER`) [1].
+    consistency : float
+        :data:`~polyctl.regulator.kernels.HUBER_CONSISTENCY` [1].
+    warm : float
+        Weight from which the gate judges (:data:`~polyctl.regulator.kernels.GATE_WARM`) [1].
+    floor : float
+        Smallest scale (:data:`~polyctl.regulator.kernels.GATE_FLOOR`) [1].
+    coarse : float
+        Threshold while warming up (:data:`~polyctl.regulator.kernels.GATE_COARSE`) [1].
+
+    Returns
+    -------
+    ndarray, shape (9,)
+        ``[gate, retain, hold, y_scale, consistency, huber^2 consistency, warm, floor, coarse]``.
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> compiled.gate_constants(5.0, 0.99, 20, 1e-4, 2.0, 0.9, 0.5, 1e-6, 1e3)[:6]
+    array([5.0e+00, 9.9e-01, 2.0e+01, 1.0e-04, 9.0e-01, 3.6e+00])
+    """
     return np.array([gate, retain, hold, y_scale, consistency, huber * huber * consistency, warm,
                      floor, coarse], float)
 

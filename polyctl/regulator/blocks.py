@@ -24,9 +24,11 @@ covariance as deviations from ``theta0`` and ``P0`` (see :func:`estimator_block`
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_float, check_str
 from . import kernels as K
@@ -69,11 +71,41 @@ def _check_settings(settings):
     return settings
 
 
-def scaled_ss(G, scale: float, name: str, inputs, outputs) -> ct.StateSpace:
+def scaled_ss(G: ct.TransferFunction | ct.StateSpace, scale: float, name: str,
+              inputs: list[str], outputs: list[str]) -> ct.StateSpace:
     """State-space form of ``G`` whose states are divided by ``scale`` (order-one states).
 
-    ``G`` is a :class:`control.TransferFunction` or :class:`control.StateSpace`; ``scale`` (finite,
-    > 0) is in the unit of ``G``'s states, e.g. [m] for a reference model ``r -> y_model``.
+    Parameters
+    ----------
+    G : control.TransferFunction or control.StateSpace
+        The system.
+    scale : float
+        Finite, > 0, in the unit of ``G``'s states, e.g. [m] for a reference model
+        ``r -> y_model``.
+    name : str
+        Name of the block.
+    inputs, outputs : list of str
+        Signal names.
+
+    Returns
+    -------
+    control.StateSpace
+        ``G`` with states ``x / scale``; the same input-output behaviour.
+
+    Raises
+    ------
+    TypeError
+        ``G`` is not a TransferFunction or StateSpace, or ``name`` not a str.
+    ValueError
+        ``scale`` not finite and positive.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from polyctl.regulator.blocks import scaled_ss
+    >>> G = scaled_ss(ct.tf([1.0], [1.0, 1.0]), 1e-3, "G", ["u"], ["y"])
+    >>> G.B, G.C, float(G.dcgain())
+    (array([[1000.]]), array([[0.001]]), 1.0)
     """
     if not isinstance(G, (ct.TransferFunction, ct.StateSpace)):
         raise TypeError(f"G must be a control.TransferFunction or StateSpace, got "
@@ -93,12 +125,33 @@ def estimator_initial_state(settings: STRSettings) -> np.ndarray:
     ``settings.excitation_floor > 0`` followed by the 10 of the excitation monitor, also zero).
     Kept for callers that assembled an ``X0`` by hand; they need none now. A block built with
     ``excitation_output=True`` has the 10 monitor states too: use ``np.zeros(block.nstates)``.
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings.
+
+    Returns
+    -------
+    ndarray, shape (18,) or (28,)
+        Zeros.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.blocks import estimator_initial_state
+    >>> estimator_initial_state(pc.STRSettings.default(pc.ActuatorParams.paper())).shape
+    (18,)
     """
     st = _check_settings(settings)
     return np.zeros(N_ESTIMATOR_STATES + (K.N_TRI if st.excitation_floor > 0 else 0))
 
 
-def estimator_covariance(x, settings: STRSettings) -> np.ndarray:
+def estimator_covariance(x: ArrayLike, settings: STRSettings) -> np.ndarray:
     """Covariance ``P`` of the estimator from its states.
 
     Parameters
@@ -106,11 +159,24 @@ def estimator_covariance(x, settings: STRSettings) -> np.ndarray:
     x : array_like, shape (..., 18) or (..., 28)
         States of :func:`estimator_block` (``x[..., 8:18]`` hold ``triu(P - P0)``).
     settings : STRSettings
+        The settings the block was built with.
 
     Returns
     -------
     ndarray, shape (..., 4, 4)
         ``P`` in the estimator's scaled units [1].
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.blocks import estimator_covariance
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> estimator_covariance(np.zeros(18), st).diagonal()
+    array([1000., 1000., 1000., 1000.])
     """
     st = _check_settings(settings)
     x = np.asarray(x, float)
@@ -127,8 +193,9 @@ def estimator_block(settings: STRSettings, name: str = "estimator", *, enable_in
     forgetting (the default, eqs. 18-21) or exponential forgetting, the Kalman-Bucy filter of
     random-walk parameters, or the normalised gradient; with the dead zone, leakage and the
     excitation freeze of the settings. Directional forgetting and covariance resetting have no
-    continuous-time form here: a ValueError says so (:func:`~polyctl.regulator.estimators.
-    check_continuous`); the sampled engine and :class:`~polyctl.regulator.DigitalSTR` run them.
+    continuous-time form here: a ValueError says so
+    (:func:`~polyctl.regulator.estimators.check_continuous`); the sampled engine and
+    :class:`~polyctl.regulator.DigitalSTR` run them.
 
     States (18): the regressor filters of ``y`` and ``V`` (``wy0 wy1 wv0 wv1``), the scaled
     estimates as deviations from ``theta0`` (``theta0`` ... ``theta3`` hold
@@ -143,7 +210,9 @@ def estimator_block(settings: STRSettings, name: str = "estimator", *, enable_in
     Parameters
     ----------
     settings : STRSettings
+        The regulator's settings (method, filters, bounds, ``y_scale``).
     name : str
+        Name of the block.
     enable_input : bool
         Add an input ``enable`` (MATLAB's RLS block *Enable*): 1 adapts, 0 holds the estimates
         and the covariance (values between scale the adaptation; clipped to [0, 1]).
@@ -156,10 +225,26 @@ def estimator_block(settings: STRSettings, name: str = "estimator", *, enable_in
         Add an output ``excitation`` [1]: the smallest eigenvalue of the monitor's information
         matrix (:func:`~polyctl.regulator.kernels.excitation_derivative`).
 
-    Outputs
+    Returns
     -------
-    ``a1_hat a2_hat b1_hat b2_hat``: the estimates in SI units (clipped to the projection bounds);
-    ``e``: the prediction error [m]; ``excitation`` [1] when asked for.
+    control.NonlinearIOSystem
+        Inputs ``y_f`` [m], ``V`` [V] (then ``enable``, ``reset`` when asked for); outputs
+        ``a1_hat a2_hat b1_hat b2_hat``, the estimates in SI units (clipped to the projection
+        bounds), ``e``, the prediction error [m], and ``excitation`` [1] when asked for.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings, or a flag not a bool.
+    ValueError
+        A method without a continuous-time form.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.blocks import estimator_block
+    >>> est = estimator_block(pc.STRSettings.default(pc.ActuatorParams.paper()))
+    >>> est.input_labels, est.output_labels, est.nstates
+    (['y_f', 'V'], ['a1_hat', 'a2_hat', 'b1_hat', 'b2_hat', 'e'], 18)
     """
     st = _check_settings(settings)
     check_str(name, "name")
@@ -236,7 +321,8 @@ def estimator_block(settings: STRSettings, name: str = "estimator", *, enable_in
     return ct.nlsys(updfcn, outfcn, name=name, inputs=inputs, outputs=outputs, states=states)
 
 
-def controller_block(settings: STRSettings, controller: str = "str", theta_fn=None,
+def controller_block(settings: STRSettings, controller: str = "str",
+                     theta_fn: Callable[[float], ArrayLike] | None = None,
                      name: str = "controller") -> ct.NonlinearIOSystem:
     """Model-following law (eq. 23) in state form, with optional saturation and anti-windup.
 
@@ -245,13 +331,38 @@ def controller_block(settings: STRSettings, controller: str = "str", theta_fn=No
     Parameters
     ----------
     settings : STRSettings
+        The regulator's settings (reference model, floors, ``v_limit``, ``anti_windup``).
     controller : {"str", "fixed", "oracle"}
         Where the law's coefficients come from (:data:`CONTROLLERS`): ``"str"`` takes the
         estimates as inputs ``a1_hat ... b2_hat`` (wire an :func:`estimator_block`); ``"fixed"``
         freezes them at ``settings.theta0``; ``"oracle"`` reads ``theta_fn(t) -> [a1, a2, b1, b2]``
         (SI units), e.g. :class:`~polyctl.regulator.oracle.OracleTheta` or any gain schedule.
-    theta_fn : callable, only with ``controller="oracle"``
+    theta_fn : callable, optional
+        Only with ``controller="oracle"``: ``t [s] -> [a1, a2, b1, b2]`` (SI units).
     name : str
+        Name of the block.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Inputs ``r``, ``y_f`` [m] (and the estimates for ``"str"``); outputs ``V`` (applied) and
+        ``V_cmd`` (commanded) [V]; state ``xc``.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings, or ``"oracle"`` without a callable ``theta_fn``.
+    ValueError
+        An unknown controller, or ``theta_fn`` without ``"oracle"``.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.blocks import controller_block
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> controller_block(st).input_labels
+    ['r', 'y_f', 'a1_hat', 'a2_hat', 'b1_hat', 'b2_hat']
+    >>> controller_block(st, "fixed").output_labels
+    ['V', 'V_cmd']
     """
     st = _check_settings(settings)
     if isinstance(controller, str) and controller in _OLD_MODES:
@@ -306,7 +417,32 @@ def controller_block(settings: STRSettings, controller: str = "str", theta_fn=No
 
 
 def sensor_block(settings: STRSettings, name: str = "sensor") -> ct.StateSpace:
-    """Measurement ``y + noise`` through Fig. 4's low-pass filter: output ``y_f`` [m]."""
+    """Measurement ``y + noise`` through Fig. 4's low-pass filter: output ``y_f`` [m].
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings (``lowpass_cutoff`` [rad/s], ``inf``: no filter; ``y_scale``).
+    name : str
+        Name of the block.
+
+    Returns
+    -------
+    control.StateSpace
+        Inputs ``y``, ``noise`` [m], output ``y_f`` [m]; one state, or none without the filter.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings, or ``name`` not a str.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.blocks import sensor_block
+    >>> s = sensor_block(pc.STRSettings.default(pc.ActuatorParams.paper()))
+    >>> s.input_labels, s.output_labels, s.nstates
+    (['y', 'noise'], ['y_f'], 1)
+    """
     st = _check_settings(settings)
     check_str(name, "name")
     if not np.isfinite(st.lowpass_cutoff):
@@ -319,7 +455,32 @@ def sensor_block(settings: STRSettings, name: str = "sensor") -> ct.StateSpace:
 
 
 def reference_block(settings: STRSettings, name: str = "reference_model") -> ct.StateSpace:
-    """``G_m`` as a block ``r -> y_model`` with order-one states."""
+    """``G_m`` as a block ``r -> y_model`` with order-one states.
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings (``reference_model``, ``y_scale``).
+    name : str
+        Name of the block.
+
+    Returns
+    -------
+    control.StateSpace
+        Input ``r`` [m], output ``y_model`` [m] (:func:`scaled_ss` of ``G_m``).
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings, or ``name`` not a str.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.blocks import reference_block
+    >>> G = reference_block(pc.STRSettings.default(pc.ActuatorParams.paper()))
+    >>> G.nstates, round(float(G.dcgain()), 12)
+    (2, 1.0)
+    """
     st = _check_settings(settings)
     check_str(name, "name")
     return scaled_ss(st.reference_model, st.y_scale, name, ["r"], ["y_model"])

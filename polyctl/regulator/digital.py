@@ -174,11 +174,27 @@ class DigitalSTR:
     excitation : float
         The estimator's excitation monitor [1] (see the property).
 
+    Raises
+    ------
+    TypeError
+        ``params`` or ``settings`` of the wrong type, or a flag not a bool.
+    ValueError
+        An invalid value, ``dt beta >= 1`` with bounded-trace forgetting, or
+        ``dropout="predict"`` where the predictor is unstable at this ``dt``.
+
     Notes
     -----
     The estimator is ``settings.estimator`` / ``settings.forgetting`` with the dead zone, the
     excitation floor, leakage and covariance resetting of the settings
     (:class:`~polyctl.regulator.estimators.SampledEstimator`), on both backends.
+
+    Examples
+    --------
+    >>> d = pc.DigitalSTR(pc.ActuatorParams.paper(), dt=0.01, backend="numpy")
+    >>> [f"{d.step(0.0, 1e-4):.4g}" for _ in range(5)]  # y [m], r [m] -> V [V]
+    ['0', '0.01345', '0.02654', '0.03927', '0.05166']
+    >>> f"{d.step(None, 1e-4):.4g}", d.dropouts  # a missing sample
+    ('0.06523', 1)
     """
 
     def __init__(self, params: ActuatorParams, dt: float, settings: STRSettings | None = None,
@@ -355,12 +371,13 @@ class DigitalSTR:
 
     @property
     def excitation(self) -> float:
-        """The excitation of the estimator's regressor [1]: the smallest eigenvalue of an
-        exponentially weighted mean of ``phi phi^T / (1 + phi^T phi)`` over the last
-        ``settings.excitation_window`` seconds (:func:`~polyctl.regulator.kernels.
-        excitation_update`). In ``[0, 1)``; near 0 while some direction of the parameters gets
-        no information (a constant set point), when ``settings.excitation_floor`` freezes the
-        estimator."""
+        """The excitation of the estimator's regressor [1].
+
+        The smallest eigenvalue of an exponentially weighted mean of
+        ``phi phi^T / (1 + phi^T phi)`` over the last ``settings.excitation_window`` seconds
+        (:func:`~polyctl.regulator.kernels.excitation_update`). In ``[0, 1)``; near 0 while some
+        direction of the parameters gets no information (a constant set point), when
+        ``settings.excitation_floor`` freezes the estimator."""
         return float(K.smallest_eigenvalue(self._aux[2:].reshape(K.N_THETA, K.N_THETA)))
 
     @property
@@ -420,15 +437,53 @@ class DigitalSTR:
         self._P = K.unpack_sym(x[13:])
 
     def initial_state(self) -> np.ndarray:
-        """:attr:`state` right after :meth:`reset` (without changing this controller)."""
+        """:attr:`state` right after :meth:`reset` (without changing this controller).
+
+        Returns
+        -------
+        ndarray
+            One entry per name of :attr:`state_names` (mixed units, see :data:`STATE_NAMES`).
+
+        Examples
+        --------
+        >>> d = pc.DigitalSTR(pc.ActuatorParams.paper(), dt=0.01, backend="numpy")
+        >>> d.initial_state().shape == (len(d.state_names),)
+        True
+        """
         other = copy.copy(self)
         other.reset()
         return other.state
 
     # -- one sample --------------------------------------------------------------------------------
-    def step(self, y, r) -> float:
+    def step(self, y: float | None, r: float) -> float:
         """One sample: measured displacement ``y`` [m] (None/NaN/inf: dropout), reference ``r`` [m]
-        -> applied voltage ``V`` [V] for the next ``dt`` (always finite)."""
+        -> applied voltage ``V`` [V] for the next ``dt`` (always finite).
+
+        Parameters
+        ----------
+        y : float or None
+            Measured displacement [m]; None, NaN or inf for a missing sample.
+        r : float
+            Reference [m].
+
+        Returns
+        -------
+        float
+            Voltage to apply (and hold) for the next ``dt`` [V].
+
+        Raises
+        ------
+        TypeError
+            ``y`` or ``r`` not a real number.
+        ValueError
+            ``r`` not finite, or beyond :data:`Y_MAX_SCALED` output scales.
+
+        Examples
+        --------
+        >>> d = pc.DigitalSTR(pc.ActuatorParams.paper(), dt=0.01, backend="numpy")
+        >>> d.step(0.0, 1e-4), f"{d.step(0.0, 1e-4):.4g}"
+        (0.0, '0.01345')
+        """
         # floats, the common case, skip the conversion
         rv = r if type(r) is float else _real(r, "r must be a real number [m]")
         if not math.isfinite(rv):
@@ -598,13 +653,38 @@ class DigitalSTR:
         return Va
 
     # -- python-control ----------------------------------------------------------------------------
-    def as_block(self, inputs=("y", "r"), name: str = "digital_str") -> ct.NonlinearIOSystem:
+    def as_block(self, inputs: tuple[str, str] = ("y", "r"), name: str = "digital_str"
+                 ) -> ct.NonlinearIOSystem:
         """This controller as a discrete-time :class:`control.NonlinearIOSystem` (``dt=self.dt``).
 
         Inputs ``inputs`` (default ``["y", "r"]``: the raw measurement [m] and the reference [m]),
         output ``V`` [V], states :attr:`state_names`. The block runs a private copy of this
         controller, so simulating it leaves this object as it is; start it from
         :meth:`initial_state`.
+
+        Parameters
+        ----------
+        inputs : tuple of str
+            Names of the measurement [m] and reference [m] inputs.
+        name : str
+            Name of the block.
+
+        Returns
+        -------
+        control.NonlinearIOSystem
+            The discrete-time block.
+
+        Raises
+        ------
+        ValueError
+            ``inputs`` is not two signal names.
+
+        Examples
+        --------
+        >>> d = pc.DigitalSTR(pc.ActuatorParams.paper(), dt=0.01, backend="numpy")
+        >>> b = d.as_block()
+        >>> b.input_labels, b.output_labels, b.dt
+        (['y', 'r'], ['V'], 0.01)
         """
         if (isinstance(inputs, str) or len(inputs) != 2
                 or not all(isinstance(s, str) for s in inputs)):

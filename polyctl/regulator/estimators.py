@@ -51,6 +51,7 @@ import math
 import numbers
 
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_choice, check_float, check_int
 from . import kernels as K
@@ -95,7 +96,24 @@ EXCITATION_RECORD_DT = 0.1
 
 
 def excitation_every(dt: float) -> int:
-    """Samples between two records of the excitation (:data:`EXCITATION_RECORD_DT`), at least 1."""
+    """Samples between two records of the excitation (:data:`EXCITATION_RECORD_DT`), at least 1.
+
+    Parameters
+    ----------
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    int
+        ``round(EXCITATION_RECORD_DT / dt)``, at least 1 [samples].
+
+    Examples
+    --------
+    >>> from polyctl.regulator.estimators import excitation_every
+    >>> excitation_every(0.01), excitation_every(0.5)
+    (10, 1)
+    """
     return max(1, int(round(EXCITATION_RECORD_DT / dt)))
 
 
@@ -104,13 +122,49 @@ def excitation_start(settings: STRSettings) -> np.ndarray:
     return EXCITATION_START * settings.excitation_floor * np.eye(K.N_THETA)
 
 
-def estimator_key(settings: STRSettings) -> tuple:
-    """``(estimator, forgetting)`` of settings, forgetting None unless ``estimator="rls"``."""
+def estimator_key(settings: STRSettings) -> tuple[str, str | None]:
+    """``(estimator, forgetting)`` of settings, forgetting None unless ``estimator="rls"``.
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings.
+
+    Returns
+    -------
+    tuple
+        ``(estimator, forgetting)``, a key of :data:`METHODS`.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.estimators import estimator_key
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> estimator_key(st), estimator_key(st.replace(estimator="kalman"))
+    (('rls', 'bounded_trace'), ('kalman', None))
+    """
     return (settings.estimator, settings.forgetting if settings.estimator == "rls" else None)
 
 
 def method_code(settings: STRSettings) -> int:
-    """The compiled kernels' code of the settings' estimator (:data:`METHODS`)."""
+    """The compiled kernels' code of the settings' estimator (:data:`METHODS`).
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings.
+
+    Returns
+    -------
+    int
+        ``METHODS[estimator_key(settings)]``.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.estimators import method_code
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> method_code(st), method_code(st.replace(estimator="kalman"))
+    (0, 3)
+    """
     return METHODS[estimator_key(settings)]
 
 
@@ -131,6 +185,7 @@ class SampledEstimator:
     Parameters
     ----------
     settings : STRSettings or sequence of STRSettings
+        The settings of each loop.
     dt : float
         Sample time [s].
     single : bool, optional
@@ -142,12 +197,23 @@ class SampledEstimator:
 
     Raises
     ------
+    TypeError
+        An entry of ``settings`` that is not an STRSettings.
     ValueError
-        A batch mixing estimators, or ``gradient_gain dt >= 2`` for the normalised gradient
-        (unstable sampled step).
+        No settings, a batch mixing estimators, or ``gradient_gain dt >= 2`` for the normalised
+        gradient (unstable sampled step).
+
+    Examples
+    --------
+    >>> from polyctl.regulator.estimators import SampledEstimator
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> est = SampledEstimator(st, 0.01)
+    >>> est.key, est.single, est.plain
+    (('rls', 'bounded_trace'), True, True)
     """
 
-    def __init__(self, settings, dt: float, single: bool | None = None, monitor: bool = False):
+    def __init__(self, settings: STRSettings | list[STRSettings], dt: float,
+                 single: bool | None = None, monitor: bool = False):
         sts = [settings] if isinstance(settings, STRSettings) else list(settings)
         if not sts:
             raise ValueError("settings must hold at least one STRSettings")
@@ -203,10 +269,25 @@ class SampledEstimator:
                       and self.floor is None)
 
     # -- state ------------------------------------------------------------------------------
-    def initial_aux(self):
+    def initial_aux(self) -> tuple:
         """``(reset_count, R, excitation)``: zero counter(s), the monitor's initial information
         matrix ``R0 = EXCITATION_START excitation_floor I`` (:func:`excitation_start`) and the
-        last excitation computed (updated only with an excitation floor)."""
+        last excitation computed (updated only with an excitation floor).
+
+        Returns
+        -------
+        tuple
+            ``(reset_count [samples], R (4 x 4) [1], excitation [1])``, scalars and one matrix
+            for a single loop, else with a leading batch axis.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), excitation_floor=3e-7)
+        >>> count, R, x = SampledEstimator(st, 0.01).initial_aux()
+        >>> count, x
+        (0.0, 3e-06)
+        """
         R0 = np.array([excitation_start(st) for st in self.settings])
         x0 = np.array([EXCITATION_START * st.excitation_floor for st in self.settings])
         if self.single:
@@ -214,8 +295,36 @@ class SampledEstimator:
         return np.zeros(self.B), R0, x0
 
     # -- one sample ---------------------------------------------------------------------------
-    def method_step(self, th, P, phi, z):
-        """The method's own update ``(theta, P, e)``, without dead zone, freeze, leakage, reset."""
+    def method_step(self, th: np.ndarray, P: np.ndarray, phi: np.ndarray, z
+                    ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The method's own update ``(theta, P, e)``, without dead zone, freeze, leakage, reset.
+
+        Parameters
+        ----------
+        th : ndarray, shape (..., 4)
+            Estimates (scaled units).
+        P : ndarray, shape (..., 4, 4)
+            Covariance (scaled units).
+        phi : ndarray, shape (..., 4)
+            Regressor (:func:`~polyctl.regulator.kernels.regressor`).
+        z : float or ndarray
+            Measurement ``s^2/Lambda y`` [1].
+
+        Returns
+        -------
+        theta, P, e : ndarray
+            Estimates and covariance after the sample, prediction error before it [1].
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> est = SampledEstimator(st, 0.01)
+        >>> th, P = st.scaled(st.theta0), st.p0 * np.eye(4)
+        >>> th1, P1, e = est.method_step(th, P, np.array([0.1, 0.2, 0.05, 0.1]), 0.3)
+        >>> np.round(th1, 4), round(float(e), 4)
+        (array([3.6671, 0.3548, 1.3249, 3.8299]), -0.9321)
+        """
         c, dt = self.code, self.dt
         if c == 0:
             return K.rls_step(th, P, phi, z, dt, self.beta, self.p_max, self.lo, self.up,
@@ -231,18 +340,69 @@ class SampledEstimator:
                                  self.normalize)
         return K.gradient_step(th, P, phi, z, dt, self.gain, self.lo, self.up, self.normalize)
 
-    def monitor_step(self, aux, phi):
-        """Only the excitation monitor (the estimator paused): the new ``aux``."""
+    def monitor_step(self, aux: tuple, phi: np.ndarray) -> tuple:
+        """Only the excitation monitor (the estimator paused): the new ``aux``.
+
+        Parameters
+        ----------
+        aux : tuple
+            ``(reset_count, R, excitation)`` from :meth:`initial_aux` or a previous step.
+        phi : ndarray, shape (..., 4)
+            Regressor.
+
+        Returns
+        -------
+        tuple
+            ``aux`` with ``R`` updated (``aux`` itself when the monitor is off).
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), excitation_floor=3e-7)
+        >>> est = SampledEstimator(st, 0.01)
+        >>> aux = est.monitor_step(est.initial_aux(), np.array([0.1, 0.2, 0.05, 0.1]))
+        >>> round(float(est.excitation(aux)), 10)
+        2.997e-06
+        """
         if not self.monitor:
             return aux
         return aux[0], K.excitation_update(aux[1], phi, self.x_retain), aux[2]
 
-    def step(self, th, P, aux, phi, z):
+    def step(self, th: np.ndarray, P: np.ndarray, aux: tuple, phi: np.ndarray, z
+             ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
         """One sample: ``(theta, P, e, aux)`` after it.
 
-        ``th`` ``(..., 4)`` and ``P`` ``(..., 4, 4)`` in scaled units, ``aux`` from
-        :meth:`initial_aux` (or a previous step), regressor ``phi`` and ``z`` from
-        :func:`~.kernels.regressor`.
+        Parameters
+        ----------
+        th : ndarray, shape (..., 4)
+            Estimates (scaled units).
+        P : ndarray, shape (..., 4, 4)
+            Covariance (scaled units).
+        aux : tuple
+            ``(reset_count, R, excitation)`` from :meth:`initial_aux` (or a previous step).
+        phi : ndarray, shape (..., 4)
+            Regressor (:func:`~polyctl.regulator.kernels.regressor`).
+        z : float or ndarray
+            Measurement ``s^2/Lambda y`` [1].
+
+        Returns
+        -------
+        theta, P : ndarray
+            Estimates and covariance after the sample.
+        e : ndarray
+            Prediction error before the update [1].
+        aux : tuple
+            The new ``(reset_count, R, excitation)``.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> est = SampledEstimator(st, 0.01)
+        >>> th, P = st.scaled(st.theta0), st.p0 * np.eye(4)
+        >>> th1, P1, e, aux = est.step(th, P, est.initial_aux(), np.array([0.1, 0.2, 0.05, 0.1]), 0.3)
+        >>> np.round(th1, 4)
+        array([3.6671, 0.3548, 1.3249, 3.8299])
         """
         if self.plain:
             th_n, P_n, e = K.rls_step(th, P, phi, z, self.dt, self.beta, self.p_max, self.lo,
@@ -271,16 +431,48 @@ class SampledEstimator:
                 count = float(count)
         return th_n, P_n, e, (count, R, lam)
 
-    def excitation(self, aux):
+    def excitation(self, aux: tuple) -> np.ndarray:
         """The monitor's excitation [1] (smallest eigenvalue of its information matrix); NaN where
-        the matrix is not finite (a run gone non-finite, which its result then reports)."""
+        the matrix is not finite (a run gone non-finite, which its result then reports).
+
+        Parameters
+        ----------
+        aux : tuple
+            ``(reset_count, R, excitation)`` of :meth:`step`.
+
+        Returns
+        -------
+        ndarray
+            The smallest eigenvalue of ``R`` [1] (NaN where ``R`` is not finite), one per loop.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), excitation_floor=3e-7)
+        >>> est = SampledEstimator(st, 0.01)
+        >>> float(est.excitation(est.initial_aux()))
+        3e-06
+        """
         R = np.asarray(aux[1], float)
         ok = np.all(np.isfinite(R), axis=(-2, -1))
         return np.where(ok, K.smallest_eigenvalue(np.where(ok[..., None, None], R, 0.0)), np.nan)
 
     # -- the compiled kernels -------------------------------------------------------------------
     def constants(self) -> np.ndarray:
-        """``(B, N_EST_CONSTANTS)``: the constants of :data:`EST_CONSTANTS`, one row per loop."""
+        """``(B, N_EST_CONSTANTS)``: the constants of :data:`EST_CONSTANTS`, one row per loop.
+
+        Returns
+        -------
+        ndarray, shape (B, 31)
+            One row per loop, the columns of :data:`EST_CONSTANTS`.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> SampledEstimator(st, 0.01).constants().shape
+        (1, 31)
+        """
         out = np.zeros((self.B, N_EST_CONSTANTS))
         for b, st in enumerate(self.settings):
             dt = self.dt
@@ -295,8 +487,28 @@ class SampledEstimator:
         return out
 
     @staticmethod
-    def pack_aux(aux, B: int) -> np.ndarray:
-        """``(B, N_AUX)`` rows of :data:`AUX_NAMES` from ``(count, R, excitation)``."""
+    def pack_aux(aux: tuple, B: int) -> np.ndarray:
+        """``(B, N_AUX)`` rows of :data:`AUX_NAMES` from ``(count, R, excitation)``.
+
+        Parameters
+        ----------
+        aux : tuple
+            ``(count, R, excitation)`` of one loop or of ``B`` loops.
+        B : int
+            Number of loops [1].
+
+        Returns
+        -------
+        ndarray, shape (B, 18)
+            One row per loop, the columns of :data:`AUX_NAMES`.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import SampledEstimator
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+        >>> SampledEstimator.pack_aux(SampledEstimator(st, 0.01).initial_aux(), 1).shape
+        (1, 18)
+        """
         count, R, lam = aux
         out = np.zeros((B, N_AUX))
         out[:, 0] = np.broadcast_to(np.asarray(count, float), (B,))
@@ -315,6 +527,34 @@ def check_continuous(settings: STRSettings) -> STRSettings:
     (``reset_threshold > 0``: a jump of ``P``, an event, not a differential equation; use the
     block's ``reset`` input) and a ``forgetting_factor`` per sample (the continuous block needs the
     rate ``beta`` [1/s]). The sampled engine and :class:`~polyctl.regulator.DigitalSTR` run them.
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings.
+
+    Returns
+    -------
+    STRSettings
+        ``settings`` itself.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not an STRSettings.
+    ValueError
+        A method or option the continuous-time estimator does not have.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.estimators import check_continuous
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> check_continuous(st) is st
+    True
+    >>> check_continuous(st.replace(forgetting="directional"))
+    Traceback (most recent call last):
+    ...
+    ValueError: forgetting='directional' has no continuous-time form in polyctl: ...
     """
     st = _check_settings(settings)
     if st.estimator == "rls" and st.forgetting == "directional":
@@ -330,13 +570,54 @@ def check_continuous(settings: STRSettings) -> STRSettings:
     return st
 
 
-def continuous_derivative(settings: STRSettings, theta, P, phi, z, lower, upper):
+def continuous_derivative(settings: STRSettings, theta: np.ndarray, P: np.ndarray,
+                          phi: np.ndarray, z, lower: np.ndarray, upper: np.ndarray
+                          ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(dtheta/dt, dP/dt, e)`` of the settings' method alone (scaled units, any batch shape).
 
     ``bounded_trace``: :func:`~.kernels.rls_derivative`; ``exponential``:
     ``dP/dt = beta P - P phi phi^T P / m^2`` (capped at ``p_max``); ``kalman``:
     ``dP/dt = Q - P phi phi^T P / m^2``; ``gradient``: ``dtheta/dt = gamma phi e / m^2``, ``dP = 0``.
     Call :func:`check_continuous` first.
+
+    Parameters
+    ----------
+    settings : STRSettings
+        The regulator's settings (method, ``beta``, ``p_max``, ...).
+    theta : ndarray, shape (..., 4)
+        Estimates (scaled units).
+    P : ndarray, shape (..., 4, 4)
+        Covariance (scaled units).
+    phi : ndarray, shape (..., 4)
+        Regressor.
+    z : float or ndarray
+        Measurement ``s^2/Lambda y`` [1].
+    lower, upper : ndarray, shape (4,)
+        Projection bounds (scaled units).
+
+    Returns
+    -------
+    dtheta : ndarray, shape (..., 4)
+        ``dtheta/dt`` [scaled units per s].
+    dP : ndarray, shape (..., 4, 4)
+        ``dP/dt`` [scaled units per s].
+    e : ndarray
+        Prediction error [1].
+
+    Raises
+    ------
+    ValueError
+        A method without a continuous-time form (:func:`check_continuous`).
+
+    Examples
+    --------
+    >>> from polyctl.regulator.estimators import continuous_derivative
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
+    >>> th, P = st.scaled(st.theta0), st.p0 * np.eye(4)
+    >>> dth, dP, e = continuous_derivative(st, th, P, np.array([0.1, 0.2, 0.05, 0.1]), 0.3,
+    ...                                    st.scaled(st.lower), st.scaled(st.upper))
+    >>> np.round(dth, 3), round(float(e), 4)
+    (array([ -87.731, -175.463,  -43.866,  -87.731]), -0.9321)
     """
     st = settings
     key = estimator_key(st)
@@ -450,8 +731,8 @@ class RecursiveEstimator:
     normalize : bool
         Weight each sample by ``1 / (1 + phi^T phi)`` (normalised least squares); default False.
     dead_zone : float
-        ``|e|`` this small leaves the estimator as it is (smooth, :func:`~.kernels.
-        dead_zone_factor`) [units of z]; 0 = off.
+        ``|e|`` this small leaves the estimator as it is (smooth,
+        :func:`~.kernels.dead_zone_factor`) [units of z]; 0 = off.
     leakage : float
         Fraction per sample by which the estimates return to ``theta0`` (sigma-modification),
         ``0 <= leakage < 1`` [1]; 0 = off.
@@ -473,6 +754,23 @@ class RecursiveEstimator:
         prediction error.
     last_error : float
         Prediction error ``z - phi^T theta`` of the last step [units of z].
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid parameter (named in the message).
+
+    Examples
+    --------
+    Two parameters of ``z = 2 x1 - 0.5 x2`` from 50 samples:
+
+    >>> from polyctl.regulator.estimators import RecursiveEstimator
+    >>> est = RecursiveEstimator(2, forgetting_factor=0.99)
+    >>> for k in range(50):
+    ...     phi = np.array([1.0, np.sin(k)])
+    ...     theta, e = est.step(2.0 * phi[0] - 0.5 * phi[1], phi)
+    >>> np.round(est.theta, 4)
+    array([ 2. , -0.5])
     """
 
     def __init__(self, n_params: int, method: str = "rls", forgetting: str = "exponential",
@@ -573,11 +871,40 @@ class RecursiveEstimator:
         return float(K.smallest_eigenvalue(self._R))
 
     # -- one sample ---------------------------------------------------------------------------
-    def step(self, z, phi):
+    def step(self, z: float, phi: ArrayLike) -> tuple[np.ndarray, float]:
         """One sample: measurement ``z`` and regressor ``phi`` ``(n,)`` in, ``(theta, e)`` out.
 
         ``e = z - phi^T theta`` is the prediction error with the estimates before the update;
         ``theta`` (a copy) the estimates after it.
+
+        Parameters
+        ----------
+        z : float
+            Measurement [units of z].
+        phi : array_like, shape (n,)
+            Regressor [units of z per unit of theta].
+
+        Returns
+        -------
+        theta : ndarray, shape (n,)
+            Estimates after the update (a copy).
+        e : float
+            Prediction error before it [units of z].
+
+        Raises
+        ------
+        TypeError
+            ``z`` is not a real number.
+        ValueError
+            ``z`` or ``phi`` not finite, or ``phi`` of the wrong length.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.estimators import RecursiveEstimator
+        >>> est = RecursiveEstimator(1, forgetting_factor=1.0, P0=1.0)
+        >>> theta, e = est.step(2.0, [1.0])
+        >>> theta, e
+        (array([1.]), 2.0)
         """
         if isinstance(z, (str, bytes, bool)):
             raise TypeError(f"z must be a real number, got {type(z).__name__} {z!r}")

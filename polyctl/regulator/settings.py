@@ -944,8 +944,8 @@ class STRSettings:
         The parameters' random walk relative to ``theta0`` [1/s], measured in the unit of ``P``:
         the estimator takes the normalised prediction error to have unit noise intensity (as the
         least-squares forms do), so ``process_noise`` is the ratio of the parameters' relative
-        drift rate to that noise, a tuning knob like ``beta`` (:func:`~polyctl.regulator.kernels.
-        kalman_step`).
+        drift rate to that noise, a tuning knob like ``beta``
+        (:func:`~polyctl.regulator.kernels.kalman_step`).
         """
         return self.process_noise * np.diag(self.scaled(self.theta0) ** 2)
 

@@ -11,9 +11,11 @@ over :meth:`DigitalSTR.step` (the code a real-time loop runs).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_float, check_int, check_sample_time, check_str
 from ..discretize import foh_lsim, zoh
@@ -49,15 +51,42 @@ class _ZOHPlant:
         return hit
 
 
-def discrete_plant(nominal: ActuatorParams, dt: float, schedule=None, n_modes: int = 40,
+def discrete_plant(nominal: ActuatorParams, dt: float,
+                   schedule: Callable[[float], ActuatorParams] | None = None, n_modes: int = 40,
                    name: str = "plant") -> ct.NonlinearIOSystem:
     """The modal plant sampled exactly with a zero-order hold of ``V``, as a discrete-time block.
 
-    Input ``V`` [V], output ``y`` [m], ``dt`` [s]. ``schedule(t) -> ActuatorParams`` (optional) gives
-    the true parameters, read at each sample instant ``t_k`` for the interval ``[t_k, t_k + dt)``:
-    pass a scenario's :attr:`~polyctl.Scenario.plant_schedule` to get the plant every engine runs.
-    ``n_modes`` is an integer from 1 to 400 and ``name`` a str (TypeError or ValueError naming
-    them otherwise).
+    Parameters
+    ----------
+    nominal : ActuatorParams
+        Nominal parameters (the plant without a schedule, and the scale of its states).
+    dt : float
+        Sample time [s].
+    schedule : callable, optional
+        ``t [s] -> ActuatorParams``, the true parameters, read at each sample instant ``t_k`` for
+        the interval ``[t_k, t_k + dt)``: pass a scenario's
+        :attr:`~polyctl.Scenario.plant_schedule` to get the plant every engine runs.
+    n_modes : int
+        Diffusion modes, 1 to 400.
+    name : str
+        Name of the block.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        Discrete-time block, input ``V`` [V], output ``y`` [m].
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid parameter (named in the message).
+
+    Examples
+    --------
+    >>> from polyctl.sim.digital_loop import discrete_plant
+    >>> G = discrete_plant(pc.ActuatorParams.paper(), 0.01, n_modes=5)
+    >>> G.dt, G.nstates, G.input_labels, G.output_labels
+    (0.01, 6, ['V'], ['y'])
     """
     check_params(nominal, "nominal")
     dt = check_float(dt, "dt", "s", positive=True)
@@ -106,6 +135,34 @@ def digital_closed_loop(scenario: Scenario, dt: float | None = None,
 
     Inputs ``r``, ``noise`` [m]; outputs ``y``, ``y_meas`` [m] and ``V`` [V]. Initial state:
     zeros for the plant followed by ``controller.initial_state()``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The plant (its schedule and mode count) and the default controller's settings.
+    dt : float, optional
+        Sample time [s]; None is ``scenario.dt``.
+    controller : DigitalSTR, optional
+        Default: ``DigitalSTR(scenario.params, dt, scenario.str_settings)``.
+
+    Returns
+    -------
+    control.InterconnectedSystem
+        The discrete-time loop.
+
+    Raises
+    ------
+    TypeError
+        ``scenario`` or ``controller`` of the wrong type.
+    ValueError
+        A ``dt`` that does not divide ``t_end``, or differs from ``controller.dt``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.digital_loop import digital_closed_loop
+    >>> loop = digital_closed_loop(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+    >>> loop.input_labels, loop.output_labels, loop.dt
+    (['r', 'noise'], ['y', 'y_meas', 'V'], 0.01)
     """
     dt, controller = _loop_arguments(scenario, dt, controller)
     plant = discrete_plant(scenario.params, dt, scenario.plant_schedule, scenario.plant_modes)
@@ -117,12 +174,44 @@ def digital_closed_loop(scenario: Scenario, dt: float | None = None,
 
 
 def run_digital(scenario: Scenario, adapt: bool = True, dt: float | None = None,
-                controller: DigitalSTR | None = None, dropout_mask=None) -> dict:
+                controller: DigitalSTR | None = None, dropout_mask: ArrayLike | None = None) -> dict:
     """The sampled-data loop of :func:`digital_closed_loop` as a plain loop over
     :meth:`DigitalSTR.step`: the raw signals of a run (see :func:`polyctl.simulate_digital`).
 
     The plant on ``[t_k, t_k + dt)`` has the parameters of :meth:`Scenario.plant_levels`, the rule
     every engine uses.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario to run.
+    adapt : bool
+        Whether the default controller adapts (False: the fixed controller).
+    dt : float, optional
+        Sample time [s]; None is ``scenario.dt``.
+    controller : DigitalSTR, optional
+        The controller (reset first); default one built from the scenario.
+    dropout_mask : array_like of bool, optional
+        One entry per sample; True feeds the controller NaN there.
+
+    Returns
+    -------
+    dict
+        The raw signals (``time`` [s], ``y``, ``y_model``, ``y_measured``, ``r`` [m], ``V``,
+        ``V_cmd`` [V], ``theta``, ``e`` [m], ``P_trace``, ...), as
+        :func:`~polyctl.sim.results.build_result` takes them.
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid scenario, controller, ``dt`` or ``dropout_mask``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.digital_loop import run_digital
+    >>> data = run_digital(pc.scenarios.paper(t_end=1.0, change_at=0.5))
+    >>> data["y"].shape, data["theta"].shape
+    ((101,), (4, 101))
     """
     sc = scenario
     dt, controller = _loop_arguments(sc, dt, controller, adapt)

@@ -60,7 +60,7 @@ from ..regulator.digital import DigitalSTR
 from ..regulator.oracle import OracleTheta
 from . import digital_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, loop_initial_state
-from .scenario import prepare_level_reductions
+from .scenario import Scenario, prepare_level_reductions
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
            "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS", "SAMPLED_POLE_DT",
@@ -83,12 +83,29 @@ def _largest_root(a1, a2) -> np.ndarray:
     return np.where(disc >= 0, real, np.sqrt(np.abs(a2)))
 
 
-def sampling_models(scenario) -> list[tuple[str, float, float]]:
+def sampling_models(scenario: Scenario) -> list[tuple[str, float, float]]:
     """``[(what, |p|, a1 - a1m), ...]`` for the models the sampled law works with: the design
     model ``settings.theta0`` and the plant's ``"paper"`` reduction at each level of its schedule
     (:attr:`Scenario.level_reductions`, the models the estimator moves towards): the fastest
     pole ``|p|`` [rad/s] and the law's feedback of ``y``, ``a1 - a1m`` [1/s], ``a1m`` that of the
-    reference model."""
+    reference model.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    list of tuple
+        ``(what, |p| [rad/s], a1 - a1m [1/s])`` per model.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import sampling_models
+    >>> [(what, round(p, 3)) for what, p, _ in sampling_models(pc.scenarios.paper())][:2]
+    [('the design model (theta0)', 3.839), ("the plant's reduced model at level 0 of its schedule", 3.839)]
+    """
     st = scenario.str_settings
     a1m = st.model_coefficients[0][0]
     c = scenario.level_reductions
@@ -100,17 +117,57 @@ def sampling_models(scenario) -> list[tuple[str, float, float]]:
     return [(n, float(p), float(a - a1m)) for n, p, a in zip(names, poles, rows[:, 0])]
 
 
-def fastest_pole(scenario) -> tuple[float, str]:
-    """``(|p|, what)``: the fastest pole [rad/s] of :func:`sampling_models` and its model."""
+def fastest_pole(scenario: Scenario) -> tuple[float, str]:
+    """``(|p|, what)``: the fastest pole [rad/s] of :func:`sampling_models` and its model.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    tuple
+        ``(|p| [rad/s], the model's description)``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import fastest_pole
+    >>> pole, what = fastest_pole(pc.scenarios.paper())
+    >>> round(pole, 3), what
+    (3.839, 'the design model (theta0)')
+    """
     what, pole, _ = max(sampling_models(scenario), key=lambda m: m[1])
     return pole, what
 
 
-def check_sampling(scenario, dt: float) -> None:
+def check_sampling(scenario: Scenario, dt: float) -> None:
     """ValueError if a model of :func:`sampling_models` has both ``|p| dt >``
     :data:`SAMPLED_POLE_DT` and ``(a1 - a1m) dt >`` :data:`SAMPLED_GAIN_DT` at the sample time
     ``dt`` [s], and no voltage limit bounds the loop; the message names the model, its pole and
-    the largest sample time that passes."""
+    the largest sample time that passes.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    dt : float
+        Sample time [s].
+
+    Raises
+    ------
+    ValueError
+        The sampled law would diverge at ``dt``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import check_sampling
+    >>> check_sampling(pc.scenarios.paper(), 0.01)  # passes
+    >>> check_sampling(pc.scenarios.paper(), 0.2)
+    Traceback (most recent call last):
+    ...
+    ValueError: scenario 'paper': the design model (theta0) has a pole at 3.839 rad/s ...
+    """
     if scenario.str_settings.v_limit is not None:
         return
     for what, pole, gain in sampling_models(scenario):
@@ -127,7 +184,27 @@ def check_sampling(scenario, dt: float) -> None:
 
 @dataclass(frozen=True)
 class Option:
-    """One engine option: its name, default, unit and check (``value -> checked value``)."""
+    """One engine option: its name, default, unit and check (``value -> checked value``).
+
+    Attributes
+    ----------
+    name : str
+        Keyword of the option.
+    default : object
+        Its value when not given.
+    unit : str
+        Its unit, e.g. ``"s"`` (empty when it has none).
+    doc : str
+        One line on what it does.
+    check : callable or None
+        ``value -> checked value``, raising TypeError or ValueError; None accepts any value.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import Option
+    >>> Option("dt", None, "s", "sample time")
+    Option(name='dt', default=None, unit='s', doc='sample time', check=None)
+    """
 
     name: str
     default: object
@@ -156,6 +233,28 @@ class Engine:
 
     Subclasses set :attr:`name`, :attr:`options` (a tuple of :class:`Option`), :attr:`controllers`
     and :attr:`batched`, and implement :meth:`run`.
+
+    Attributes
+    ----------
+    name : str
+        The engine's name in :data:`ENGINES`.
+    options : tuple of Option
+        Its options.
+    controllers : tuple of str
+        The controllers it runs.
+    batched : bool
+        Whether :meth:`run` treats many scenarios as one batch.
+    sampled : bool
+        Whether the loop runs at a sample time.
+    option_names : tuple of str
+        The names of :attr:`options`.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import get_engine
+    >>> eng = get_engine("sampled")
+    >>> eng.option_names, eng.batched
+    (('dt', 'progress', 'backend'), True)
     """
 
     name: str = ""
@@ -172,7 +271,31 @@ class Engine:
 
     def check_options(self, options: dict) -> dict:
         """Every option checked and completed with its default; TypeError for unknown names and
-        TypeError/ValueError for a bad value, before any work."""
+        TypeError/ValueError for a bad value, before any work.
+
+        Parameters
+        ----------
+        options : dict
+            Options given by name.
+
+        Returns
+        -------
+        dict
+            Every option of the engine, checked, defaults filled in.
+
+        Raises
+        ------
+        TypeError
+            An unknown option, or a value of the wrong type.
+        ValueError
+            An invalid value.
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import get_engine
+        >>> get_engine("sampled").check_options({"dt": 0.005})
+        {'dt': 0.005, 'progress': None, 'backend': None}
+        """
         unknown = sorted(set(options) - set(self.option_names))
         if unknown:
             raise TypeError(f"unknown option(s) {unknown} for engine {self.name!r}; valid: "
@@ -183,21 +306,100 @@ class Engine:
             out[o.name] = o.check(v) if o.check is not None and o.name in options else v
         return out
 
-    def check_controller(self, controller) -> str:
+    def check_controller(self, controller: str) -> str:
+        """``controller`` if this engine runs it, else a ValueError listing those it runs.
+
+        Parameters
+        ----------
+        controller : str
+            One of :attr:`controllers`.
+
+        Returns
+        -------
+        str
+            ``controller``.
+
+        Raises
+        ------
+        ValueError
+            A controller this engine does not run.
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import get_engine
+        >>> get_engine("digital").check_controller("fixed")
+        'fixed'
+        """
         return check_controller(controller, self.controllers)
 
-    def batch_key(self, scenario) -> tuple:
-        """Scenarios with equal keys can share one call of :meth:`run`."""
+    def batch_key(self, scenario: Scenario) -> tuple:
+        """Scenarios with equal keys can share one call of :meth:`run`.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario.
+
+        Returns
+        -------
+        tuple
+            Its key: here the scenario's identity (no batching).
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import get_engine
+        >>> sc = pc.scenarios.paper()
+        >>> get_engine("interconnect").batch_key(sc) == (id(sc),)
+        True
+        """
         return (id(scenario),)
 
-    def preflight(self, scenario, options: dict) -> None:
+    def preflight(self, scenario: Scenario, options: dict) -> None:
         """TypeError or ValueError if ``scenario`` cannot run on this engine with ``options``
         (checked by :meth:`check_options`), before any work: by default the size of the run on
-        the scenario's grid (:meth:`polyctl.Scenario.check_size`)."""
+        the scenario's grid (:meth:`polyctl.Scenario.check_size`).
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Raises
+        ------
+        TypeError, ValueError
+            The scenario cannot run here.
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import Engine
+        >>> Engine().preflight(pc.scenarios.paper(), {})  # passes
+        """
         scenario.check_size()
 
-    def preflight_all(self, scenarios, options: dict) -> dict:
-        """:meth:`preflight` of each scenario: ``{index: exception}`` for those refused."""
+    def preflight_all(self, scenarios: list[Scenario], options: dict) -> dict:
+        """:meth:`preflight` of each scenario: ``{index: exception}`` for those refused.
+
+        Parameters
+        ----------
+        scenarios : list of Scenario
+            The scenarios.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Returns
+        -------
+        dict
+            ``{index: exception}`` for each scenario refused; empty when all pass.
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import get_engine
+        >>> eng = get_engine("sampled")
+        >>> eng.preflight_all([pc.scenarios.paper()], eng.check_options({}))
+        {}
+        """
         if self.sampled:
             prepare_level_reductions(scenarios)  # the sampling rule's models, vectorised
         out = {}
@@ -208,11 +410,53 @@ class Engine:
                 out[i] = exc
         return out
 
-    def run(self, scenarios, controller: str, options: dict) -> list[dict]:
-        """Raw signals (a dict per scenario, in input order) of ``controller`` on ``scenarios``."""
+    def run(self, scenarios: list[Scenario], controller: str, options: dict) -> list[dict]:
+        """Raw signals (a dict per scenario, in input order) of ``controller`` on ``scenarios``.
+
+        Parameters
+        ----------
+        scenarios : list of Scenario
+            The scenarios (one batch when :attr:`batched`).
+        controller : str
+            One of :attr:`controllers`.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Returns
+        -------
+        list of dict
+            The raw signals of each run, for :func:`~polyctl.sim.results.build_result`.
+
+        Raises
+        ------
+        NotImplementedError
+            In the base class.
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import get_engine
+        >>> eng = get_engine("sampled")
+        >>> runs = eng.run([pc.scenarios.paper(t_end=1.0, change_at=0.5)], "str",
+        ...                eng.check_options({"backend": "numpy"}))
+        >>> runs[0]["y"].shape
+        (101,)
+        """
         raise NotImplementedError
 
     def describe(self) -> str:
+        """One line: the engine's name and its options with their defaults and units.
+
+        Returns
+        -------
+        str
+            ``"name: option=default [unit], ..."``.
+
+        Examples
+        --------
+        >>> from polyctl.sim.engines import get_engine
+        >>> get_engine("interconnect").describe()
+        "interconnect: rtol=1e-06 [1], atol=1e-08 [scaled state units], method='BDF' []"
+        """
         opts = ", ".join(f"{o.name}={o.default!r} [{o.unit}]" for o in self.options)
         return f"{self.name}: {opts}" if opts else self.name
 
@@ -231,7 +475,15 @@ class SampledEngine(Engine):
     """The loop at the sample time ``dt`` with exact discretisation of every linear part; batched
     over scenarios that share ``t_end``, ``dt`` and the plant's mode count. The per-sample loop is
     compiled with numba when it is installed (``backend="numba"``, :mod:`polyctl.compiled`),
-    else the NumPy reference (``backend="numpy"``); both give the same numbers to 1e-12."""
+    else the NumPy reference (``backend="numpy"``); both give the same numbers to 1e-12.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import SampledEngine
+    >>> eng = SampledEngine()
+    >>> eng.describe()
+    'sampled: dt=None [s], progress=None [], backend=None []'
+    """
 
     name = "sampled"
     batched = True
@@ -245,15 +497,56 @@ class SampledEngine(Engine):
                "numba when it is installed", compiled.resolve_backend),
     )
 
-    def batch_key(self, scenario) -> tuple:
+    def batch_key(self, scenario: Scenario) -> tuple:
+        """:func:`polyctl.sim.sampled.batch_key`: scenarios with equal keys run as one batch.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario.
+
+        Returns
+        -------
+        tuple
+            ``(t_end [s], dt [s], plant_modes, has a low-pass filter)``.
+        """
         return sampled.batch_key(scenario)
 
-    def preflight(self, scenario, options):
+    def preflight(self, scenario: Scenario, options: dict) -> None:
         """The run's size at the sample time (the ``dt`` option or the scenario's) and the
-        sampling rule (:func:`check_sampling`)."""
+        sampling rule (:func:`check_sampling`).
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Raises
+        ------
+        ValueError
+            A run too large, a ``dt`` that does not divide ``t_end``, or too coarse a sampling.
+        """
         _preflight(scenario, scenario.dt if options.get("dt") is None else options["dt"])
 
-    def run(self, scenarios, controller, options):
+    def run(self, scenarios: list[Scenario], controller: str, options: dict) -> list[dict]:
+        """:func:`polyctl.sim.sampled.simulate_batch` after :meth:`preflight` of each scenario.
+
+        Parameters
+        ----------
+        scenarios : list of Scenario
+            One batch (equal :meth:`batch_key`).
+        controller : str
+            ``"str"``, ``"fixed"`` or ``"oracle"``.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Returns
+        -------
+        list of dict
+            The raw signals of each run.
+        """
         for sc in scenarios:
             self.preflight(sc, options)
         return sampled.simulate_batch(scenarios, controller, **options)
@@ -265,7 +558,14 @@ SOLVE_IVP_METHODS = ("BDF", "Radau", "LSODA", "RK45", "RK23", "DOP853")
 
 class InterconnectEngine(Engine):
     """:func:`~polyctl.sim.loops.closed_loop` integrated by :func:`control.input_output_response`
-    (the continuous-time regulator); outputs on the grid of the scenario's ``dt`` (at most 10 ms)."""
+    (the continuous-time regulator); outputs on the grid of the scenario's ``dt`` (at most 10 ms).
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import InterconnectEngine
+    >>> InterconnectEngine().option_names
+    ('rtol', 'atol', 'method')
+    """
 
     name = "interconnect"
     options = (
@@ -276,8 +576,21 @@ class InterconnectEngine(Engine):
                lambda v: check_choice(v, "method", SOLVE_IVP_METHODS)),
     )
 
-    def preflight(self, scenario, options):
-        """The run's size on the output grid (``min(dt, 10 ms)``); outliers only without a gate."""
+    def preflight(self, scenario: Scenario, options: dict) -> None:
+        """The run's size on the output grid (``min(dt, 10 ms)``); outliers only without a gate.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Raises
+        ------
+        ValueError
+            A run too large, or outliers with an outlier gate (which the blocks do not have).
+        """
         scenario.check_size(min(scenario.dt, 1e-2))
         if scenario.outlier_fraction > 0 and scenario.str_settings.outlier_gate > 0:
             raise ValueError(f"scenario {scenario.name or scenario!r} has outliers "
@@ -287,7 +600,24 @@ class InterconnectEngine(Engine):
                              f"digital engine, or settings with outlier_gate=0 to simulate the "
                              f"ungated continuous law")
 
-    def run(self, scenarios, controller, options):
+    def run(self, scenarios: list[Scenario], controller: str, options: dict) -> list[dict]:
+        """Each scenario's :func:`~polyctl.sim.loops.closed_loop` integrated, after
+        :meth:`preflight`.
+
+        Parameters
+        ----------
+        scenarios : list of Scenario
+            The scenarios.
+        controller : str
+            ``"str"``, ``"fixed"`` or ``"oracle"``.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Returns
+        -------
+        list of dict
+            The raw signals of each run.
+        """
         for sc in scenarios:
             self.preflight(sc, options)
         return [self._one(sc, controller, **options) for sc in scenarios]
@@ -344,7 +674,14 @@ def _P_trace(resp, labels, x0, settings) -> np.ndarray | None:
 class DigitalEngine(Engine):
     """:class:`~polyctl.regulator.DigitalSTR` stepped once per sample against the plant sampled
     exactly (zero-order hold): the code a real-time loop runs. ``"fixed"`` is the same controller
-    with ``adapt=False``."""
+    with ``adapt=False``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import DigitalEngine
+    >>> DigitalEngine().controllers, DigitalEngine().option_names
+    (('str', 'fixed'), ('dt', 'regulator', 'dropout_mask'))
+    """
 
     name = "digital"
     controllers = ("str", "fixed")
@@ -357,13 +694,48 @@ class DigitalEngine(Engine):
         Option("dropout_mask", None, "", "bool per sample: True feeds the controller NaN", None),
     )
 
-    def preflight(self, scenario, options):
-        """The run's size at the sample time and the sampling rule, as the sampled engine."""
+    def preflight(self, scenario: Scenario, options: dict) -> None:
+        """The run's size at the sample time and the sampling rule, as the sampled engine.
+
+        Parameters
+        ----------
+        scenario : Scenario
+            The scenario.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Raises
+        ------
+        ValueError
+            A run too large, a ``dt`` that does not divide ``t_end``, or too coarse a sampling.
+        """
         reg = options.get("regulator")
         _preflight(scenario, options["dt"] if options.get("dt") is not None
                    else reg.dt if reg is not None else scenario.dt)
 
-    def run(self, scenarios, controller, options):
+    def run(self, scenarios: list[Scenario], controller: str, options: dict) -> list[dict]:
+        """:func:`~polyctl.sim.digital_loop.run_digital` of each scenario, after
+        :meth:`preflight`.
+
+        Parameters
+        ----------
+        scenarios : list of Scenario
+            The scenarios.
+        controller : str
+            ``"str"`` or ``"fixed"``.
+        options : dict
+            Options from :meth:`check_options`.
+
+        Returns
+        -------
+        list of dict
+            The raw signals of each run.
+
+        Raises
+        ------
+        ValueError
+            A ``regulator`` whose ``adapt`` does not match ``controller``.
+        """
         for sc in scenarios:
             self.preflight(sc, options)
         reg = options["regulator"]
@@ -386,9 +758,31 @@ ENGINES = {e.name: e for e in (SampledEngine(), InterconnectEngine(), DigitalEng
 DEFAULT_ENGINE = "sampled"
 
 
-def get_engine(engine=None) -> Engine:
+def get_engine(engine: str | Engine | None = None) -> Engine:
     """The :class:`Engine` named ``engine`` (None: the default, ``"sampled"``), or ``engine``
-    itself if it is an Engine."""
+    itself if it is an Engine.
+
+    Parameters
+    ----------
+    engine : {None, "sampled", "interconnect", "digital"} or Engine
+        The engine.
+
+    Returns
+    -------
+    Engine
+        The engine.
+
+    Raises
+    ------
+    ValueError
+        An unknown name.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import get_engine
+    >>> get_engine(), get_engine("digital")
+    (<SampledEngine 'sampled'>, <DigitalEngine 'digital'>)
+    """
     if engine is None:
         return ENGINES[DEFAULT_ENGINE]
     if isinstance(engine, Engine):

@@ -84,6 +84,15 @@ def closed_loop(plant, controller: str = "str", name: str = "loop", *,
     ValueError
         Unknown controller, ``"oracle"`` without a Scenario, a MIMO or discrete-time plant, a
         plant signal it does not have, or LTI-only options with a Scenario.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> loop = pc.closed_loop(pc.scenarios.paper())
+    >>> loop.input_labels, loop.output_labels[:5]
+    (['r', 'noise'], ['y', 'y_model', 'y_f', 'V', 'V_cmd'])
+    >>> pc.closed_loop(ct.tf([0.5], [1.0, 1.0]), "fixed").nstates
+    4
     """
     check_str(name, "name")
     if isinstance(plant, Scenario):
@@ -139,12 +148,36 @@ def _assemble(plant, st, controller, name, theta_fn=None, ignore=()):
                            ignore_outputs=list(ignore))
 
 
-def loop_initial_state(loop: ct.InterconnectedSystem, settings=None) -> np.ndarray:
+def loop_initial_state(loop: ct.InterconnectedSystem, settings: STRSettings | None = None
+                       ) -> np.ndarray:
     """The state a loop of :func:`closed_loop` starts from: zeros.
 
     Every block's zero state is its correct initial state (the estimator holds deviations from
     ``theta0`` and ``P0``), so this is ``np.zeros(loop.nstates)``; kept for callers that pass an
     explicit ``X0``. ``settings`` is accepted for those callers and checked when given.
+
+    Parameters
+    ----------
+    loop : control.InterconnectedSystem
+        A loop of :func:`closed_loop`.
+    settings : STRSettings, optional
+        Checked when given, not otherwise used.
+
+    Returns
+    -------
+    ndarray, shape (loop.nstates,)
+        Zeros.
+
+    Raises
+    ------
+    TypeError
+        ``loop`` is not a control system, or ``settings`` not an STRSettings.
+
+    Examples
+    --------
+    >>> from polyctl.sim.loops import loop_initial_state
+    >>> loop_initial_state(pc.closed_loop(pc.scenarios.paper())).shape
+    (34,)
     """
     if not isinstance(loop, ct.InputOutputSystem):
         raise TypeError(f"loop must be a control system, got {type(loop).__name__}")

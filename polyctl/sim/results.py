@@ -14,9 +14,11 @@ from __future__ import annotations
 
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from ..regulator.blocks import THETA_NAMES
 from .metrics import tracking_metrics
+from .scenario import Scenario
 
 __all__ = ["SimulationResult", "build_result", "check_and_measure", "OUTPUT_UNITS"]
 
@@ -117,11 +119,53 @@ class SimulationResult(ct.TimeResponseData):
     scenario : Scenario
     wall_time : float
         Seconds the engine took.
+
+    Parameters
+    ----------
+    time : array_like
+        Sample times [s].
+    r, y, y_model, y_measured : array_like
+        Reference, tip displacement, reference model output and measured output [m], one
+        entry per sample.
+    V : array_like
+        Applied voltage [V].
+    theta : array_like, shape (4, N)
+        Estimates ``[a1, a2, b1, b2]`` [1/s, 1/s^2, m/(V s), m/(V s^2)].
+    e : array_like
+        Prediction error [m].
+    reference_model : control.TransferFunction
+        ``G_m``.
+    metrics : dict, optional
+        The run's metrics.
+    controller, engine : str
+        What ran, and on which engine.
+    scenario : Scenario, optional
+        The scenario run.
+    wall_time : float
+        Seconds the engine took [s].
+    V_cmd, P_trace, excitation : array_like, optional
+        Commanded voltage [V], trace of the covariance (scaled units) and excitation [1].
+    plant_params : dict of ndarray, optional
+        The plant's parameters on each sample interval (SI).
+    rejected : array_like of bool, optional
+        Samples the outlier gate replaced.
+
+    Examples
+    --------
+    Engines build results through :func:`build_result`; :func:`polyctl.simulate` returns one:
+
+    >>> res = pc.simulate(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+    >>> res.output_labels[:4], res.y.shape, res.theta.shape
+    (['y', 'y_model', 'V', 'r'], (201,), (4, 201))
     """
 
-    def __init__(self, *, time, r, y, y_model, V, y_measured, theta, e, reference_model,
-                 metrics=None, controller="", engine="", scenario=None, wall_time=float("nan"),
-                 V_cmd=None, P_trace=None, plant_params=None, excitation=None, rejected=None):
+    def __init__(self, *, time: ArrayLike, r: ArrayLike, y: ArrayLike, y_model: ArrayLike,
+                 V: ArrayLike, y_measured: ArrayLike, theta: ArrayLike, e: ArrayLike,
+                 reference_model: ct.TransferFunction, metrics: dict | None = None,
+                 controller: str = "", engine: str = "", scenario=None,
+                 wall_time: float = float("nan"), V_cmd: ArrayLike | None = None,
+                 P_trace: ArrayLike | None = None, plant_params: dict | None = None,
+                 excitation: ArrayLike | None = None, rejected: ArrayLike | None = None):
         time = np.asarray(time, float)
         adaptive = controller not in ("fixed", "oracle") and theta is not None
         rows = [y, y_model, V, r]
@@ -180,7 +224,29 @@ class SimulationResult(ct.TimeResponseData):
         return self._outputs[0] - self._outputs[1]
 
     def signal(self, label: str) -> np.ndarray:
-        """One output by label (``"y"``, ``"V"``, ``"a1_hat"``, ...)."""
+        """One output by label (``"y"``, ``"V"``, ``"a1_hat"``, ...).
+
+        Parameters
+        ----------
+        label : str
+            An output label (units in :data:`OUTPUT_UNITS`).
+
+        Returns
+        -------
+        ndarray
+            The output at each sample.
+
+        Raises
+        ------
+        KeyError
+            No output of that label.
+
+        Examples
+        --------
+        >>> res = pc.simulate(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+        >>> res.signal("V").shape
+        (201,)
+        """
         if label not in self.output_labels:
             raise KeyError(f"no output {label!r}; outputs: {list(self.output_labels)}")
         return self._outputs[self.output_labels.index(label)]
@@ -189,6 +255,23 @@ class SimulationResult(ct.TimeResponseData):
         """A :class:`pandas.DataFrame` with a ``time`` column [s] and one column per output.
 
         pandas is optional (``pip install pandas``); without it this raises ImportError saying so.
+
+        Returns
+        -------
+        pandas.DataFrame
+            One row per sample.
+
+        Raises
+        ------
+        ImportError
+            pandas is not installed.
+
+        Examples
+        --------
+        >>> res = pc.simulate(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+        >>> df = res.to_pandas()
+        >>> df.shape, list(df.columns[:3])
+        ((201, 11), ['time', 'y', 'y_model'])
         """
         try:
             import pandas
@@ -199,11 +282,32 @@ class SimulationResult(ct.TimeResponseData):
         data.update({lab: self._outputs[i] for i, lab in enumerate(self.output_labels)})
         return pandas.DataFrame(data)
 
-    def plot(self, signals=None, *args, **kwargs):
+    def plot(self, signals: str | list[str] | None = None, *args, **kwargs) -> ct.ControlPlot:
         """Plot the outputs with :func:`control.time_response_plot`; returns a ControlPlot.
 
-        ``signals`` (a sequence of output labels) picks the outputs to draw; default all.
-        Other arguments go to :func:`control.time_response_plot`.
+        Parameters
+        ----------
+        signals : str or sequence of str, optional
+            Output labels to draw; default all.
+        *args, **kwargs
+            Passed to :func:`control.time_response_plot`.
+
+        Returns
+        -------
+        control.ControlPlot
+            The figure and its axes.
+
+        Raises
+        ------
+        KeyError
+            A label that is not an output.
+
+        Examples
+        --------
+        >>> res = pc.simulate(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+        >>> cplt = res.plot(["y", "V"])
+        >>> cplt.axes.shape
+        (2, 1)
         """
         if signals is None:
             return ct.time_response_plot(self, *args, **kwargs)
@@ -214,7 +318,20 @@ class SimulationResult(ct.TimeResponseData):
         return ct.time_response_plot(sub, *args, **kwargs)
 
     def summary(self) -> str:
-        """One line: controller, engine, RMS errors and peak voltage."""
+        """One line: controller, engine, RMS errors and peak voltage.
+
+        Returns
+        -------
+        str
+            The RMS tracking errors before and after the change [um], the one after relative to
+            the reference, and the peak voltage [V].
+
+        Examples
+        --------
+        >>> res = pc.simulate(pc.scenarios.paper(t_end=16.0))
+        >>> res.summary()
+        '    str [sampled]: RMS err before 1.88 um, after 1.49 um (1.49% of ref), max |V| 0.48 V'
+        """
         m = self.metrics
         return (f"{self.controller:>7} [{self.engine}]: RMS err before "
                 f"{1e6 * m['rms_err_before']:.3g} um, after {1e6 * m['rms_err_after']:.3g} um "
@@ -244,11 +361,40 @@ _CHECKED_SIGNALS = ("y", "V", "theta", "y_model", "y_measured", "V_cmd", "e", "P
                     "excitation")
 
 
-def check_and_measure(sc, controller: str, engine: str, data: dict) -> dict:
+def check_and_measure(sc: Scenario, controller: str, engine: str, data: dict) -> dict:
     """Check every signal of a run for non-finite values and return its metrics.
 
     A non-finite value raises FloatingPointError with the signal's name and the first time it
     happens, so a run never returns NaN silently.
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario run.
+    controller, engine : str
+        What ran and where (for the message).
+    data : dict
+        The engine's raw signals (``time`` [s], ``y``, ``y_model`` [m], ``V`` [V], ``theta``,
+        ...).
+
+    Returns
+    -------
+    dict of float
+        :func:`~polyctl.sim.metrics.tracking_metrics` of the run.
+
+    Raises
+    ------
+    FloatingPointError
+        A non-finite signal.
+
+    Examples
+    --------
+    >>> from polyctl.sim.results import check_and_measure
+    >>> from polyctl.sim.sampled import simulate_batch
+    >>> sc = pc.scenarios.paper(t_end=2.0, change_at=1.0)
+    >>> data = simulate_batch([sc], backend="numpy")[0]
+    >>> f"{check_and_measure(sc, 'str', 'sampled', data)['rms_err_all_rel']:.3g}"
+    '0.0248'
     """
     st = sc.str_settings
     for key in _CHECKED_SIGNALS:
@@ -270,9 +416,40 @@ def check_and_measure(sc, controller: str, engine: str, data: dict) -> dict:
                             rejected=data.get("rejected"))
 
 
-def build_result(sc, controller: str, engine: str, data: dict, wall: float) -> SimulationResult:
+def build_result(sc: Scenario, controller: str, engine: str, data: dict,
+                 wall: float) -> SimulationResult:
     """Check a run for non-finite values, compute the metrics and build the result
-    (:func:`check_and_measure`, then :class:`SimulationResult`)."""
+    (:func:`check_and_measure`, then :class:`SimulationResult`).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario run.
+    controller, engine : str
+        What ran and where.
+    data : dict
+        The engine's raw signals (its ``plant_params`` entry is taken out of it).
+    wall : float
+        Seconds the engine took [s].
+
+    Returns
+    -------
+    SimulationResult
+        The result with its metrics.
+
+    Raises
+    ------
+    FloatingPointError
+        A non-finite signal.
+
+    Examples
+    --------
+    >>> from polyctl.sim.results import build_result
+    >>> from polyctl.sim.sampled import simulate_batch
+    >>> sc = pc.scenarios.paper(t_end=2.0, change_at=1.0)
+    >>> build_result(sc, "str", "sampled", simulate_batch([sc], backend="numpy")[0], 0.0)
+    <SimulationResult 'str' on 'paper' [sampled]: 201 samples 0-2 s, RMS error all 2.48% of the reference>
+    """
     metrics = check_and_measure(sc, controller, engine, data)
     t = np.asarray(data["time"])
     given = data.pop("plant_params", None)

@@ -29,6 +29,7 @@ chunk of levels.
 from __future__ import annotations
 
 import math
+from collections.abc import Callable, Iterable
 
 import numpy as np
 import scipy.signal as ss
@@ -36,6 +37,7 @@ import scipy.signal as ss
 from .. import compiled
 from .._validate import check_sample_time
 from ..discretize import foh_filter, taylor_expm
+from ..model.params import ActuatorParams
 from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
@@ -47,6 +49,7 @@ from ..regulator.estimators import (
     excitation_every,
 )
 from ..regulator.oracle import ORACLE_METHOD
+from ..regulator.settings import STRSettings
 from .loops import check_controller
 from .scenario import Scenario, check_scenario
 
@@ -63,19 +66,68 @@ _CHUNK = 512
 
 def batch_key(scenario: Scenario) -> tuple:
     """``(t_end, dt, n_modes, low-pass)``: scenarios with equal keys can run as one batch (the last
-    entry says whether the output low-pass filter adds a state)."""
+    entry says whether the output low-pass filter adds a state).
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    tuple
+        ``(t_end [s], dt [s], plant_modes, has a low-pass filter)``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.sampled import batch_key
+    >>> batch_key(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+    (2.0, 0.01, 11, True)
+    """
     return (scenario.t_end, scenario.dt, scenario.plant_modes,
             bool(np.isfinite(scenario.str_settings.lowpass_cutoff)))
 
 
 # -- the linear block ------------------------------------------------------------------------------
 
-def linear_block(p, nominal, n_modes: int, settings):
+def linear_block(p: ActuatorParams, nominal: ActuatorParams, n_modes: int,
+                 settings: STRSettings
+                 ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Continuous ``(A, B)`` of [plant, low-pass, wy, wv] with inputs ``[V, noise]``.
 
     Also returns the output rows: ``cy`` (plant ``y`` [m]) and ``cf`` (filtered output ``y_f`` [m]),
     and ``df``, the direct gain of the noise on ``y_f``. Plant states are charges scaled by the
     *nominal* capacitance, so they keep their meaning when the parameters change.
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        The plant's parameters.
+    nominal : ActuatorParams
+        Nominal parameters (the scale of the plant's states).
+    n_modes : int
+        Diffusion modes of the modal plant.
+    settings : STRSettings
+        The regulator's settings (filters and ``y_scale``).
+
+    Returns
+    -------
+    A : ndarray, shape (n, n)
+        State matrix [1/s].
+    B : ndarray, shape (n, 2)
+        Input matrix of ``[V, noise]``.
+    cy, cf : ndarray, shape (n,)
+        Output rows of ``y`` and ``y_f`` [m].
+    df : float
+        Direct gain of the noise on ``y_f`` [1].
+
+    Examples
+    --------
+    >>> from polyctl.sim.sampled import linear_block
+    >>> sc = pc.scenarios.paper()
+    >>> A, B, cy, cf, df = linear_block(sc.params, sc.params, 10, sc.str_settings)
+    >>> A.shape, B.shape, df
+    ((16, 16), (16, 2), 0.0)
     """
     m = modal_matrices(p, n_modes, remainder=True, charge_scale=nominal.C)
     npl = m.A.shape[0]
@@ -278,8 +330,8 @@ class _Discretisation:
 
 # -- the loop ---------------------------------------------------------------------------------------
 
-def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
-                   progress=None, backend: str | None = None) -> list[dict]:
+def simulate_batch(scenarios: Iterable[Scenario], controller: str = "str", dt: float | None = None,
+                   progress: Callable | None = None, backend: str | None = None) -> list[dict]:
     """Simulate scenarios that share ``t_end``, ``dt`` and mode count as one batch.
 
     Parameters
@@ -300,7 +352,23 @@ def simulate_batch(scenarios, controller: str = "str", dt: float | None = None,
     -------
     list of dict
         One dict of arrays per scenario, in input order (the fields of
-        :class:`~polyctl.metrics.SimulationResult` without the metrics).
+        :class:`~polyctl.sim.results.SimulationResult` without the metrics).
+
+    Raises
+    ------
+    TypeError
+        An entry that is not a Scenario.
+    ValueError
+        An unknown controller, scenarios that do not share :func:`batch_key`, or a ``dt`` that
+        does not divide ``t_end``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.sampled import simulate_batch
+    >>> scs = [pc.scenarios.paper(t_end=2.0, change_at=c) for c in (0.5, 1.0)]
+    >>> runs = simulate_batch(scs, "str", backend="numpy")
+    >>> len(runs), runs[0]["y"].shape, runs[0]["theta"].shape
+    (2, (201,), (4, 201))
     """
     scs = list(scenarios)
     if not scs:

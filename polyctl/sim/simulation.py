@@ -9,7 +9,10 @@ from __future__ import annotations
 
 import time as _time
 
-from .engines import ENGINES, get_engine
+from numpy.typing import ArrayLike
+
+from ..regulator.digital import DigitalSTR
+from .engines import ENGINES, Engine, get_engine
 from .loops import CONTROLLERS, closed_loop
 from .results import SimulationResult, build_result
 from .scenario import Scenario, check_scenario
@@ -17,7 +20,7 @@ from .scenario import Scenario, check_scenario
 __all__ = ["CONTROLLERS", "ENGINES", "closed_loop", "simulate", "simulate_digital"]
 
 
-def simulate(scenario: Scenario, controller: str = "str", engine=None,
+def simulate(scenario: Scenario, controller: str = "str", engine: str | Engine | None = None,
              **engine_options) -> SimulationResult:
     """Simulate one scenario in closed loop.
 
@@ -43,6 +46,15 @@ def simulate(scenario: Scenario, controller: str = "str", engine=None,
         A :class:`control.TimeResponseData` with outputs ``y``, ``y_model``, ``V``, ``r`` (and
         ``a1_hat`` ... ``b2_hat``, ``e`` for the STR) and the metrics.
 
+    Raises
+    ------
+    TypeError
+        Not a Scenario, or an unknown engine option.
+    ValueError
+        An unknown controller or engine, or a scenario the engine refuses.
+    FloatingPointError
+        A run whose signals went non-finite.
+
     Examples
     --------
     >>> import polyctl as pc
@@ -59,8 +71,9 @@ def simulate(scenario: Scenario, controller: str = "str", engine=None,
     return build_result(sc, controller, eng.name, data, _time.perf_counter() - t0)
 
 
-def simulate_digital(scenario: Scenario, dt: float | None = None, controller=None,
-                     dropout_mask=None) -> SimulationResult:
+def simulate_digital(scenario: Scenario, dt: float | None = None,
+                     controller: DigitalSTR | None = None,
+                     dropout_mask: ArrayLike | None = None) -> SimulationResult:
     """Run :class:`~polyctl.regulator.DigitalSTR` against the exactly sampled plant: the
     ``"digital"`` engine of :func:`simulate`.
 
@@ -79,6 +92,17 @@ def simulate_digital(scenario: Scenario, dt: float | None = None, controller=Non
     -------
     SimulationResult
         With ``engine="digital"``; ``P_trace`` the covariance trace at each sample.
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid scenario, controller, ``dt`` or ``dropout_mask``.
+
+    Examples
+    --------
+    >>> res = pc.simulate_digital(pc.scenarios.paper(t_end=2.0, change_at=1.0))
+    >>> res.engine, res.P_trace.shape
+    ('digital', (201,))
     """
     name = "fixed" if controller is not None and not getattr(controller, "adapt", True) else "str"
     return simulate(scenario, name, engine="digital", dt=dt, regulator=controller,
