@@ -120,3 +120,42 @@ def test_scenario_change_times_come_from_the_schedule(table1):
     g2 = sc2.dc_gain_samples(np.array([4.99, 5.0, 6.0]))
     np.testing.assert_allclose(g2, [table1.dc_gain, 0.5 * table1.dc_gain, 0.5 * table1.dc_gain],
                                rtol=1e-15)
+
+
+# -- saturating drift and the ageing scenario --------------------------------------------------------
+
+def test_saturating_drift_reaches_its_factor_fastest_at_the_start():
+    from polyctl.sim.schedules import LinearDrift, SaturatingDrift
+
+    p = pc.ActuatorParams.paper()
+    d = SaturatingDrift(p, 2.0, 102.0, 10.0, C=0.85, R=1.2)
+    assert d(0.0) == p and d(2.0) == p
+    assert d(102.0).C == pytest.approx(0.85 * p.C, rel=1e-14)  # exact at t_end, to rounding
+    assert d(500.0) == d(102.0)
+    c = np.array([d(t).C for t in np.linspace(2.0, 102.0, 101)])
+    assert np.all(np.diff(c) < 0)
+    # a tenth of the span carries (1 - e^-1)/(1 - e^-10) = 63% of the change
+    assert (p.C - d(12.0).C) / (0.15 * p.C) == pytest.approx((1 - np.exp(-1)) / (1 - np.exp(-10)),
+                                                              rel=1e-12)
+    # a time constant far beyond the span is the linear drift (to first order in span/T)
+    slow = SaturatingDrift(p, 0.0, 10.0, 1e6, C=0.5)
+    lin = LinearDrift(p, 0.0, 10.0, C=0.5)
+    assert slow(3.0).C == pytest.approx(lin(3.0).C, rel=1e-5)
+    with pytest.raises(ValueError, match="time_constant"):
+        SaturatingDrift(p, 0.0, 10.0, 0.0, C=0.5)
+
+
+def test_ageing_scenario_follows_its_source():
+    sc = pc.scenarios.ageing()
+    assert sc.name == "ageing" and "SPIE 7287" in pc.scenarios.AGEING_SOURCE
+    period = 2 * np.pi / 0.5
+    assert sc.t_end == np.ceil(100 * period)
+    C0 = sc.params.C
+    # 15% over 100 cycles, 9.5% of it within the first ten
+    assert sc.params_at(sc.t_end).C / C0 == pytest.approx(0.85, rel=1e-12)
+    assert 1 - sc.params_at(10 * period).C / C0 == pytest.approx(
+        0.15 * (1 - np.exp(-1)) / (1 - np.exp(-10)), rel=1e-12)
+    short = pc.scenarios.ageing(cycles=5, loss=0.1, t_end=60.0)
+    assert short.params_at(5 * period).C / C0 == pytest.approx(0.9, rel=1e-12)
+    with pytest.raises(ValueError, match="loss"):
+        pc.scenarios.ageing(loss=1.0)

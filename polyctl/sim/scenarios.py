@@ -1,12 +1,22 @@
-"""Ready-made scenarios: the paper's case and its nominal plant."""
+"""Ready-made scenarios: the paper's case, its nominal plant and measured ageing."""
 
 from __future__ import annotations
 
-from ..model.params import ActuatorParams
-from .scenario import Scenario
-from .schedules import StepChange
+import math
 
-__all__ = ["paper", "paper_nominal"]
+from .._validate import check_float
+from ..model.params import ActuatorParams
+from .references import paper_reference
+from .scenario import Scenario
+from .schedules import SaturatingDrift, StepChange
+
+__all__ = ["paper", "paper_nominal", "ageing", "AGEING_SOURCE"]
+
+#: Where the ageing scenario's numbers come from.
+AGEING_SOURCE = ("T. Mirfakhrai, T. Shoa, N. Fekri, J. D. W. Madden, 'Cycle life of conducting "
+                 "polymer actuators', Proc. SPIE 7287, Electroactive Polymer Actuators and "
+                 "Devices (EAPAD), 72871D (2009): the double-layer capacitance of PPy falls about "
+                 "15% over 100 cycles, fastest in the first ten.")
 
 
 def paper(t_end: float = 30.0, change_at: float = 10.0, D_factor: float = 0.8, **kw) -> Scenario:
@@ -71,3 +81,61 @@ def paper_nominal(t_end: float = 30.0, **kw) -> Scenario:
     ('nominal', 10.0, ())
     """
     return Scenario(params=ActuatorParams.paper(), t_end=t_end, name="nominal", **kw)
+
+
+def ageing(cycles: float = 100.0, loss: float = 0.15, fast_cycles: float = 10.0,
+           cycle_period: float | None = None, **kw) -> Scenario:
+    """Measured ageing: the double-layer capacitance ``C`` falls ``loss`` over ``cycles`` cycles.
+
+    Mirfakhrai, Shoa, Fekri and Madden (SPIE 7287, 2009; :data:`AGEING_SOURCE`) report about 15%
+    loss of PPy's capacitance over 100 actuation cycles, fastest in the first ten. Here ``C``
+    follows a :class:`~polyctl.sim.schedules.SaturatingDrift` with time constant ``fast_cycles``
+    cycles (63% of the exponential's course within them: 9.5% of the 15% after ten cycles), from
+    Table 1 under the paper's reference; a cycle is one period of its slower sine (0.5 rad/s,
+    12.6 s), so 100 cycles last 21 minutes. The plant is held at the value of each second
+    (``schedule_dt = 1`` s; ``C`` moves by 0.1% per second at most).
+
+    Parameters
+    ----------
+    cycles : float
+        Number of cycles [1] of the drift and of the run, > 0.
+    loss : float
+        Relative loss of ``C`` at the end [1], in ``[0, 1)``.
+    fast_cycles : float
+        Time constant of the loss [cycles], > 0.
+    cycle_period : float, optional
+        Length of a cycle [s]; None is ``2 pi / 0.5`` s.
+    **kw
+        Any other field of :class:`~polyctl.sim.scenario.Scenario` (``t_end`` defaults to the
+        drift's end, rounded up to a whole second).
+
+    Returns
+    -------
+    Scenario
+        Named ``"ageing"``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid argument or field.
+
+    Examples
+    --------
+    >>> sc = pc.scenarios.ageing()
+    >>> round(sc.t_end), round(sc.params_at(sc.t_end).C / sc.params.C, 3)
+    (1257, 0.85)
+    """
+    p = ActuatorParams.paper()
+    cycles = check_float(cycles, "cycles", "1", positive=True)
+    loss = check_float(loss, "loss", "1", nonnegative=True)
+    if loss >= 1.0:
+        raise ValueError(f"loss must be in [0, 1) [1], got {loss!r}")
+    fast = check_float(fast_cycles, "fast_cycles", "cycles", positive=True)
+    slow = min(paper_reference().frequencies)
+    period = (2.0 * math.pi / slow if cycle_period is None
+              else check_float(cycle_period, "cycle_period", "s", positive=True))
+    t_drift = cycles * period
+    kw.setdefault("t_end", float(math.ceil(t_drift)))  # whole seconds: whole samples
+    kw.setdefault("schedule_dt", 1.0)
+    schedule = SaturatingDrift(p, 0.0, t_drift, fast * period, C=1.0 - loss)
+    return Scenario(params=p, schedule=schedule, name="ageing", **kw)

@@ -19,7 +19,7 @@ from .._validate import check_float, real_scalar
 from ..model.params import ActuatorParams
 
 __all__ = ["is_piecewise_constant", "Schedule", "Constant", "StepChange", "Steps", "LinearDrift",
-           "CHANGEABLE", "SCHEDULE_DT", "HeldSchedule", "held_schedule"]
+           "SaturatingDrift", "CHANGEABLE", "SCHEDULE_DT", "HeldSchedule", "held_schedule"]
 
 #: Fields a schedule may change.
 CHANGEABLE = ("D", "R", "C", "Cm")
@@ -304,6 +304,91 @@ class LinearDrift(Schedule):
         """
         factors = ", ".join(f"{k} x {v:.3g}" for k, v in self.final.items())
         return f"{factors} drifting over {self.t_start:g}-{self.t_end:g} s"
+
+
+class SaturatingDrift(LinearDrift):
+    """Factors moving from 1 at ``t_start`` to the given values at ``t_end`` along a saturating
+    exponential of time constant ``time_constant``, then held: fastest at the start, as ageing
+    is.
+
+    The factor of a field with final value ``f`` is
+    ``1 + (f - 1) (1 - exp(-(t - t_start)/T)) / (1 - exp(-(t_end - t_start)/T))``: it reaches
+    ``f`` exactly at ``t_end``; a large ``T`` approaches :class:`LinearDrift`.
+
+    Parameters
+    ----------
+    nominal : ActuatorParams
+        The nominal plant: factors multiply its values.
+    t_start : float
+        Start of the drift [s].
+    t_end : float
+        End of the drift [s], after ``t_start``.
+    time_constant : float
+        ``T`` [s], > 0.
+    **final_factors
+        ``field=factor`` [1] reached at ``t_end``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        For bad times, time constant, fields or factors.
+
+    Examples
+    --------
+    >>> d = SaturatingDrift(pc.ActuatorParams.paper(), 0.0, 100.0, 10.0, C=0.85)
+    >>> round(d.factors(10.0)["C"], 4), round(d.factors(100.0)["C"], 4)
+    (0.9052, 0.85)
+    """
+
+    def __init__(self, nominal: ActuatorParams, t_start: float, t_end: float,
+                 time_constant: float, **final_factors):
+        super().__init__(nominal, t_start, t_end, **final_factors)
+        self.time_constant = check_float(time_constant, "time_constant", "s", positive=True)
+
+    def factors(self, t: float) -> dict[str, float]:
+        """The factor of each drifting field at time ``t``.
+
+        Parameters
+        ----------
+        t : float
+            Time [s].
+
+        Returns
+        -------
+        dict of str to float
+            ``{field: factor [1]}``.
+
+        Examples
+        --------
+        >>> d = SaturatingDrift(pc.ActuatorParams.paper(), 0.0, 30.0, 10.0, R=1.5)
+        >>> round(d.factors(15.0)["R"], 4)
+        1.4088
+        """
+        T = self.time_constant
+        span = -math.expm1(-(self.t_end - self.t_start) / T)
+        frac = -math.expm1(-min(max(t - self.t_start, 0.0), self.t_end - self.t_start) / T) / span
+        return {k: 1.0 + frac * (v - 1.0) for k, v in self.final.items()}
+
+    def __repr__(self):
+        return (f"SaturatingDrift({self.t_start}, {self.t_end}, {self.time_constant}, "
+                f"{self.final})")
+
+    def describe(self) -> str:
+        """A short label for figures and tables.
+
+        Returns
+        -------
+        str
+            E.g. ``"C x 0.85 ageing over 0-1257 s (T = 126 s)"``.
+
+        Examples
+        --------
+        >>> SaturatingDrift(pc.ActuatorParams.paper(), 0.0, 30.0, 3.0, C=0.85).describe()
+        'C x 0.85 ageing over 0-30 s (T = 3 s)'
+        """
+        factors = ", ".join(f"{k} x {v:.3g}" for k, v in self.final.items())
+        return (f"{factors} ageing over {self.t_start:.4g}-{self.t_end:.4g} s "
+                f"(T = {self.time_constant:.3g} s)")
 
 
 def is_piecewise_constant(schedule: Callable[[float], ActuatorParams] | None) -> bool:
