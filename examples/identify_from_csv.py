@@ -12,20 +12,13 @@ new temporary folder). ``polyctl identify step.csv`` does the same fit from the 
 """
 
 import os
-import sys
 import tempfile
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
+import numpy as np
 
-if "MPLBACKEND" not in os.environ and sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-    matplotlib.use("Agg")  # no display: draw to files only
-
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import polyctl as pc  # noqa: E402
+import polyctl as pc
 
 OUT = Path(os.environ.get("POLYCTL_EXAMPLES_OUT") or tempfile.mkdtemp(prefix="polyctl-examples-"))
 

@@ -9,21 +9,14 @@ temporary folder).
 """
 
 import os
-import sys
 import tempfile
 from pathlib import Path
 
-import matplotlib
+import matplotlib.pyplot as plt
 
-if "MPLBACKEND" not in os.environ and sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-    matplotlib.use("Agg")  # no display: draw to files only
-
-import matplotlib.pyplot as plt  # noqa: E402
-
-import polyctl as pc  # noqa: E402
-from polyctl import plotting  # noqa: E402
-from polyctl.model import analysis  # noqa: E402
+import polyctl as pc
+from polyctl import plotting
+from polyctl.model import analysis
 
 OUT = Path(os.environ.get("POLYCTL_EXAMPLES_OUT") or tempfile.mkdtemp(prefix="polyctl-examples-"))
 

@@ -12,23 +12,15 @@ new temporary folder).
 """
 
 import os
-import sys
 import tempfile
+import time
 from pathlib import Path
 
-import matplotlib
+import control as ct
+import matplotlib.pyplot as plt
+import numpy as np
 
-if "MPLBACKEND" not in os.environ and sys.platform.startswith("linux") and not (
-        os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY")):
-    matplotlib.use("Agg")  # no display: draw to files only
-
-import time  # noqa: E402
-
-import control as ct  # noqa: E402
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
-
-import polyctl as pc  # noqa: E402
+import polyctl as pc
 
 OUT = Path(os.environ.get("POLYCTL_EXAMPLES_OUT") or tempfile.mkdtemp(prefix="polyctl-examples-"))
 
