@@ -67,6 +67,7 @@ MODULES = [
     "polyctl.sim.loops",
     "polyctl.sim.simulation",
     "polyctl.sim.scenarios",
+    "polyctl.sim.physical_loop",
     # added when their docstrings are complete:
     # "polyctl.regulator.physical",
     # "polyctl.cli",

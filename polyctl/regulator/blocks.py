@@ -32,6 +32,7 @@ from numpy.typing import ArrayLike
 
 from .._validate import check_bool, check_float, check_str
 from . import kernels as K
+from . import physical as phys
 from .estimators import (
     check_continuous,
     continuous_derivative,
@@ -40,7 +41,8 @@ from .estimators import (
 )
 from .settings import STRSettings
 
-__all__ = ["THETA_NAMES", "CONTROLLERS", "ESTIMATOR_STATES", "estimator_block", "controller_block",
+__all__ = ["THETA_NAMES", "CONTROLLERS", "PHYSICAL_CONTROLLERS", "physical_block",
+           "ESTIMATOR_STATES", "estimator_block", "controller_block",
            "sensor_block", "reference_block", "estimator_initial_state", "estimator_covariance",
            "scaled_ss", "RESET_RATE"]
 
@@ -50,7 +52,9 @@ THETA_NAMES = ("a1_hat", "a2_hat", "b1_hat", "b2_hat")
 #: self-tuning regulator: estimator + law on the estimates), ``"fixed"`` (the law frozen at
 #: ``settings.theta0``), ``"oracle"`` (the law on coefficients given as a function of time, e.g.
 #: redesigned from the true plant at every change).
-CONTROLLERS = ("str", "fixed", "oracle")
+CONTROLLERS = ("str", "fixed", "oracle", "physical", "physical_fixed", "physical_oracle")
+#: The controllers on the physical model (:mod:`polyctl.regulator.physical`).
+PHYSICAL_CONTROLLERS = ("physical", "physical_fixed", "physical_oracle")
 
 #: Names the modes of :func:`controller_block` had before.
 _OLD_MODES = {"adaptive": "str", "scheduled": "oracle"}
@@ -484,3 +488,71 @@ def reference_block(settings: STRSettings, name: str = "reference_model") -> ct.
     st = _check_settings(settings)
     check_str(name, "name")
     return scaled_ss(st.reference_model, st.y_scale, name, ["r"], ["y_model"])
+
+
+def physical_block(settings: phys.PhysicalSettings, theta_fn: Callable[[float], ArrayLike] | None = None,
+                   name: str = "controller") -> ct.NonlinearIOSystem:
+    """The physical-model controller (:mod:`polyctl.regulator.physical`) as a continuous-time
+    :class:`control.NonlinearIOSystem`.
+
+    Inputs ``r`` [m], ``y`` [m] and ``noise`` [m] (the controller measures ``y + noise``);
+    outputs ``V`` and ``V_cmd`` [V] (equal: the law saturates itself) and the log-parameters
+    ``ln_alpha``, ``ln_beta``, ``ln_tau``, ``ln_kappa`` it uses. The states are the deviations of
+    :func:`~polyctl.regulator.physical.initial_state`'s vector from where it starts, so the zero
+    state is the correct initial state.
+
+    Parameters
+    ----------
+    settings : PhysicalSettings
+        With ``adapt=False`` the estimates stay at their initial values (``"physical_fixed"``).
+    theta_fn : callable ``t -> [ln alpha, ln beta, ln tau, ln kappa]``, optional
+        The log-parameters the law uses at ``t`` [s] instead of the estimates (the
+        ``"physical_oracle"``; give ``settings`` with ``adapt=False``).
+    name : str
+        System name.
+
+    Returns
+    -------
+    control.NonlinearIOSystem
+        The block.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a PhysicalSettings, or ``theta_fn`` not callable.
+
+    Examples
+    --------
+    >>> from polyctl.regulator import physical as phys
+    >>> from polyctl.regulator.blocks import physical_block
+    >>> blk = physical_block(phys.PhysicalSettings.from_params(pc.ActuatorParams.paper()))
+    >>> blk.input_labels, blk.output_labels[:2], blk.nstates
+    (['r', 'y', 'noise'], ['V', 'V_cmd'], 104)
+    """
+    if not isinstance(settings, phys.PhysicalSettings):
+        raise TypeError(f"settings must be a PhysicalSettings, got {type(settings).__name__}")
+    if theta_fn is not None and not callable(theta_fn):
+        raise TypeError(f"theta_fn must be callable t -> log-parameters, got "
+                        f"{type(theta_fn).__name__}")
+    check_str(name, "name")
+    st = settings
+    x0 = phys.initial_state(st)
+    sl = phys.layout(st.n_modes)["theta"]
+
+    def full(t, x):
+        xf = x0 + x
+        if theta_fn is not None:
+            xf[sl] = theta_fn(t)
+        return xf
+
+    def updfcn(t, x, u, params):
+        return phys.derivative(full(t, x), u[0], u[1] + u[2], st)
+
+    def outfcn(t, x, u, params):
+        xf = full(t, x)
+        V = float(phys.control_output(xf, u[0], u[1] + u[2], st))
+        return np.concatenate([[V, V], xf[sl]])
+
+    return ct.nlsys(updfcn, outfcn, name=name, inputs=["r", "y", "noise"],
+                    outputs=["V", "V_cmd", "ln_alpha", "ln_beta", "ln_tau", "ln_kappa"],
+                    states=[f"x{i}" for i in range(x0.size)])

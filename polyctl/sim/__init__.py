@@ -17,6 +17,7 @@ from . import (
     sampled,
     scenario,
     scenarios,
+    physical_loop,
     schedules,
     simulation,
     sweeps,
@@ -27,7 +28,7 @@ from .loops import CONTROLLERS, closed_loop
 from .metrics import tracking_metrics
 from .montecarlo import monte_carlo
 from .results import SimulationResult
-from .scenario import Scenario
+from .scenario import Scenario, physical_settings
 from .simulation import simulate, simulate_digital
 from .sweeps import SweepFailure, SweepResults, metrics_frame, metrics_only, sweep
 
@@ -37,5 +38,5 @@ __all__ = [
     "Scenario", "closed_loop", "simulate", "simulate_digital", "digital_closed_loop",
     "discrete_plant", "CONTROLLERS", "ENGINES", "Engine", "get_engine", "SimulationResult",
     "tracking_metrics", "sweep", "SweepResults", "SweepFailure", "metrics_only", "metrics_frame",
-    "monte_carlo",
+    "monte_carlo", "physical_loop", "physical_settings",
 ]

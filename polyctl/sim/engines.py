@@ -56,11 +56,12 @@ import numpy as np
 from .. import compiled
 from .._validate import check_choice, check_float, check_sample_time
 from ..regulator import blocks
+from ..regulator import physical as phys
 from ..regulator.digital import DigitalSTR
 from ..regulator.oracle import OracleTheta
-from . import digital_loop, sampled
+from . import digital_loop, physical_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, loop_initial_state
-from .scenario import Scenario, prepare_level_reductions
+from .scenario import Scenario, physical_settings, prepare_level_reductions
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
            "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS", "SAMPLED_POLE_DT",
@@ -538,7 +539,8 @@ class SampledEngine(Engine):
         scenarios : list of Scenario
             One batch (equal :meth:`batch_key`).
         controller : str
-            ``"str"``, ``"fixed"`` or ``"oracle"``.
+            One of :data:`~polyctl.sim.loops.CONTROLLERS`; the physical ones run
+            :func:`polyctl.sim.physical_loop.simulate_physical_batch` (NumPy only).
         options : dict
             Options from :meth:`check_options`.
 
@@ -549,6 +551,12 @@ class SampledEngine(Engine):
         """
         for sc in scenarios:
             self.preflight(sc, options)
+        if controller in blocks.PHYSICAL_CONTROLLERS:
+            if options.get("backend") == "numba":
+                raise ValueError(f"controller={controller!r} has no compiled kernel: use "
+                                 f"backend='numpy' or None (the NumPy loop runs it)")
+            return physical_loop.simulate_physical_batch(scenarios, controller, options.get("dt"),
+                                                         options.get("progress"))
         return sampled.simulate_batch(scenarios, controller, **options)
 
 
@@ -634,7 +642,21 @@ class InterconnectEngine(Engine):
                                         solve_ivp_kwargs={"rtol": rtol, "atol": atol})
         out = {lab: resp.outputs[i] for i, lab in enumerate(loop.output_labels)}
         P_trace = None
-        if controller == "str":
+        physical = None
+        if controller in blocks.PHYSICAL_CONTROLLERS:
+            theta = np.repeat(st.theta0[:, None], t.size, axis=1)
+            e = np.zeros_like(t)
+            pst = physical_settings(sc, controller)
+            labels = list(loop.state_labels)
+            sep = "." if "controller.x0" in labels else "_"  # python-control's state naming
+            idx = [labels.index(f"controller{sep}x{i}") for i in range(phys.state_size(pst))]
+            states = phys.initial_state(pst)[None, :] + resp.states[idx].T
+            if controller == "physical_oracle":
+                sl = phys.layout(pst.n_modes)["theta"]
+                states[:, sl] = np.array([out[n] for n in ("ln_alpha", "ln_beta", "ln_tau",
+                                                           "ln_kappa")]).T
+            physical = physical_loop.health_series(states, pst)
+        elif controller == "str":
             theta = np.vstack([out[n] for n in blocks.THETA_NAMES])
             e = out["e"]
             P_trace = _P_trace(resp, list(loop.state_labels), x0, st)
@@ -652,7 +674,7 @@ class InterconnectEngine(Engine):
         plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
         return dict(time=t, r=r, y=out["y"], y_model=out["y_model"], V=out["V"],
                     V_cmd=out["V_cmd"], y_measured=out["y_f"], theta=theta, e=e, P_trace=P_trace,
-                    plant_params=plant_params)
+                    plant_params=plant_params, physical=physical)
 
 
 def _P_trace(resp, labels, x0, settings) -> np.ndarray | None:

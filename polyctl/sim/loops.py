@@ -15,8 +15,9 @@ from .._validate import check_str
 from ..model.plant import scheduled_plant
 from ..regulator import blocks
 from ..regulator.oracle import OracleTheta
+from ..regulator.physical import log_parameters
 from ..regulator.settings import STRSettings, check_siso_lti
-from .scenario import Scenario, check_scenario
+from .scenario import Scenario, check_scenario, physical_settings
 
 __all__ = ["CONTROLLERS", "LTI_CONTROLLERS", "closed_loop", "loop_initial_state"]
 
@@ -126,8 +127,37 @@ def _scenario_loop(scenario, controller, name):
     check_controller(controller)
     st = sc.str_settings
     plant = scheduled_plant(sc.params, sc.plant_schedule, sc.plant_modes, name="plant")
+    if controller in blocks.PHYSICAL_CONTROLLERS:
+        return _physical_loop(sc, plant, controller, name)
     theta_fn = OracleTheta(sc.plant_schedule, sc.params) if controller == "oracle" else None
     return _assemble(plant, st, controller, name, theta_fn, ignore=["plant.I"])
+
+
+class _PhysicalTruth:
+    """``t -> log-parameters`` of the true plant at ``t`` (picklable)."""
+
+    def __init__(self, params_at, nominal):
+        self.params_at, self.nominal = params_at, nominal
+
+    def __call__(self, t):
+        p = self.nominal if self.params_at is None else self.params_at(float(t))
+        return log_parameters(p)
+
+
+def _physical_loop(sc, plant, controller, name):
+    pst = physical_settings(sc, controller)
+    truth = (_PhysicalTruth(sc.plant_schedule, sc.params) if controller == "physical_oracle"
+             else None)
+    st = sc.str_settings
+    syslist = [plant, blocks.sensor_block(st), blocks.reference_block(st),
+               blocks.physical_block(pst, truth)]
+    logs = ["ln_alpha", "ln_beta", "ln_tau", "ln_kappa"]
+    return ct.interconnect(syslist, inplist=["r", "noise"], inputs=["r", "noise"],
+                           outlist=["plant.y", "reference_model.y_model", "sensor.y_f",
+                                    "controller.V", "controller.V_cmd"]
+                           + [f"controller.{n}" for n in logs],
+                           outputs=["y", "y_model", "y_f", "V", "V_cmd", *logs], name=name,
+                           ignore_outputs=["plant.I"])
 
 
 def _assemble(plant, st, controller, name, theta_fn=None, ignore=()):

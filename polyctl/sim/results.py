@@ -18,6 +18,7 @@ from numpy.typing import ArrayLike
 
 from ..regulator.blocks import THETA_NAMES
 from .metrics import tracking_metrics
+from .physical_loop import health_errors
 from .scenario import Scenario
 
 __all__ = ["SimulationResult", "build_result", "check_and_measure", "OUTPUT_UNITS"]
@@ -109,6 +110,12 @@ class SimulationResult(ct.TimeResponseData):
         Samples the outlier gate replaced by the model's prediction
         (:attr:`STRSettings.outlier_gate <polyctl.STRSettings>`); None where the engine has no
         gate (the continuous-time one).
+    physical : dict of ndarray or None
+        Health estimates of the physical-model controllers (``"physical"`` ...) at each sample:
+        ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] with ``h``, ``delta`` and ``Cm`` held at their
+        nominal values, the identifiable combinations ``alpha``, ``beta``, ``tau``, ``kappa``,
+        relative standard errors ``se_*``, ``excitation`` and ``identifiable``
+        (:func:`polyctl.sim.physical_loop.health_series`); None for the other controllers.
     plant_params : dict of ndarray
         ``D``, ``R``, ``C``, ``Cm`` the engine's plant had on each sample interval (SI).
     reference_model : control.TransferFunction
@@ -149,6 +156,8 @@ class SimulationResult(ct.TimeResponseData):
         The plant's parameters on each sample interval (SI).
     rejected : array_like of bool, optional
         Samples the outlier gate replaced.
+    physical : dict of ndarray, optional
+        Health estimates of a physical-model controller (see the attribute).
 
     Examples
     --------
@@ -165,9 +174,10 @@ class SimulationResult(ct.TimeResponseData):
                  controller: str = "", engine: str = "", scenario=None,
                  wall_time: float = float("nan"), V_cmd: ArrayLike | None = None,
                  P_trace: ArrayLike | None = None, plant_params: dict | None = None,
-                 excitation: ArrayLike | None = None, rejected: ArrayLike | None = None):
+                 excitation: ArrayLike | None = None, rejected: ArrayLike | None = None,
+                 physical: dict | None = None):
         time = np.asarray(time, float)
-        adaptive = controller not in ("fixed", "oracle") and theta is not None
+        adaptive = controller == "str" and theta is not None
         rows = [y, y_model, V, r]
         labels = list(_BASE_OUTPUTS)
         if adaptive:
@@ -192,6 +202,7 @@ class SimulationResult(ct.TimeResponseData):
         self.P_trace = None if P_trace is None else np.asarray(P_trace, float)
         self.excitation = None if excitation is None else np.asarray(excitation, float)
         self.rejected = None if rejected is None else np.asarray(rejected, bool)
+        self.physical = physical
         self.plant_params = plant_params if plant_params is not None else {}
         self.reference_model = reference_model
         self.metrics = dict(metrics) if metrics else {}
@@ -407,13 +418,28 @@ def check_and_measure(sc: Scenario, controller: str, engine: str, data: dict) ->
                 f"simulation of scenario {sc.name or sc!r} with controller {controller!r} "
                 f"(engine {engine!r}) produced a non-finite {key} at t={data['time'][i]:.4g} s")
     t = np.asarray(data["time"])
-    return tracking_metrics(t, data["y"], data["y_model"], data["V"], data["theta"],
-                            sc.reference_amplitude, sc.change_times, st.lower, st.upper,
-                            st.v_limit, r=data.get("r"), dc_gain=sc.dc_gain_samples(t),
-                            P_trace=data.get("P_trace"), p_max=st.p_max,
-                            excitation=data.get("excitation"),
-                            excitation_from=st.excitation_window,
-                            rejected=data.get("rejected"))
+    physical = data.get("physical")
+    second_order = physical is None  # the theta bounds are the STR's model's
+    m = tracking_metrics(t, data["y"], data["y_model"], data["V"], data["theta"],
+                         sc.reference_amplitude, sc.change_times,
+                         st.lower if second_order else None, st.upper if second_order else None,
+                         st.v_limit, r=data.get("r"), dc_gain=sc.dc_gain_samples(t),
+                         P_trace=data.get("P_trace"), p_max=st.p_max,
+                         excitation=data.get("excitation"),
+                         excitation_from=st.excitation_window,
+                         rejected=data.get("rejected"))
+    if physical is not None:
+        for key in ("D", "R", "C", "alpha", "beta", "tau", "kappa"):
+            if not np.all(np.isfinite(physical[key])):
+                raise FloatingPointError(
+                    f"simulation of scenario {sc.name or sc!r} with controller {controller!r} "
+                    f"(engine {engine!r}) produced a non-finite health estimate {key}")
+        plant = data.get("plant_params") or {}
+        if "D" in plant:
+            t_from = m["t_after_start"] if np.isfinite(m["t_after_start"]) else 0.0
+            m.update(health_errors(physical, plant, t, t_from))
+        m["identifiable_fraction"] = float(np.mean(physical["identifiable"]))
+    return m
 
 
 def build_result(sc: Scenario, controller: str, engine: str, data: dict,

@@ -16,12 +16,15 @@ from .._validate import check_float, check_int, check_sample_time, check_str
 from ..model.params import ActuatorParams
 from ..model.plant import mode_count_for_accuracy
 from ..model.reduction import reduced_coefficients_batch
+from ..regulator import physical as phys
+from ..regulator.blocks import PHYSICAL_CONTROLLERS
 from ..regulator.digital import Y_MAX_SCALED
+from ..regulator.physical import PhysicalSettings
 from ..regulator.settings import STRSettings
 from .references import paper_reference
 from .schedules import SCHEDULE_DT, held_schedule, is_piecewise_constant
 
-__all__ = ["Scenario", "check_scenario", "MAX_SAMPLES", "BYTES_PER_SAMPLE", "MODE_RTOL",
+__all__ = ["Scenario", "check_scenario", "physical_settings", "MAX_SAMPLES", "BYTES_PER_SAMPLE", "MODE_RTOL",
            "MAX_DEFAULT_MODES", "prepare_level_reductions"]
 
 #: Most samples a scenario may ask for, on each of its grids: the engines' ``t_end/dt + 1``, the
@@ -122,6 +125,9 @@ class Scenario:
         Largest outlier [m]: each is of magnitude uniform in ``[outlier_size/5, outlier_size]``
         with a random sign, added to the noise (seeded by ``seed`` apart from the Gaussian noise,
         which stays as it is without outliers).
+    physical : PhysicalSettings, optional
+        Settings of the physical-model controllers (``"physical"``, ...); None derives them from
+        ``params`` and ``settings`` (:func:`polyctl.sim.physical_loop.physical_settings`).
 
     Attributes
     ----------
@@ -178,6 +184,7 @@ class Scenario:
     max_samples: int | None = None
     outlier_fraction: float = 0.0
     outlier_size: float = 0.0
+    physical: PhysicalSettings | None = None
 
     def __post_init__(self):
         if not isinstance(self.params, ActuatorParams):
@@ -209,6 +216,9 @@ class Scenario:
         if noise_dt > t_end:
             raise ValueError(f"noise_dt={noise_dt!r} s must be at most t_end={t_end!r} s")
         check_str(self.name, "name")
+        if self.physical is not None and not isinstance(self.physical, PhysicalSettings):
+            raise TypeError(f"physical must be a PhysicalSettings, got "
+                            f"{type(self.physical).__name__}")
         if self.settings is not None and not isinstance(self.settings, STRSettings):
             raise TypeError(f"settings must be an STRSettings, got {type(self.settings).__name__}")
         if self.n_modes is not None:
@@ -760,3 +770,65 @@ def _vectorised(ref) -> bool:
     except Exception:
         return False
     return out.shape == (2,)
+
+
+def _reference_model(st: STRSettings) -> tuple[float, float]:
+    """``(omega_m, zeta)`` of a unit-gain second-order ``G_m`` without zero, else ValueError."""
+    (a1, a2), (b1, b2) = st.model_coefficients
+    if not (b1 == 0.0 and a2 > 0 and a1 > 0 and abs(b2 - a2) <= 1e-12 * a2):
+        raise ValueError(f"the physical controllers need G_m = w^2/(s^2 + 2 zeta w s + w^2) "
+                         f"(second order, unit DC gain, no zero: the law feeds dy_d/dt forward); "
+                         f"the settings' G_m has numerator [{b1!r}, {b2!r}] and denominator "
+                         f"[1, {a1!r}, {a2!r}]")
+    w = float(np.sqrt(a2))
+    return w, float(a1 / (2.0 * w))
+
+
+def physical_settings(scenario: Scenario, controller: str = "physical") -> PhysicalSettings:
+    """The :class:`~polyctl.regulator.physical.PhysicalSettings` a scenario's physical controller
+    runs with.
+
+    ``scenario.physical`` when given, else :meth:`PhysicalSettings.from_params` at the nominal
+    parameters with ``G_m``, the output low-pass and the voltage limit of the scenario's
+    :class:`~polyctl.regulator.settings.STRSettings` (so the physical controllers follow the same
+    reference model as the STR); ``adapt=False`` for ``"physical_fixed"`` and
+    ``"physical_oracle"``.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+    controller : {"physical", "physical_fixed", "physical_oracle"}
+        Which of the three.
+
+    Returns
+    -------
+    PhysicalSettings
+        The settings.
+
+    Raises
+    ------
+    ValueError
+        ``G_m`` is not a unit-gain second-order model without zero, or an unknown controller.
+
+    Examples
+    --------
+    >>> from polyctl.sim.scenario import physical_settings
+    >>> st = physical_settings(pc.scenarios.paper())
+    >>> st.omega_m, st.zeta, st.adapt, st.tau0
+    (1.5, 1.0, True, 4.5)
+    """
+    if controller not in PHYSICAL_CONTROLLERS:
+        raise ValueError(f"unknown physical controller {controller!r}; valid: "
+                         f"{list(PHYSICAL_CONTROLLERS)}")
+    given = getattr(scenario, "physical", None)
+    if given is not None:
+        base = given
+    else:
+        st = scenario.str_settings
+        w, z = _reference_model(st)
+        base = phys.PhysicalSettings.from_params(
+            scenario.params, omega_m=w, zeta=z, lowpass_cutoff=float(st.lowpass_cutoff),
+            v_limit=st.v_limit)
+    adapt = controller == "physical"
+    return base if base.adapt == adapt else base.replace(adapt=adapt)

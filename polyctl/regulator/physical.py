@@ -1,0 +1,804 @@
+"""Adaptive model following on the *physical* model of the actuator (kernels and settings).
+
+The plant (``docs/paper_corrections.md``, eq. 14 corrected) is
+``y/V = Cm / (s R + 1/(C (1 + g(s))))`` with ``g(s) = kappa tanh(sqrt(s tau)) / sqrt(s tau)``,
+``tau = h^2/D`` [s], ``kappa = h/delta`` [1]. Its inverse is linear in two parameters once the
+diffusion is known::
+
+    V = alpha dy/dt + beta w,    w = y / (1 + g(s)),    alpha = R/Cm [V s/m],  beta = 1/(Cm C) [V/m].
+
+``g`` is the Mittag-Leffler series ``sum_n (2 kappa/tau)/(s + p_n)``, ``p_n = c_n/tau``,
+``c_n = pi^2 (2n+1)^2/4``, truncated at ``N`` terms plus the constant ``r_N = kappa rho_N``,
+``rho_N = 1 - (8/pi^2) sum_{n<N} 1/(2n+1)^2``, which keeps the DC value ``kappa`` exact. ``w`` is
+realised causally by the *w-filter* ``w = (y - sum z_n)/(1 + r_N)``, ``dz_n/dt = -p_n z_n + k w``,
+``k = 2 kappa/tau``: its matrix ``-(diag p + k/(1 + r_N) 1 1^T)`` is symmetric negative definite for
+any ``tau, kappa > 0``. ``w`` is the estimated ``Cm Q_C`` and ``z_n`` the estimated ``Cm q_n`` of the
+modal plant (:func:`polyctl.model.plant.modal_matrices`), so the filter is the plant's own state
+reconstructed from ``y``; when the model is exact it stays exact through steps of ``D`` (the mode
+shapes do not depend on D).
+
+Estimator: recursive prediction error, Gauss-Newton form (Ljung & Soderstrom, *Theory and Practice
+of Recursive Identification*, MIT Press, 1983, ch. 3-4; Ljung, *System Identification*, 2nd ed.,
+1999, sec. 11.3). The unknowns are ``theta = [ln alpha, ln beta, ln tau, ln kappa]`` (log-parameters
+keep every estimate positive, and make the bounds and standard errors relative). The predictor of
+the filtered voltage, with ``F = lambda_f^2/(s + lambda_f)^2`` (no signal is differentiated:
+``s F`` is proper), is ``F V = alpha (s F y) + beta F w(y; tau, kappa)``; its gradient
+``psi = [alpha sFy, beta Fw, beta F dw/dln tau, beta F dw/dln kappa]`` comes from sensitivity
+filters, the w-filter differentiated with respect to ``ln tau`` and ``ln kappa`` (``2N`` states).
+Why this and not an EKF: the problem is separable (linear in ``alpha, beta``, nonlinear only in
+``tau, kappa``), the sensitivities are exact derivatives of the predictor, and the update is the
+weighted least squares of :mod:`polyctl.regulator.kernels` (projection by clipping, smooth dead
+zone) with stabilised forgetting (every eigenvalue of ``P`` bounded by ``p_max``: no windup in the
+directions the data do not excite; Kulhavy & Zarrop, "On a general concept of forgetting",
+Int. J. Control 58(4), 1993), so no state-noise tuning is needed and the
+covariance scaled by the residual variance gives standard errors directly. An EKF on the
+``N + 4``-state augmented model would need process-noise covariances for both the plant charges
+and the parameters and a Jacobian of the stiff filter at every sample.
+
+Law: exact model following on the estimated inverse. With ``y_d = G_m r`` (``G_m`` of relative
+degree 2, so ``dy_d/dt`` is a state of ``G_m``) and ``e = y - y_d``,
+``V = alpha_hat (dy_d/dt - lam e) + beta_hat w(y)``. For an exact model this gives
+``de/dt = -lam e`` whatever the plant's slow diffusion does (the diffusion is cancelled, not
+approximated). The sampled form holds ``V`` over the sample and matches the *integral* of the
+plant equation over it: ``alpha_hat ((y_d[k+1] - y_d[k])/dt - (1 - exp(-lam dt)) e[k]/dt) +
+beta_hat w~``, with ``y_d[k+1]`` predicted by ``G_m`` (``r`` extrapolated linearly) and ``w~`` the
+extrapolated mean of ``w`` over the hold; that is deadbeat-like to second order in ``dt``.
+
+Discretisation (sampled form): ``2 kappa/tau ~ 533 /s`` on Table 1, so the w-filter has an
+eigenvalue near ``-k N/(1 + r_N)`` (thousands of 1/s at tens of modes): stiff at the 10 ms sample.
+The whole filter bank (w-filter, sensitivities, regressor filters) advances with TR-BDF2
+(Bank et al., "Transient simulation of silicon devices and circuits", IEEE Trans. CAD 4(4), 1985;
+Hosea & Shampine, "Analysis and implementation of TR-BDF2", Appl. Numer. Math. 20, 1996):
+L-stable, second order, each implicit stage a diagonal-plus-rank-one solve done in O(N) with the
+Sherman-Morrison formula, so nothing is re-factorised when the estimates change. ``y`` is
+interpolated linearly over the sample, ``V`` held (zero-order hold). ``G_m`` and the optional law
+low-pass are time-invariant and use their exact first-order-hold discretisation.
+
+State layout (last axis; every kernel accepts any leading batch shape), for ``N = n_modes``:
+
+========================  =========  =========================================================
+slice                     size       content [unit]
+========================  =========  =========================================================
+``"ym"``                  2          ``G_m`` state ``[y_d, dy_d/dt]`` [m, m/s]
+``"z"``                   N          w-filter ``z_n`` [m]
+``"s_tau"``, ``"s_kap"``  N, N       sensitivities ``dz/dln tau``, ``dz/dln kappa`` [m]
+``"f"``                   10         regressor filter pairs ``(a, b)``, ``a' = lf (u - a)``,
+                                     ``b' = lf (a - b)``, for ``u = V, y, w, dw/dln tau,
+                                     dw/dln kappa`` [V, m, m, m, m]
+``"theta"``               4          ``[ln alpha, ln beta, ln tau, ln kappa]`` (SI inside)
+``"P"``                   10         covariance of ``theta``, upper triangle row by row [1]
+``"s2"``                  1          running normalised residual variance [1]
+``"ex"``                  10         running mean of ``psi_n psi_n^T/m^2`` (upper triangle) [1]
+``"lp"``                  1          low-pass of the tracking error ``y - y_d`` [m]
+``"mem"``                 6          sampled form only: ``[yc_prev, V_prev, r_prev, w_prev,
+                                     started, ein_prev]`` [m, V, m, m, 1, m]
+========================  =========  =========================================================
+
+Functions: :class:`PhysicalSettings`, :func:`layout`, :func:`state_size`, :func:`initial_state`,
+:func:`control_output`, :func:`derivative` (continuous form), :func:`sampled_step` (sampled form),
+:func:`log_parameters`, :func:`with_parameters`, :func:`estimates`, :func:`standard_errors`,
+:func:`excitation`, :func:`health`.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.linalg
+
+from .._validate import check_bool, check_float, check_int
+from ..model.params import ActuatorParams, check_params
+
+__all__ = ["PhysicalSettings", "layout", "state_size", "initial_state", "control_output",
+           "derivative", "sampled_step", "log_parameters", "with_parameters", "estimates",
+           "standard_errors", "excitation", "health", "N_PAR", "PARAMETER_NAMES"]
+
+#: Number of estimated parameters.
+N_PAR = 4
+#: Names of the log-parameters, in order.
+PARAMETER_NAMES = ("alpha", "beta", "tau", "kappa")
+_TRIU = np.triu_indices(N_PAR)
+_N_TRI = len(_TRIU[0])
+_N_MEM = 6
+#: TR-BDF2 constant ``2 - sqrt(2)``: both stages then share one implicit coefficient.
+_GAMMA = 2.0 - math.sqrt(2.0)
+
+
+def _pack(P):
+    return P[..., _TRIU[0], _TRIU[1]]
+
+
+def _unpack(tri):
+    tri = np.asarray(tri)
+    P = np.zeros(tri.shape[:-1] + (N_PAR, N_PAR))
+    P[..., _TRIU[0], _TRIU[1]] = tri
+    P[..., _TRIU[1], _TRIU[0]] = tri
+    return P
+
+
+@dataclass(frozen=True)
+class PhysicalSettings:
+    """Settings of the physical adaptive controller (frozen, validated).
+
+    Parameters
+    ----------
+    alpha0, beta0, tau0, kappa0 : float
+        Initial (nominal) ``alpha = R/Cm`` [V s/m], ``beta = 1/(Cm C)`` [V/m], ``tau = h^2/D`` [s]
+        and ``kappa = h/delta`` [1]; all > 0. :meth:`from_params` computes them.
+    h, delta, Cm : float
+        Nominal layer thickness [m], double-layer thickness [m] and displacement gain [m/C], used
+        only to turn estimates into health figures (:func:`health`).
+    n_modes : int
+        Terms ``N`` of the controller's series for ``g`` (1 ... 400). The model error of the
+        truncation with the remainder falls as ``N**-3``.
+    lam : float
+        Rate [1/s] at which the tracking error decays (feedback of the law), > 0.
+    omega_m, zeta : float
+        ``G_m = omega_m^2/(s^2 + 2 zeta omega_m s + omega_m^2)`` [rad/s], [1]; both > 0.
+    filter_pole : float
+        ``lambda_f`` [rad/s] of the regressor filter ``F = lambda_f^2/(s + lambda_f)^2``, > 0.
+    lowpass_cutoff : float
+        Cutoff [rad/s] of the first-order low-pass ``LP`` of the tracking error: the controller
+        (law and estimator) works on ``y_c = y_d + LP(y - y_d)`` instead of the measurement ``y``.
+        The noise is filtered, while ``y_d`` keeps the inverse model exact when the error is
+        zero (a low-pass on ``y`` itself would lag the whole signal and break the cancellation);
+        ``inf`` uses ``y`` as it is.
+    adapt : bool
+        False freezes the estimates (the ``"physical_fixed"`` baseline; the oracle sets them with
+        :func:`with_parameters`).
+    estimate_kappa : bool
+        Estimate ``kappa`` too. Off by default: at the frequencies where ``|g| >> 1`` (all of them
+        for Table 1, ``kappa = 1200``) ``beta`` and ``kappa`` enter only as ``beta/kappa``, and the
+        direction ``ln beta + ln kappa`` of the information matrix is ~1e-12 of its largest
+        eigenvalue even with 0.05-1.7 rad/s excitation; ``kappa = h/delta`` is geometry and
+        is held at ``kappa0``.
+    p0, p_max : float
+        Initial covariance ``p0 I`` and bound of every eigenvalue of ``P`` [1, log units
+        squared]; ``p_max >= p0``.
+    forgetting : float
+        Rate [1/s] of the stabilised forgetting ``dP/dt = forgetting (P - P^2/p_max) - ...``
+        (memory ``1/forgetting`` in the excited directions, no windup in the others), >= 0.
+    bound_factor : float
+        Projection bounds: each parameter within ``[x0/bound_factor, x0 bound_factor]`` [1], > 1.
+    v_scale : float
+        Voltage [V] that normalises the prediction error and gradient, > 0.
+    dead_zone : float
+        Prediction errors [V] of the filtered voltage this small leave the estimator as is
+        (smooth factor ``q^4/(1 + q^4)``, ``q = (e/dead_zone)^2``); 0 disables.
+    v_limit : float or None
+        Saturation [V] of the applied voltage; the estimator uses the applied value.
+    residual_window, excitation_window : float
+        Memories [s] of the running residual variance and of the information matrix.
+    excitation_floor : float
+        Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2`` below which
+        :func:`excitation` reports the data as not identifying all four parameters, >= 0.
+    """
+
+    alpha0: float
+    beta0: float
+    tau0: float
+    kappa0: float
+    h: float = 3e-5
+    delta: float = 2.5e-8
+    Cm: float = 5.37e-3
+    n_modes: int = 20
+    lam: float = 20.0
+    omega_m: float = 1.5
+    zeta: float = 1.0
+    filter_pole: float = 5.0
+    lowpass_cutoff: float = 20.0
+    adapt: bool = True
+    estimate_kappa: bool = False
+    p0: float = 0.5
+    p_max: float = 10.0
+    forgetting: float = 0.5
+    bound_factor: float = 10.0
+    v_scale: float = 0.1
+    dead_zone: float = 0.0
+    v_limit: float | None = None
+    residual_window: float = 2.0
+    excitation_window: float = 10.0
+    excitation_floor: float = 1e-4
+
+    def __post_init__(self):
+        for f, unit in (("alpha0", "V s/m"), ("beta0", "V/m"), ("tau0", "s"), ("kappa0", "1"),
+                        ("h", "m"), ("delta", "m"), ("Cm", "m/C"), ("lam", "1/s"),
+                        ("omega_m", "rad/s"), ("zeta", "1"), ("filter_pole", "rad/s"),
+                        ("p0", "1"), ("p_max", "1"), ("v_scale", "V"),
+                        ("residual_window", "s"), ("excitation_window", "s")):
+            object.__setattr__(self, f, check_float(getattr(self, f), f, unit, positive=True))
+        object.__setattr__(self, "n_modes", check_int(self.n_modes, "n_modes", 1, 400))
+        object.__setattr__(self, "adapt", check_bool(self.adapt, "adapt"))
+        object.__setattr__(self, "estimate_kappa", check_bool(self.estimate_kappa, "estimate_kappa"))
+        for f, unit in (("forgetting", "1/s"), ("dead_zone", "V"), ("excitation_floor", "1")):
+            object.__setattr__(self, f, check_float(getattr(self, f), f, unit, nonnegative=True))
+        bf = check_float(self.bound_factor, "bound_factor", "1", positive=True)
+        if not bf > 1.0:
+            raise ValueError(f"bound_factor must be > 1 [1], got {self.bound_factor!r}")
+        object.__setattr__(self, "bound_factor", bf)
+        if self.p_max < self.p0:
+            raise ValueError(f"p_max={self.p_max!r} must be >= p0={self.p0!r} [1]")
+        lc = self.lowpass_cutoff
+        if isinstance(lc, bool) or not isinstance(lc, (int, float, np.floating, np.integer)):
+            raise TypeError(f"lowpass_cutoff must be a real number [rad/s] (inf disables), got "
+                            f"{type(lc).__name__} {lc!r}")
+        if not (lc == math.inf or (math.isfinite(lc) and lc > 0)):
+            raise ValueError(f"lowpass_cutoff must be > 0 [rad/s] or inf, got {lc!r}")
+        object.__setattr__(self, "lowpass_cutoff", float(lc))
+        if self.v_limit is not None:
+            object.__setattr__(self, "v_limit", check_float(self.v_limit, "v_limit", "V",
+                                                            positive=True))
+
+    @classmethod
+    def from_params(cls, p: ActuatorParams, **changes) -> PhysicalSettings:
+        """Settings whose initial estimates are the physical parameters ``p`` (Table 1 by
+        :meth:`ActuatorParams.paper`); ``changes`` set any other field."""
+        check_params(p, "p")
+        valid = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(changes) - valid)
+        if unknown:
+            raise TypeError(f"unknown PhysicalSettings field(s) {unknown}; valid: {sorted(valid)}")
+        a, b, t, k = np.exp(log_parameters(p))
+        fields = dict(alpha0=a, beta0=b, tau0=t, kappa0=k, h=p.h, delta=p.delta, Cm=p.Cm)
+        fields.update(changes)
+        return cls(**fields)
+
+    def replace(self, **changes) -> PhysicalSettings:
+        """A new validated instance with some fields changed."""
+        return dataclasses.replace(self, **changes)
+
+    # -- derived constants (cached on the frozen instance) -------------------------------------
+    def _cached(self, key, make):
+        d = self.__dict__
+        if key not in d:
+            object.__setattr__(self, key, make())
+        return d[key]
+
+    @property
+    def theta0(self) -> np.ndarray:
+        """Initial log-parameters ``[ln alpha0, ln beta0, ln tau0, ln kappa0]``."""
+        return self._cached("_theta0", lambda: np.log([self.alpha0, self.beta0, self.tau0,
+                                                       self.kappa0]))
+
+    @property
+    def mask(self) -> np.ndarray:
+        """1.0 for each estimated log-parameter, 0.0 for a held one (``kappa`` unless
+        ``estimate_kappa``)."""
+        return self._cached("_mask", lambda: np.array([1.0, 1.0, 1.0,
+                                                       1.0 if self.estimate_kappa else 0.0]))
+
+    @property
+    def bounds(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(lower, upper)`` of the log-parameters."""
+        d = math.log(self.bound_factor)
+        return self._cached("_bounds", lambda: (self.theta0 - d, self.theta0 + d))
+
+    @property
+    def mode_constants(self) -> np.ndarray:
+        """``c_n = pi^2 (2n+1)^2 / 4`` [1], ``p_n = c_n / tau``."""
+        return self._cached("_cn", lambda: np.pi**2 * (2 * np.arange(self.n_modes) + 1.0) ** 2 / 4)
+
+    @property
+    def remainder_fraction(self) -> float:
+        """``rho_N = 1 - (8/pi^2) sum_{n<N} 1/(2n+1)^2`` [1]: ``r_N = kappa rho_N``."""
+        def make():
+            s = math.fsum(1.0 / (2 * i + 1) ** 2 for i in range(self.n_modes))
+            return max(0.0, 1.0 - 8.0 / math.pi**2 * s)
+        return self._cached("_rho", make)
+
+    @property
+    def model_matrices(self):
+        """``(A, b)`` of ``G_m`` in the state ``[y_d, dy_d/dt]``."""
+        w, z = self.omega_m, self.zeta
+        return (np.array([[0.0, 1.0], [-w * w, -2.0 * z * w]]), np.array([0.0, w * w]))
+
+    def model_foh(self, dt: float):
+        """``(Phi, G0, G1)``: exact first-order-hold step of ``G_m``,
+        ``x[k+1] = Phi x[k] + G0 r[k] + G1 r[k+1]``, at the sample ``dt`` [s]."""
+        dt = check_float(dt, "dt", "s", positive=True)
+        cache = self._cached("_foh", dict)
+        if dt not in cache:
+            A, b = self.model_matrices
+            cache[dt] = _foh(A, b, dt)
+        return cache[dt]
+
+    def lowpass_foh(self, dt: float):
+        """``(phi, g0, g1)`` of the law low-pass at ``dt`` [s] (identity when disabled)."""
+        dt = check_float(dt, "dt", "s", positive=True)
+        if not math.isfinite(self.lowpass_cutoff) or self.lowpass_cutoff * dt > 700.0:
+            return 0.0, 0.0, 1.0   # the limit of the exact step (exp(-700) underflows)
+        cache = self._cached("_lp_foh", dict)
+        if dt not in cache:
+            Phi, g0, g1 = _foh(np.array([[-self.lowpass_cutoff]]), np.array([self.lowpass_cutoff]), dt)
+            cache[dt] = (float(Phi[0, 0]), float(g0[0]), float(g1[0]))
+        return cache[dt]
+
+
+def _foh(A, b, dt):
+    """Exact FOH discretisation of ``x' = A x + b u`` with ``u`` linear over the sample."""
+    n = A.shape[0]
+    M = np.zeros((n + 2, n + 2))
+    M[:n, :n] = A * dt
+    M[:n, n] = b * dt
+    M[n, n + 1] = 1.0
+    E = scipy.linalg.expm(M)
+    Phi, Gam1, Gam2 = E[:n, :n], E[:n, n], E[:n, n + 1]
+    return Phi, Gam1 - Gam2, Gam2
+
+
+def _check_settings(settings):
+    if not isinstance(settings, PhysicalSettings):
+        raise TypeError(f"settings must be a PhysicalSettings, got {type(settings).__name__}")
+    return settings
+
+
+@functools.lru_cache(maxsize=64)
+def layout(n_modes: int) -> dict:
+    """Slices of the state vector (last axis) for ``n_modes`` terms; see the module docstring."""
+    n = check_int(n_modes, "n_modes", 1, 400)
+    sizes = (("ym", 2), ("z", n), ("s_tau", n), ("s_kap", n), ("f", 10), ("theta", N_PAR),
+             ("P", _N_TRI), ("s2", 1), ("ex", _N_TRI), ("lp", 1), ("mem", _N_MEM))
+    out, i = {}, 0
+    for name, size in sizes:
+        out[name] = slice(i, i + size)
+        i += size
+    out["size"] = i
+    return out
+
+
+def state_size(settings: PhysicalSettings) -> int:
+    """Length of the state vector's last axis: ``3 n_modes + 45``."""
+    return layout(_check_settings(settings).n_modes)["size"]
+
+
+def initial_state(settings: PhysicalSettings, batch_shape=()) -> np.ndarray:
+    """State at rest: estimates at ``theta0``, ``P = p0 I``, residual variance 1 (no data yet).
+
+    Parameters
+    ----------
+    settings : PhysicalSettings
+    batch_shape : tuple of int
+        Leading axes (e.g. ``(B,)`` for ``B`` loops).
+
+    Returns
+    -------
+    ndarray, shape ``batch_shape + (state_size,)``
+    """
+    st = _check_settings(settings)
+    L = layout(st.n_modes)
+    x = np.zeros(tuple(batch_shape) + (L["size"],))
+    x[..., L["theta"]] = st.theta0
+    x[..., L["P"]] = _pack(st.p0 * np.diag(st.mask))
+    x[..., L["s2"]] = 1.0
+    return x
+
+
+def _state(x, settings, name="x"):
+    a = np.asarray(x)
+    if np.iscomplexobj(a) or not np.issubdtype(a.dtype, np.number):
+        raise TypeError(f"{name} must be a real array (state of the physical controller), "
+                        f"got dtype {a.dtype}")
+    n = state_size(settings)
+    if a.ndim == 0 or a.shape[-1] != n:
+        raise ValueError(f"{name} must have last axis {n} (3 n_modes + 45 for n_modes="
+                         f"{settings.n_modes}), got shape {a.shape}")
+    return a.astype(float, copy=False)
+
+
+# -- model pieces -----------------------------------------------------------------------------------
+
+def log_parameters(p: ActuatorParams) -> np.ndarray:
+    """``[ln alpha, ln beta, ln tau, ln kappa]`` of physical parameters ``p``: ``alpha = R/Cm``
+    [V s/m], ``beta = 1/(Cm C)`` [V/m], ``tau = h^2/D`` [s], ``kappa = h/delta`` [1]."""
+    check_params(p, "p")
+    return np.log([p.R / p.Cm, 1.0 / (p.Cm * p.C), p.h**2 / p.D, p.h / p.delta])
+
+
+def with_parameters(x, theta, settings: PhysicalSettings) -> np.ndarray:
+    """A copy of the state ``x`` with the log-parameters set to ``theta`` (shape ``(..., 4)``):
+    how an oracle feeds the true parameters to the law."""
+    st = _check_settings(settings)
+    out = np.array(_state(x, st), dtype=float, copy=True)
+    out[..., layout(st.n_modes)["theta"]] = theta
+    return out
+
+
+def _model(theta, st):
+    """``(p, k, r, g, alpha, beta)`` of the log-parameters (``p`` with a trailing mode axis)."""
+    e = np.exp(theta)
+    alpha, beta, tau, kappa = e[..., 0], e[..., 1], e[..., 2], e[..., 3]
+    p = st.mode_constants / tau[..., None]
+    k = 2.0 * kappa / tau
+    r = kappa * st.remainder_fraction
+    return p, k, r, k / (1.0 + r), alpha, beta
+
+
+def _bank_rhs(z, sa, sk, f, y, V, mdl, lf):
+    """Derivatives of the filter bank (w-filter, sensitivities, regressor filters) and ``w``."""
+    p, k, r, _, _, _ = mdl
+    w = (y - z.sum(axis=-1)) / (1.0 + r)
+    wt = -sa.sum(axis=-1) / (1.0 + r)
+    wk = -(sk.sum(axis=-1) + r * w) / (1.0 + r)
+    dz = -p * z + (k * w)[..., None]
+    dsa = -p * sa + (k * wt)[..., None] - dz
+    dsk = -p * sk + (k * (wk + w))[..., None]
+    u = np.stack([V + 0.0 * y, y, w, wt, wk], axis=-1)
+    a, b = f[..., 0::2], f[..., 1::2]
+    df = np.empty_like(f)
+    df[..., 0::2] = lf * (u - a)
+    df[..., 1::2] = lf * (a - b)
+    return dz, dsa, dsk, df
+
+
+def _bank_solve(c, bz, bsa, bsk, bf, y, V, mdl, lf):
+    """Solve ``x - c f(x) = b`` for the filter bank (``f`` of :func:`_bank_rhs`), O(N).
+
+    The w-filter and sensitivity blocks are ``diag(1 + c p) + c g 1 1^T``: Sherman-Morrison;
+    the blocks are solved in their triangular order (z, then the sensitivities, then the filters).
+    """
+    p, k, r, g, _, _ = mdl
+    d = 1.0 + c * p
+    cg = c * g
+    den = 1.0 + cg * (1.0 / d).sum(axis=-1)
+    rhs = bz + (cg * y)[..., None]
+    S = (rhs / d).sum(axis=-1) / den
+    z = (rhs - (cg * S)[..., None]) / d
+    w = (y - S) / (1.0 + r)
+    dz = -p * z + (k * w)[..., None]
+    rhs = bsa - c * dz
+    T = (rhs / d).sum(axis=-1) / den
+    sa = (rhs - (cg * T)[..., None]) / d
+    rhs = bsk + (cg * w)[..., None]
+    U = (rhs / d).sum(axis=-1) / den
+    sk = (rhs - (cg * U)[..., None]) / d
+    wt = -T / (1.0 + r)
+    wk = -(U + r * w) / (1.0 + r)
+    u = np.stack([V + 0.0 * y, y, w, wt, wk], axis=-1)
+    q = 1.0 / (1.0 + c * lf)
+    a = (bf[..., 0::2] + c * lf * u) * q
+    b = (bf[..., 1::2] + c * lf * a) * q
+    f = np.empty_like(bf)
+    f[..., 0::2] = a
+    f[..., 1::2] = b
+    return z, sa, sk, f
+
+
+def _regression(f, mdl, lf):
+    """Gradient ``psi`` [V] and prediction error ``e`` [V] of the filtered voltage."""
+    _, _, _, _, alpha, beta = mdl
+    sFy = lf * (f[..., 2] - f[..., 3])
+    psi = np.stack([alpha * sFy, beta * f[..., 5], beta * f[..., 7], beta * f[..., 9]], axis=-1)
+    e = f[..., 1] - psi[..., 0] - psi[..., 1]
+    return psi, e
+
+
+def _dead_zone(e, dz):
+    if dz <= 0.0:
+        return np.ones_like(e)
+    q = (e / dz) ** 2
+    q4 = q * q * q * q
+    with np.errstate(over="ignore", invalid="ignore"):
+        out = q4 / (1.0 + q4)
+    return np.where(np.isfinite(out), out, 1.0)
+
+
+def _law(x, y_law, L, st, mdl, yd, yd_rate):
+    """``V`` before saturation and ``w`` of the law."""
+    _, _, rr, _, alpha, beta = mdl
+    w = (y_law - x[..., L["z"]].sum(axis=-1)) / (1.0 + rr)
+    return alpha * (yd_rate - st.lam * (y_law - yd)) + beta * w, w
+
+
+def _saturate(V, st):
+    return V if st.v_limit is None else np.clip(V, -st.v_limit, st.v_limit)
+
+
+# -- continuous form ---------------------------------------------------------------------------------
+
+def control_output(x, r, y, settings: PhysicalSettings) -> np.ndarray:
+    """Applied voltage [V] of the continuous form: ``alpha_hat (dy_d/dt - lam e) + beta_hat w``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state (module docstring).
+    r : float or array_like, shape (...)
+        Reference [m] (enters through ``G_m``'s state only; kept for the block's signature).
+    y : float or array_like, shape (...)
+        Measured displacement [m]; the law uses ``y_c = y_d + LP(y - y_d)`` (``"lp"`` state);
+        without the low-pass a non-finite value is replaced by ``y_d``.
+    settings : PhysicalSettings
+
+    Returns
+    -------
+    ndarray, shape (...)
+        ``V`` [V], saturated at ``v_limit`` when given.
+    """
+    st = _check_settings(settings)
+    x = _state(x, st)
+    L = layout(st.n_modes)
+    yd, yd_rate = x[..., 0], x[..., 1]
+    y_law, _, _ = _continuous_measurement(x, y, yd, L, st)
+    mdl = _model(x[..., L["theta"]], st)
+    V, _ = _law(x, y_law, L, st, mdl, yd, yd_rate)
+    return _saturate(V, st)
+
+
+def _continuous_measurement(x, y, yd, L, st):
+    """``(y_c, ein, ok)``: the controller's measurement ``y_d + LP(y - y_d)`` (``y`` itself without
+    the low-pass), the low-pass input and the finite-measurement mask; a non-finite ``y`` gives
+    ``y_c = y_d`` without the low-pass and holds the low-pass with it."""
+    y = np.asarray(y, dtype=float)
+    ok = np.isfinite(y)
+    if math.isfinite(st.lowpass_cutoff):
+        lp = x[..., L["lp"]][..., 0]
+        yc = np.broadcast_to(yd + lp, np.broadcast_shapes(np.shape(yd), y.shape))
+        return yc, np.where(ok, y - yd, lp), ok
+    ein = np.where(ok, y - yd, 0.0)
+    return yd + ein, ein, ok
+
+
+def derivative(x, r, y, settings: PhysicalSettings) -> np.ndarray:
+    """``dx/dt`` of the continuous form (python-control ``updfcn`` with ``u = [r, y]``).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state.
+    r : float or array_like, shape (...)
+        Reference [m].
+    y : float or array_like, shape (...)
+        Measured displacement [m]. A non-finite value holds the error low-pass and zeroes the
+        estimator's derivatives (no update on a faulty sample).
+    settings : PhysicalSettings
+
+    Returns
+    -------
+    ndarray, shape (..., state_size)
+        The derivative [unit of each state per second]; the ``"mem"`` slots have derivative 0.
+
+    Notes
+    -----
+    The estimator is the continuous Gauss-Newton least squares
+    ``dtheta/dt = Proj(P psi_n e_n / m^2)``, ``dP/dt = b (P - P^2/p_max) - P psi_n psi_n^T P/m^2``
+    (``psi_n = psi/v_scale``, ``e_n = e/v_scale``, ``m^2 = 1 + psi_n^T psi_n``, ``b`` the forgetting
+    rate), both scaled by the dead-zone factor. The projection zeroes any component that would
+    leave the bounds.
+    """
+    st = _check_settings(settings)
+    x = _state(x, st)
+    L = layout(st.n_modes)
+    r = np.asarray(r, dtype=float)
+    yd, yd_rate = x[..., 0], x[..., 1]
+    ym, ein, ok = _continuous_measurement(x, y, yd, L, st)
+    r = np.where(np.isfinite(r), r, 0.0)
+    lf = st.filter_pole
+    dx = np.zeros(np.broadcast_shapes(x.shape, ym.shape + (1,), r.shape + (1,)))
+    A, b = st.model_matrices
+    dx[..., 0] = yd_rate
+    dx[..., 1] = A[1, 0] * yd + A[1, 1] * yd_rate + b[1] * r
+    if math.isfinite(st.lowpass_cutoff):
+        dx[..., L["lp"].start] = st.lowpass_cutoff * (ein - x[..., L["lp"]][..., 0])
+    y_law = ym
+    th = x[..., L["theta"]]
+    mdl = _model(th, st)
+    V = _saturate(_law(x, y_law, L, st, mdl, yd, yd_rate)[0], st)
+    f = x[..., L["f"]]
+    dz, dsa, dsk, df = _bank_rhs(x[..., L["z"]], x[..., L["s_tau"]], x[..., L["s_kap"]], f, ym, V,
+                                 mdl, lf)
+    dx[..., L["z"]] = dz
+    dx[..., L["s_tau"]] = dsa
+    dx[..., L["s_kap"]] = dsk
+    dx[..., L["f"]] = df
+    psi, e = _regression(f, mdl, lf)
+    psi_n, e_n = psi * (st.mask / st.v_scale), e / st.v_scale
+    act = ok & np.all(np.isfinite(psi_n), axis=-1) & np.isfinite(e_n)
+    psi_n = np.where(act[..., None], psi_n, 0.0)
+    m2 = 1.0 + (psi_n * psi_n).sum(axis=-1)
+    P = _unpack(x[..., L["P"]])
+    Pp = (P @ psi_n[..., None])[..., 0]
+    fz = np.where(act, _dead_zone(e, st.dead_zone), 0.0) * (1.0 if st.adapt else 0.0)
+    e_s = np.where(act, e_n, 0.0)
+    Pp = np.where(act[..., None], Pp, 0.0)
+    dth = Pp * (e_s / m2)[..., None]
+    lo, up = st.bounds
+    dth = np.where(((th >= up) & (dth > 0)) | ((th <= lo) & (dth < 0)), 0.0, dth)
+    dP = (st.forgetting * (P - (P @ P) / st.p_max)
+          - (Pp[..., :, None] * Pp[..., None, :]) / m2[..., None, None])
+    dx[..., L["theta"]] = dth * fz[..., None]
+    dx[..., L["P"]] = _pack(dP * fz[..., None, None])
+    s2 = x[..., L["s2"]][..., 0]
+    dx[..., L["s2"].start] = np.where(act, (e_s * e_s / m2 - s2) / st.residual_window, 0.0)
+    info = _pack(psi_n[..., :, None] * psi_n[..., None, :] / m2[..., None, None])
+    ex = x[..., L["ex"]]
+    dx[..., L["ex"]] = np.where(act[..., None], (info - ex) / st.excitation_window, 0.0)
+    return dx
+
+
+# -- sampled form ------------------------------------------------------------------------------------
+
+def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
+    """One sample of the sampled (digital) form: the state at the previous sample and the new
+    measurement in, the state at this sample and the voltage to hold until the next out.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        State after the previous call (:func:`initial_state` before the first).
+    r : float or array_like, shape (...)
+        Reference [m] at this sample (non-finite: the previous one is held).
+    y : float or array_like, shape (...)
+        Measured displacement [m] at this sample. A non-finite value is replaced by the previous
+        valid one in the filters and skips the estimator's update.
+    dt : float
+        Sample time [s], > 0 (the same at every call).
+    settings : PhysicalSettings
+
+    Returns
+    -------
+    x_new : ndarray, shape (..., state_size)
+    V : ndarray, shape (...)
+        Voltage [V] to apply (zero-order hold) until the next sample, saturated at ``v_limit``.
+
+    Notes
+    -----
+    Per call: (1) ``G_m`` advances by its exact FOH step from ``r_prev`` to ``r``; (2) the filter
+    bank by one TR-BDF2 step with ``y_c`` linear from ``yc_prev`` to ``y_c`` and ``V_prev`` held; (3) the
+    estimator takes the exact Sherman-Morrison step of the weighted least squares
+    (``P^-1 += dt psi_n psi_n^T / m^2``) after the stabilised forgetting, clipped to the bounds and
+    blended by the dead-zone factor; (4) the law uses the new estimates. The first call only
+    initialises the memories (the loop is taken at rest).
+    """
+    st = _check_settings(settings)
+    x = _state(x, st)
+    dt = check_float(dt, "dt", "s", positive=True)
+    L = layout(st.n_modes)
+    mem = L["mem"].start
+    y_prev, V_prev, r_prev, w_prev, started, ein_prev = (x[..., mem + i] for i in range(_N_MEM))
+    yr = np.asarray(y, dtype=float)
+    ok = np.isfinite(yr)
+    rr = np.asarray(r, dtype=float)
+    rr = np.where(np.isfinite(rr), rr, r_prev)
+    shape = np.broadcast_shapes(x.shape[:-1], yr.shape, rr.shape)
+    xn = np.array(np.broadcast_to(x, shape + (x.shape[-1],)), dtype=float)
+    rr = np.broadcast_to(rr, shape)
+    ok = np.broadcast_to(ok, shape)
+    first = started < 0.5
+    r0 = np.where(first, rr, r_prev)
+    lf = st.filter_pole
+    # (1) reference model
+    Phi, G0, G1 = st.model_foh(dt)
+    xm = x[..., L["ym"]]
+    xm_new = xm @ Phi.T + r0[..., None] * G0 + rr[..., None] * G1
+    xn[..., L["ym"]] = np.where(first[..., None], xm, xm_new)
+    # the controller's measurement y_c = y_d + LP(y - y_d), the low-pass exact for a linear input
+    yd = xn[..., 0]
+    ein = np.where(ok, yr - yd, ein_prev)
+    phi_l, g0_l, g1_l = st.lowpass_foh(dt)
+    lp = x[..., L["lp"].start]
+    lp_new = np.where(first, ein, phi_l * lp + g0_l * ein_prev + g1_l * ein)
+    xn[..., L["lp"].start] = lp_new
+    ym = yd + lp_new
+    y0 = np.where(first, ym, y_prev)
+    # (2) filter bank, TR-BDF2 with the estimates of the previous sample
+    th = x[..., L["theta"]]
+    mdl = _model(th, st)
+    z, sa, sk, f = x[..., L["z"]], x[..., L["s_tau"]], x[..., L["s_kap"]], x[..., L["f"]]
+    c = 0.5 * _GAMMA * dt
+    fz, fa, fk, ff = _bank_rhs(z, sa, sk, f, y0, V_prev, mdl, lf)
+    yg = y0 + _GAMMA * (ym - y0)
+    s1 = _bank_solve(c, z + c * fz, sa + c * fa, sk + c * fk, f + c * ff, yg, V_prev, mdl, lf)
+    a1 = 1.0 / (_GAMMA * (2.0 - _GAMMA))
+    a0 = (1.0 - _GAMMA) ** 2 * a1
+    s2_ = _bank_solve(c, a1 * s1[0] - a0 * z, a1 * s1[1] - a0 * sa, a1 * s1[2] - a0 * sk,
+                      a1 * s1[3] - a0 * f, ym, V_prev, mdl, lf)
+    keep = first[..., None]
+    for name, new, old in zip(("z", "s_tau", "s_kap", "f"), s2_, (z, sa, sk, f)):
+        xn[..., L[name]] = np.where(keep, old, new)
+    # (3) estimator
+    f_new = xn[..., L["f"]]
+    psi, e = _regression(f_new, mdl, lf)
+    psi_n, e_n = psi * (st.mask / st.v_scale), e / st.v_scale
+    act = (ok & ~first & np.all(np.isfinite(psi_n), axis=-1) & np.isfinite(e_n))
+    psi_n = np.where(act[..., None], psi_n, 0.0)
+    e_n = np.where(act, e_n, 0.0)
+    m2 = 1.0 + (psi_n * psi_n).sum(axis=-1)
+    P = _unpack(x[..., L["P"]])
+    if st.adapt:
+        # stabilised forgetting (eigenvalues stay in [0, p_max] for forgetting dt <= 1), then the
+        # exact information update P^-1 += dt psi_n psi_n^T / m^2 (Sherman-Morrison)
+        bd = min(st.forgetting * dt, 1.0)
+        Pf = P + bd * (P - (P @ P) / st.p_max)
+        Pp = (Pf @ psi_n[..., None])[..., 0]
+        den = m2 + dt * (psi_n * Pp).sum(axis=-1)
+        lo, up = st.bounds
+        th_new = np.clip(th + Pp * (dt * e_n / den)[..., None], lo, up)
+        P_new = Pf - (Pp[..., :, None] * Pp[..., None, :]) * (dt / den)[..., None, None]
+        fd = np.where(act, _dead_zone(e_n * st.v_scale, st.dead_zone), 0.0)
+        th_new = th + fd[..., None] * (th_new - th)
+        P_new = P + fd[..., None, None] * (P_new - P)
+        xn[..., L["theta"]] = th_new
+        xn[..., L["P"]] = _pack(P_new)
+    a_s = 1.0 - math.exp(-dt / st.residual_window)
+    s2 = x[..., L["s2"].start]
+    xn[..., L["s2"].start] = np.where(act, s2 + a_s * (e_n * e_n / m2 - s2), s2)
+    a_x = 1.0 - math.exp(-dt / st.excitation_window)
+    info = _pack(psi_n[..., :, None] * psi_n[..., None, :] / m2[..., None, None])
+    ex = x[..., L["ex"]]
+    xn[..., L["ex"]] = np.where(act[..., None], ex + a_x * (info - ex), ex)
+    # (4) law on the new estimates
+    mdl_new = _model(xn[..., L["theta"]], st)
+    x_pred = xn[..., L["ym"]] @ Phi.T + rr[..., None] * G0 + (2.0 * rr - r0)[..., None] * G1
+    yd_rate = (x_pred[..., 0] - yd) / dt
+    y_law = ym
+    decay = -math.expm1(-st.lam * dt) / dt
+    _, _, rr_m, _, alpha, beta = mdl_new
+    w = (y_law - xn[..., L["z"]].sum(axis=-1)) / (1.0 + rr_m)
+    w_mean = np.where(first, w, 1.5 * w - 0.5 * w_prev)
+    V = _saturate(alpha * (yd_rate - decay * (y_law - yd)) + beta * w_mean, st)
+    xn[..., mem] = ym
+    xn[..., mem + 1] = V
+    xn[..., mem + 2] = rr
+    xn[..., mem + 3] = w
+    xn[..., mem + 4] = 1.0
+    xn[..., mem + 5] = ein
+    return xn, V
+
+
+# -- read-outs -----------------------------------------------------------------------------------------
+
+def estimates(x, settings: PhysicalSettings) -> np.ndarray:
+    """``[alpha, beta, tau, kappa]`` [V s/m, V/m, s, 1] of the state, shape ``(..., 4)``."""
+    st = _check_settings(settings)
+    return np.exp(_state(x, st)[..., layout(st.n_modes)["theta"]])
+
+
+def standard_errors(x, settings: PhysicalSettings) -> np.ndarray:
+    """Relative standard errors [1] of ``alpha, beta, tau, kappa`` (of their logarithms).
+
+    ``sqrt(diag(P) s2 4/lambda_f)``: the covariance of weighted least squares whose normalised
+    residual (running variance ``s2``) is white noise passed through ``F`` (whose autocorrelation
+    integrates to ``4/lambda_f`` times its variance). Model error is not white, so read them as
+    the order of magnitude of the estimates' scatter, not as exact confidence intervals.
+    """
+    st = _check_settings(settings)
+    x = _state(x, st)
+    L = layout(st.n_modes)
+    Pd = np.diagonal(_unpack(x[..., L["P"]]), axis1=-2, axis2=-1)
+    s2 = x[..., L["s2"]]
+    return np.sqrt(np.maximum(Pd, 0.0) * s2 * (4.0 / st.filter_pole))
+
+
+def excitation(x, settings: PhysicalSettings):
+    """``(lambda_min, identifiable)``: smallest eigenvalue [1] of the running information
+    matrix of the normalised gradient, and whether it exceeds ``excitation_floor`` (the data of
+    the last ``excitation_window`` seconds determine all four parameters)."""
+    st = _check_settings(settings)
+    x = _state(x, st)
+    held = np.diag(1.0 - st.mask)  # a held parameter's direction does not count
+    lam = np.linalg.eigvalsh(_unpack(x[..., layout(st.n_modes)["ex"]]) + held)[..., 0]
+    return lam, lam > st.excitation_floor
+
+
+def health(x, settings: PhysicalSettings) -> dict:
+    """Physical health figures from the estimates, with ``h``, ``delta`` and ``Cm`` at nominal.
+
+    Returns
+    -------
+    dict of ndarray, shape (...)
+        ``D = h^2/tau`` [m^2/s], ``R = alpha Cm`` [ohm], ``C = 1/(beta Cm)`` [F],
+        ``h_over_delta = kappa`` [1], ``se_D``, ``se_R``, ``se_C``, ``se_kappa`` (relative [1]),
+        ``excitation`` [1] and ``identifiable`` (bool). A change of ``Cm`` itself shows as equal
+        relative changes of ``1/R`` and ``C`` (only ``R/Cm`` and ``Cm C`` are identifiable).
+    """
+    a, b, t, k = np.moveaxis(estimates(x, settings), -1, 0)
+    se = np.moveaxis(standard_errors(x, settings), -1, 0)
+    lam, ok = excitation(x, settings)
+    st = settings
+    return {"D": st.h**2 / t, "R": a * st.Cm, "C": 1.0 / (b * st.Cm), "h_over_delta": k,
+            "se_R": se[0], "se_C": se[1], "se_D": se[2], "se_kappa": se[3],
+            "excitation": lam, "identifiable": ok}

@@ -1,0 +1,255 @@
+"""The physical-model controllers in the sampled engine, and their health estimates.
+
+``"physical"`` adapts the identifiable physical parameters of the actuator online
+(:mod:`polyctl.regulator.physical`), ``"physical_fixed"`` runs the same law frozen at the nominal
+parameters and ``"physical_oracle"`` the same law with the true plant's parameters at every sample.
+The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
+(zero-order hold) once per parameter level, batched over scenarios, and one
+:func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement ``y + noise``.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from ..regulator import physical as phys
+from ..regulator.blocks import PHYSICAL_CONTROLLERS
+from .sampled import _Discretisation, _param_levels
+from .scenario import physical_settings
+
+__all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch",
+           "health_series", "health_errors", "HEALTH_FIELDS"]
+
+
+#: Entries of ``SimulationResult.physical`` (:func:`health_series`).
+HEALTH_FIELDS = ("D", "R", "C", "h_over_delta", "se_D", "se_R", "se_C", "se_kappa", "alpha",
+                 "beta", "tau", "kappa", "excitation", "identifiable")
+
+_FIELDS = ("D", "R", "C", "Cm")
+
+
+def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
+                            progress=None) -> list[dict]:
+    """Simulate scenarios with a physical controller on the sampled engine, as one batch.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        They must share ``t_end``, ``dt`` and ``plant_modes`` (``sampled.batch_key``); their
+        physical settings may differ (the batch is split by them).
+    controller : {"physical", "physical_fixed", "physical_oracle"}
+        Which controller.
+    dt : float, optional
+        Sample time [s]; default the scenarios' ``dt``.
+    progress : callable, optional
+        Wraps the iterator over samples (e.g. ``tqdm.tqdm``).
+
+    Returns
+    -------
+    list of dict
+        One dict of arrays per scenario, in input order (the fields of
+        :class:`~polyctl.sim.results.SimulationResult`, with ``physical`` from
+        :func:`health_series`).
+
+    Raises
+    ------
+    ValueError
+        An unknown controller, a ``G_m`` the law cannot follow, or a scenario with outliers (the
+        physical controllers have no outlier gate).
+
+    Examples
+    --------
+    >>> from polyctl.sim.physical_loop import simulate_physical_batch
+    >>> data, = simulate_physical_batch([pc.scenarios.paper(t_end=1.0)], "physical_fixed")
+    >>> data["y"].shape, sorted(data["physical"])[:3]
+    ((101,), ['C', 'D', 'R'])
+    """
+    scs = list(scenarios)
+    if not scs:
+        return []
+    for sc in scs:
+        if sc.outlier_fraction > 0:
+            raise ValueError(f"scenario {sc.name or sc!r} has outliers (outlier_fraction="
+                             f"{sc.outlier_fraction!r}); the physical controllers have no "
+                             f"outlier gate: use controller='str' or a scenario without outliers")
+    psts = [physical_settings(sc, controller) for sc in scs]
+    groups: dict = {}
+    for i, pst in enumerate(psts):
+        groups.setdefault(pst, []).append(i)
+    out = [None] * len(scs)
+    for pst, idx in groups.items():
+        for i, d in zip(idx, _run([scs[i] for i in idx], pst, controller, dt, progress)):
+            out[i] = d
+    return out
+
+
+def _run(scs, pst, controller, dt, progress):
+    sts = [sc.str_settings for sc in scs]
+    dt = scs[0].dt if dt is None else float(dt)
+    t_end = scs[0].t_end
+    nsteps = int(round(t_end / dt))
+    t = np.arange(nsteps + 1) * dt
+    N, B = nsteps + 1, len(scs)
+    levels = [_param_levels(sc, t) for sc in scs]
+    disc = _Discretisation(scs, sts, levels, scs[0].plant_modes, dt)
+    first = disc.at(0)
+    nl = first[0][1].shape[0]
+    M = np.empty((B, nl, nl + 2))
+    C = np.empty((B, 2, nl + 2))
+    for b, Mb, Cb in first:
+        M[b], C[b] = Mb, Cb
+    switches = sorted(k for k in disc.order if k > 0)
+    oracle = controller == "physical_oracle"
+    truth = {}  # sample -> [(b, log-parameters)]
+    if oracle:
+        for b, (idx, lev) in enumerate(levels):
+            for k, p in zip(idx, lev):
+                truth.setdefault(k, []).append((b, phys.log_parameters(p)))
+        switches = sorted(set(switches) | {k for k in truth if k > 0})
+    r = np.empty((N, B))
+    noise = np.empty((N, B))
+    for b, sc in enumerate(scs):
+        r[:, b], noise[:, b] = sc.input_samples(t)
+    L = phys.layout(pst.n_modes)
+    x = phys.initial_state(pst, (B,))
+    theta_true = x[:, L["theta"]].copy()
+    for b, v in truth.pop(0, ()):
+        theta_true[b] = v
+    s = np.zeros((B, nl + 2))
+    s[:, nl + 1] = noise[0]
+    keep = np.r_[np.arange(L["theta"].start, L["theta"].stop), np.arange(L["P"].start, L["P"].stop),
+                 np.arange(L["s2"].start, L["s2"].stop), np.arange(L["ex"].start, L["ex"].stop)]
+    rec_y = np.empty((N, B))
+    rec_m = np.empty((N, B))
+    rec_V = np.empty((N, B))
+    rec_x = np.empty((N, B, keep.size))
+    steps = range(N) if progress is None else progress(range(N))
+    si = 0
+    next_switch = switches[0] if switches else -1
+    for k in steps:
+        if k == next_switch:
+            if k in disc.events:
+                for b, Mb, Cb in disc.at(k):
+                    M[b], C[b] = Mb, Cb
+            for b, v in truth.get(k, ()):
+                theta_true[b] = v
+            si += 1
+            next_switch = switches[si] if si < len(switches) else -1
+        y = np.einsum("bi,bi->b", C[:, 0, :], s)
+        meas = y + s[:, nl + 1]
+        if oracle:
+            x[:, L["theta"]] = theta_true
+        x, V = phys.sampled_step(x, r[k], meas, dt, pst)
+        V = np.broadcast_to(V, (B,))
+        rec_y[k], rec_m[k], rec_V[k] = y, meas, V
+        rec_x[k] = x[:, keep]
+        if k == nsteps:
+            break
+        s[:, nl] = V
+        s[:, :nl] = np.einsum("bij,bj->bi", M, s)
+        s[:, nl + 1] = noise[k + 1]
+    out = []
+    for b, st in enumerate(sts):
+        idx, lev = levels[b]
+        seg = np.zeros(N, int)
+        for q, k in enumerate(idx):
+            seg[k:] = q
+        plant_params = {f: np.array([getattr(p, f) for p in lev])[seg] for f in _FIELDS}
+        full = np.zeros((N, L["size"]))
+        full[:, keep] = rec_x[:, b]
+        ym = _reference_response(pst, r[:, b], dt)
+        out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]), plant_params=plant_params,
+                        y=np.ascontiguousarray(rec_y[:, b]), y_model=ym,
+                        V=np.ascontiguousarray(rec_V[:, b]), V_cmd=np.ascontiguousarray(rec_V[:, b]),
+                        y_measured=np.ascontiguousarray(rec_m[:, b]),
+                        theta=np.repeat(st.theta0[:, None], N, axis=1), e=np.zeros(N),
+                        P_trace=None, physical=health_series(full, pst)))
+    return out
+
+
+def _reference_response(pst: phys.PhysicalSettings, r: np.ndarray, dt: float) -> np.ndarray:
+    """``y_d = G_m r`` on the grid by the exact FOH step the controller uses."""
+    Phi, G0, G1 = pst.model_foh(dt)
+    xm = np.zeros(2)
+    out = np.empty(r.size)
+    for k in range(r.size):
+        out[k] = xm[0]
+        if k + 1 < r.size:
+            xm = Phi @ xm + G0 * r[k] + G1 * r[k + 1]
+    return out
+
+
+def health_series(states: np.ndarray, settings: phys.PhysicalSettings) -> dict:
+    """Health estimates over time from the controller's states, ``(N, state_size)``.
+
+    Parameters
+    ----------
+    states : numpy.ndarray
+        The physical controller's state at each sample (at least the estimates, covariance,
+        residual variance and information matrix filled).
+    settings : PhysicalSettings
+        Its settings (``h``, ``delta``, ``Cm`` held at their nominal values).
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        :data:`HEALTH_FIELDS`: ``D`` [m^2/s], ``R`` [ohm], ``C`` [F], ``h_over_delta`` [1], their
+        relative standard errors ``se_*`` [1], the identifiable combinations ``alpha = R/Cm``
+        [V s/m], ``beta = 1/(Cm C)`` [V/m], ``tau = h^2/D`` [s], ``kappa = h/delta`` [1], the
+        excitation [1] and ``identifiable`` (bool), each of shape ``(N,)``.
+
+    Examples
+    --------
+    >>> from polyctl.regulator import physical as phys
+    >>> from polyctl.sim.physical_loop import health_series
+    >>> st = phys.PhysicalSettings.from_params(pc.ActuatorParams.paper())
+    >>> h = health_series(phys.initial_state(st, (3,)), st)
+    >>> f"{h['D'][0]:.3g}", f"{h['C'][0]:.3g}"
+    ('2e-10', '5.33e-05')
+    """
+    h = phys.health(states, settings)
+    est = phys.estimates(states, settings)
+    out = {k: np.asarray(h[k]) for k in ("D", "R", "C", "h_over_delta", "se_D", "se_R", "se_C",
+                                         "se_kappa", "excitation", "identifiable")}
+    for i, name in enumerate(phys.PARAMETER_NAMES):
+        out[name] = est[..., i]
+    return out
+
+
+def health_errors(physical: dict, plant_params: dict, time: np.ndarray, t_from: float) -> dict:
+    """Largest relative errors of the ``D`` and ``C`` health estimates from ``t_from`` [s].
+
+    The truth is the plant's ``D`` and ``C`` (with ``h``, ``delta``, ``Cm`` at nominal, the
+    estimates are exact only when those hold; a change of ``Cm`` shows in ``C`` and ``R``).
+
+    Parameters
+    ----------
+    physical : dict
+        :func:`health_series` of the run.
+    plant_params : dict
+        The engine's plant parameters per sample.
+    time : numpy.ndarray
+        Sample times [s].
+    t_from : float
+        Start of the window [s].
+
+    Returns
+    -------
+    dict of float
+        ``health_D_err``, ``health_C_err`` [1] (NaN for an empty window).
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from polyctl.sim.physical_loop import health_errors
+    >>> t = np.arange(3.0)
+    >>> est = {"D": np.array([1.0, 1.1, 0.9]), "C": np.ones(3)}
+    >>> round(health_errors(est, {"D": np.ones(3), "C": np.ones(3)}, t, 1.0)["health_D_err"], 6)
+    0.1
+    """
+    late = np.asarray(time) >= t_from
+    out = {}
+    for f in ("D", "C"):
+        rel = np.abs(np.asarray(physical[f])[late] / np.asarray(plant_params[f])[late] - 1.0)
+        out[f"health_{f}_err"] = float(np.max(rel)) if rel.size else float("nan")
+    return out
