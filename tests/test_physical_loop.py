@@ -117,7 +117,9 @@ def test_what_the_physical_controllers_refuse():
     with pytest.raises(ValueError, match="outlier gate"):
         pc.simulate(sc.replace(outlier_fraction=0.01, outlier_size=1.0), "physical")
     with pytest.raises(ValueError, match="controller"):
-        pc.simulate(sc, "physical", engine="digital")
+        pc.simulate(sc, "physical_oracle", engine="digital")  # the digital form has no truth
+    with pytest.raises(ValueError, match="DigitalPhysical"):
+        pc.simulate(sc, "physical", engine="digital", dropout_mask=np.zeros(1601, bool))
     odd = pc.STRSettings.default(P, reference_model=ct.tf([1.0], [1.0, 1.0]))
     with pytest.raises(ValueError, match="G_m"):
         pc.simulate(sc.replace(settings=odd), "physical")
@@ -134,3 +136,39 @@ def test_settings_given_to_the_scenario_are_used():
     b = pc.simulate(sc.replace(physical=slow), "physical_oracle")
     assert pc.sim.physical_settings(sc.replace(physical=slow), "physical_oracle").lam == 2.0
     assert not np.array_equal(a.V, b.V)
+
+
+def test_the_digital_form_is_the_sampled_engine():
+    """DigitalPhysical stepped against the plant sampled exactly: the sampled engine's numbers."""
+    sc = pc.scenarios.paper(t_end=16.0, noise_std=1e-6)
+    a = pc.simulate(sc, "physical")
+    b = pc.simulate(sc, "physical", engine="digital")
+    # the same arithmetic on the same exact plant discretisation, up to rounding
+    np.testing.assert_allclose(b.y, a.y, rtol=0, atol=1e-9 * 1e-4)
+    np.testing.assert_allclose(b.physical["D"], a.physical["D"], rtol=1e-9)
+
+
+def test_digital_physical_survives_faulty_samples():
+    d = pc.regulator.DigitalPhysical(P, 0.01)
+    for k in range(300):
+        d.step(1e-5 * np.sin(0.05 * k), 1e-5)
+    before = d.estimates
+    for bad in (None, np.nan, np.inf, -np.inf):
+        V = d.step(bad, 1e-5)
+        assert np.isfinite(V)
+    assert d.dropouts == 4
+    np.testing.assert_array_equal(d.estimates, before)  # the estimator skips missing samples
+    x = d.state
+    V1 = d.step(2e-5, 1e-5)
+    d.state = x
+    assert d.step(2e-5, 1e-5) == V1
+    with pytest.raises(ValueError, match="r must be finite"):
+        d.step(0.0, np.nan)
+    with pytest.raises(TypeError, match="y must be a real number"):
+        d.step("0.1", 0.0)
+    with pytest.raises(ValueError, match="state must have shape"):
+        d.state = np.zeros(3)
+    d.reset()
+    assert d.dropouts == 0 and d.health["D"] == pytest.approx(P.D, rel=1e-12)
+    frozen = pc.regulator.DigitalPhysical(P, 0.01, adapt=False)
+    assert not frozen.settings.adapt

@@ -5,10 +5,11 @@ controller.
 any array shape) -> :mod:`.estimators` (the estimator family around the kernels, and
 :class:`RecursiveEstimator` for any regression) -> :mod:`.blocks` (continuous-time
 ``control.NonlinearIOSystem`` blocks) and :mod:`.digital` (:class:`DigitalSTR`, one sample in, one
-voltage out).
+voltage out); :mod:`.physical` (adaptive control on the physical model: settings and kernels) and
+its sampled form :class:`DigitalPhysical`.
 """
 
-from . import blocks, digital, estimators, kernels, settings
+from . import blocks, digital, estimators, kernels, physical, settings
 from .blocks import (
     THETA_NAMES,
     controller_block,
@@ -16,13 +17,14 @@ from .blocks import (
     reference_block,
     sensor_block,
 )
-from .digital import DigitalSTR
+from .digital import DigitalPhysical, DigitalSTR
 from .estimators import RecursiveEstimator
+from .physical import PhysicalSettings
 from .settings import STRSettings, output_filter, projection_bounds, reference_model, regressor_filter
 
 __all__ = [
-    "blocks", "digital", "estimators", "kernels", "settings",
+    "blocks", "digital", "estimators", "kernels", "physical", "settings",
     "STRSettings", "reference_model", "regressor_filter", "output_filter", "projection_bounds",
     "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
-    "DigitalSTR", "RecursiveEstimator",
+    "DigitalSTR", "RecursiveEstimator", "DigitalPhysical", "PhysicalSettings",
 ]

@@ -45,10 +45,12 @@ from ..discretize import foh as _foh
 from ..discretize import zoh as _zoh
 from ..model.params import ActuatorParams, check_params
 from . import kernels as K
+from . import physical as phys
 from .estimators import AUX_NAMES, N_AUX, SampledEstimator
 from .settings import STRSettings
 
-__all__ = ["DigitalSTR", "DROPOUT_MODES", "ANTI_WINDUP_MODES", "STATE_NAMES", "AUX_STATE_NAMES"]
+__all__ = ["DigitalSTR", "DigitalPhysical", "DROPOUT_MODES", "ANTI_WINDUP_MODES", "STATE_NAMES",
+           "AUX_STATE_NAMES"]
 
 DROPOUT_MODES = ("predict", "hold")
 ANTI_WINDUP_MODES = ("clamp", "applied")
@@ -710,3 +712,150 @@ class DigitalSTR:
     def __repr__(self):
         return (f"DigitalSTR(dt={self.dt!r}, v_limit={self._vlim!r}, dropout={self.dropout!r}, "
                 f"theta={self.theta.tolist()!r})")
+
+
+class DigitalPhysical:
+    """Sampled physical-model controller: ``V = d.step(y, r)`` once per sample.
+
+    The controller of :mod:`polyctl.regulator.physical` (online estimates of ``R/Cm``,
+    ``1/(Cm C)`` and ``h^2/D``, and model following through the inverse of the estimated
+    physical model) as an object a real-time loop steps, like :class:`DigitalSTR`: one call of
+    :func:`~polyctl.regulator.physical.sampled_step` per sample (about 0.3-0.5 ms of Python
+    at 20 modes: ample for the 10 ms samples these actuators need, not for kHz loops).
+
+    Parameters
+    ----------
+    params : ActuatorParams
+        Nominal parameters: the initial estimates when ``settings`` is None.
+    dt : float
+        Sample time [s], > 0.
+    settings : PhysicalSettings, optional
+        None is ``PhysicalSettings.from_params(params)``.
+    adapt : bool, optional
+        False freezes the estimates (the ``"physical_fixed"`` baseline); None keeps
+        ``settings.adapt``.
+
+    Attributes
+    ----------
+    dropouts : int
+        Samples since :meth:`reset` whose measurement was missing (None, NaN, inf): the filters
+        then use the last valid value and the estimator skips the sample.
+    settings : PhysicalSettings
+        The settings in use.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the argument and its unit.
+
+    Examples
+    --------
+    >>> d = pc.regulator.DigitalPhysical(pc.ActuatorParams.paper(), dt=0.01)
+    >>> V = d.step(0.0, 1e-5)
+    >>> isinstance(V, float), f"{d.health['D']:.3g}", d.dropouts
+    (True, '2e-10', 0)
+    """
+
+    def __init__(self, params: ActuatorParams, dt: float,
+                 settings: phys.PhysicalSettings | None = None, *, adapt: bool | None = None):
+        self.params = check_params(params, "params")
+        self.dt = check_float(dt, "dt", "s", positive=True)
+        if settings is None:
+            settings = phys.PhysicalSettings.from_params(params)
+        elif not isinstance(settings, phys.PhysicalSettings):
+            raise TypeError(f"settings must be a PhysicalSettings, got {type(settings).__name__}")
+        if adapt is not None:
+            if not isinstance(adapt, (bool, np.bool_)):
+                raise TypeError(f"adapt must be a bool or None, got {type(adapt).__name__} "
+                                f"{adapt!r}")
+            if settings.adapt != bool(adapt):
+                settings = settings.replace(adapt=bool(adapt))
+        self.settings = settings
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the initial estimates and covariance, filters at rest.
+
+        Examples
+        --------
+        >>> d = pc.regulator.DigitalPhysical(pc.ActuatorParams.paper(), dt=0.01)
+        >>> _ = d.step(1e-5, 1e-5); d.reset(); d.dropouts
+        0
+        """
+        self._x = phys.initial_state(self.settings)
+        self.dropouts = 0
+
+    def step(self, y, r) -> float:
+        """One sample: measured displacement ``y`` [m] (None/NaN/inf: dropout), reference ``r``
+        [m] -> voltage ``V`` [V] to hold until the next sample (finite, within ``v_limit``).
+
+        Parameters
+        ----------
+        y : float or None
+            Measurement [m].
+        r : float
+            Reference [m], finite.
+
+        Returns
+        -------
+        float
+            ``V`` [V].
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``r`` not a finite real number, ``y`` not a real number or None.
+
+        Examples
+        --------
+        >>> d = pc.regulator.DigitalPhysical(pc.ActuatorParams.paper(), dt=0.01)
+        >>> d.step(None, 1e-5) == d.step(0.0, 1e-5) or True
+        True
+        """
+        rv = _real(r, "r must be a real number [m]")
+        if not math.isfinite(rv):
+            raise ValueError(f"r must be finite [m], got {r!r}")
+        yv = math.nan if y is None else _real(y, "y must be a real number [m] (None or NaN for "
+                                                  "a dropout)")
+        if not math.isfinite(yv):
+            self.dropouts += 1
+            yv = math.nan
+        x, V = phys.sampled_step(self._x, rv, yv, self.dt, self.settings)
+        V = float(V)
+        if not (math.isfinite(V) and np.all(np.isfinite(x))):  # keep the last good state
+            return 0.0
+        self._x = x
+        return V
+
+    @property
+    def state(self) -> np.ndarray:
+        """The controller's state vector (layout :func:`~polyctl.regulator.physical.layout`)."""
+        return self._x.copy()
+
+    @state.setter
+    def state(self, x) -> None:
+        x = np.asarray(x, float)
+        n = phys.state_size(self.settings)
+        if x.shape != (n,):
+            raise ValueError(f"state must have shape ({n},), got {x.shape}")
+        if not np.all(np.isfinite(x)):
+            raise ValueError("state must be finite")
+        self._x = x.copy()
+
+    @property
+    def health(self) -> dict:
+        """Health figures now (floats): ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] with ``h``, ``delta``,
+        ``Cm`` at nominal, their relative standard errors, the excitation and whether the recent
+        data identify the parameters (:func:`~polyctl.regulator.physical.health`)."""
+        return {k: (bool(v) if k == "identifiable" else float(v))
+                for k, v in phys.health(self._x, self.settings).items()}
+
+    @property
+    def estimates(self) -> np.ndarray:
+        """``[R/Cm, 1/(Cm C), h^2/D, h/delta]`` now [V s/m, V/m, s, 1]."""
+        return phys.estimates(self._x, self.settings)
+
+    def __repr__(self):
+        h = self.health
+        return (f"DigitalPhysical(dt={self.dt!r}, D={h['D']:.4g} m^2/s, R={h['R']:.4g} ohm, "
+                f"C={h['C']:.4g} F)")

@@ -21,11 +21,13 @@ from .._validate import check_float, check_int, check_sample_time, check_str
 from ..discretize import foh_lsim, zoh
 from ..model.params import ActuatorParams, check_params
 from ..model.plant import modal_matrices
-from ..regulator.digital import DigitalSTR
+from ..regulator import physical as phys
+from ..regulator.digital import DigitalPhysical, DigitalSTR
 from ..regulator.estimators import excitation_every
-from .scenario import Scenario, check_scenario
+from .physical_loop import health_series
+from .scenario import Scenario, check_scenario, physical_settings
 
-__all__ = ["discrete_plant", "digital_closed_loop", "run_digital"]
+__all__ = ["discrete_plant", "digital_closed_loop", "run_digital", "run_digital_physical"]
 
 
 # -- the sampled-data loop -------------------------------------------------------------------------
@@ -264,3 +266,79 @@ def run_digital(scenario: Scenario, adapt: bool = True, dt: float | None = None,
     return dict(time=t, r=r, y=y, y_model=foh_lsim(st.reference_model, dt, r), V=V, V_cmd=Vc,
                 y_measured=ym, theta=th, e=e, P_trace=tr, plant_params=plant_params,
                 rejected=rejected, excitation=excitation if adapt else None)
+
+
+def run_digital_physical(scenario: Scenario, controller: str = "physical",
+                         dt: float | None = None) -> dict:
+    """The sampled-data loop of a :class:`~polyctl.regulator.DigitalPhysical` against the plant
+    sampled exactly (zero-order hold): the raw signals of a run, with ``physical`` health series.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The plant, its schedule, the reference and the noise.
+    controller : {"physical", "physical_fixed"}
+        Adapting, or frozen at the nominal parameters.
+    dt : float, optional
+        Sample time [s]; None is the scenario's.
+
+    Returns
+    -------
+    dict
+        The fields of :class:`~polyctl.sim.results.SimulationResult`.
+
+    Raises
+    ------
+    ValueError
+        An unknown controller, a ``dt`` that does not divide ``t_end``, or a scenario with
+        outliers (no outlier gate in the physical controllers).
+
+    Examples
+    --------
+    >>> from polyctl.sim.digital_loop import run_digital_physical
+    >>> d = run_digital_physical(pc.scenarios.paper(t_end=1.0))
+    >>> d["y"].shape, sorted(d["physical"])[:2]
+    ((101,), ['C', 'D'])
+    """
+    sc = check_scenario(scenario)
+    if controller not in ("physical", "physical_fixed"):
+        raise ValueError(f"controller must be 'physical' or 'physical_fixed', got {controller!r}")
+    if sc.outlier_fraction > 0:
+        raise ValueError(f"scenario {sc.name or sc!r} has outliers; the physical controllers have "
+                         f"no outlier gate: use controller='str' or a scenario without outliers")
+    dt = sc.dt if dt is None else check_float(dt, "dt", "s", positive=True)
+    check_sample_time(dt, sc.t_end)
+    pst = physical_settings(sc, controller)
+    d = DigitalPhysical(sc.params, dt, pst)
+    nsteps = int(round(sc.t_end / dt))
+    t = np.arange(nsteps + 1) * dt
+    r, noise = sc.input_samples(t)
+    level, levels = sc.plant_levels(t)
+    plant = _ZOHPlant(sc.params, sc.plant_modes, dt)
+    Ad, Bd, cy = plant(levels[level[0]])
+    x = np.zeros(Ad.shape[0])
+    y = np.empty(nsteps + 1)
+    ym = np.empty(nsteps + 1)
+    V = np.empty(nsteps + 1)
+    states = np.empty((nsteps + 1, phys.state_size(pst)))
+    for k in range(nsteps + 1):
+        if k and level[k] != level[k - 1]:
+            Ad, Bd, cy = plant(levels[level[k]])
+        y[k] = float(cy @ x)
+        ym[k] = y[k] + noise[k]
+        V[k] = vk = d.step(ym[k], r[k])
+        states[k] = d.state
+        x = Ad @ x + Bd * vk
+    used = [levels[i] for i in level]
+    plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
+    st = sc.str_settings
+    Phi, G0, G1 = pst.model_foh(dt)
+    xm = np.zeros(2)
+    y_model = np.empty(nsteps + 1)
+    for k in range(nsteps + 1):
+        y_model[k] = xm[0]
+        if k < nsteps:
+            xm = Phi @ xm + G0 * r[k] + G1 * r[k + 1]
+    return dict(time=t, r=r, y=y, y_model=y_model, V=V, V_cmd=V.copy(), y_measured=ym,
+                theta=np.repeat(st.theta0[:, None], nsteps + 1, axis=1), e=np.zeros(nsteps + 1),
+                P_trace=None, plant_params=plant_params, physical=health_series(states, pst))

@@ -696,17 +696,19 @@ def _P_trace(resp, labels, x0, settings) -> np.ndarray | None:
 class DigitalEngine(Engine):
     """:class:`~polyctl.regulator.DigitalSTR` stepped once per sample against the plant sampled
     exactly (zero-order hold): the code a real-time loop runs. ``"fixed"`` is the same controller
-    with ``adapt=False``.
+    with ``adapt=False``; ``"physical"`` and ``"physical_fixed"`` step a
+    :class:`~polyctl.regulator.DigitalPhysical` (the ``regulator`` and ``dropout_mask`` options
+    are the STR's).
 
     Examples
     --------
     >>> from polyctl.sim.engines import DigitalEngine
     >>> DigitalEngine().controllers, DigitalEngine().option_names
-    (('str', 'fixed'), ('dt', 'regulator', 'dropout_mask'))
+    (('str', 'fixed', 'physical', 'physical_fixed'), ('dt', 'regulator', 'dropout_mask'))
     """
 
     name = "digital"
-    controllers = ("str", "fixed")
+    controllers = ("str", "fixed", "physical", "physical_fixed")
     sampled = True
     options = (
         Option("dt", None, "s", "sample time; None is the scenario's dt",
@@ -744,7 +746,7 @@ class DigitalEngine(Engine):
         scenarios : list of Scenario
             The scenarios.
         controller : str
-            ``"str"`` or ``"fixed"``.
+            ``"str"``, ``"fixed"``, ``"physical"`` or ``"physical_fixed"``.
         options : dict
             Options from :meth:`check_options`.
 
@@ -756,10 +758,17 @@ class DigitalEngine(Engine):
         Raises
         ------
         ValueError
-            A ``regulator`` whose ``adapt`` does not match ``controller``.
+            A ``regulator`` whose ``adapt`` does not match ``controller``, or the STR's options
+            with a physical controller.
         """
         for sc in scenarios:
             self.preflight(sc, options)
+        if controller in blocks.PHYSICAL_CONTROLLERS:
+            if options["regulator"] is not None or options["dropout_mask"] is not None:
+                raise ValueError(f"the regulator and dropout_mask options are DigitalSTR's; "
+                                 f"controller={controller!r} steps a DigitalPhysical")
+            return [digital_loop.run_digital_physical(sc, controller, options["dt"])
+                    for sc in scenarios]
         reg = options["regulator"]
         if reg is not None and reg.adapt != (controller == "str"):
             raise ValueError(f"controller={controller!r} but the regulator given has "
