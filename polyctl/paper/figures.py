@@ -6,6 +6,8 @@
   (:func:`fig6_data`, :func:`fig6_plot`: :func:`polyctl.plotting.controllers_plot`).
 - Bode and step comparison of the reduced models against the exact model
   (:mod:`polyctl.model.analysis`, drawn by :mod:`polyctl.plotting`).
+- Beyond the paper: the controllers on the physical model against the STR, with their health
+  estimates (:func:`physical_data`, :func:`physical_plot`).
 
 The plot functions take ``ax=`` and return a :class:`control.ControlPlot`; their titles and labels
 come from the scenarios of the results, so they draw other scenarios correctly too.
@@ -37,7 +39,8 @@ from ..sim.results import SimulationResult
 from ..sim.simulation import simulate
 
 __all__ = ["fig5_data", "fig5_plot", "fig6_data", "fig6_plot", "reproduce", "metrics_table",
-           "window_rms", "FIG5_CASES", "FIG6_CASES"]
+           "window_rms", "FIG5_CASES", "FIG6_CASES", "physical_data", "physical_plot",
+           "PHYSICAL_CONTROLLERS", "REPRODUCE_RUNS"]
 
 #: Shortest horizon [s] for which the paper comparison has an "after" window.
 MIN_T_END = 15.0
@@ -46,6 +49,10 @@ MIN_T_END = 15.0
 FIG5_CASES = ("nominal", "changed")
 #: Cases of :func:`fig6_data` (the first item of each key), in drawing order.
 FIG6_CASES = ("nominal", "changed")
+#: Controllers of :func:`physical_data`.
+PHYSICAL_CONTROLLERS = ("physical", "physical_fixed", "physical_oracle")
+#: Closed-loop runs :func:`reproduce` makes: Fig. 6's and :func:`physical_data`'s.
+REPRODUCE_RUNS = len(FIG6_CASES) * (3 + len(PHYSICAL_CONTROLLERS))
 
 
 def _cases(t_end: float) -> dict:
@@ -117,6 +124,101 @@ def fig6_data(t_end: float = 30.0, engine: str | None = None,
     """
     return {(case, c): simulate(sc, c, engine=engine)
             for case, sc in _cases(t_end).items() for c in controllers}
+
+
+def physical_data(t_end: float = 30.0, engine: str | None = None,
+                  controllers=PHYSICAL_CONTROLLERS) -> dict:
+    """Runs of the controllers on the physical model, on the cases of Fig. 6.
+
+    Parameters
+    ----------
+    t_end : float
+        Duration [s].
+    engine : str, optional
+        Engine of :func:`polyctl.simulate` (``"sampled"`` or ``"interconnect"``).
+    controllers : sequence of str
+        Of :data:`PHYSICAL_CONTROLLERS`.
+
+    Returns
+    -------
+    dict
+        ``{(case, controller): result}`` for case in :data:`FIG6_CASES`.
+
+    Examples
+    --------
+    >>> runs = physical_data(t_end=16.0, controllers=("physical",))
+    >>> sorted(runs), f"{runs[('changed', 'physical')].metrics['rms_err_after_rel']:.1e}"
+    ([('changed', 'physical'), ('nominal', 'physical')], '1.2e-03')
+    """
+    return fig6_data(t_end, engine, controllers)
+
+
+def physical_plot(runs: dict, ax=None, title=None):
+    """Tracking error of every run on the changed case, and the health estimates of ``D`` and
+    ``C`` of the adaptive physical controller against the truth.
+
+    Parameters
+    ----------
+    runs : dict
+        ``{(case, controller): SimulationResult}``, e.g. :func:`fig6_data` and
+        :func:`physical_data` merged; the ``"changed"`` case is drawn.
+    ax : sequence of two matplotlib Axes, optional
+        Where to draw (error, health); default a new figure.
+    title : str, optional
+        Figure title; default from the scenario.
+
+    Returns
+    -------
+    control.ControlPlot
+        Lines ``[[errors...], [health...]]``, the axes (shape ``(2, 1)``) and the figure.
+
+    Raises
+    ------
+    ValueError
+        No run of the ``"changed"`` case.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> runs = physical_data(t_end=16.0, controllers=("physical",))
+    >>> cplt = physical_plot(runs)
+    >>> cplt.axes.shape, cplt.axes[1, 0].get_ylabel()
+    ((2, 1), 'estimate / true value')
+    >>> plt.close(cplt.figure)
+    """
+    import control as ct
+    import matplotlib.pyplot as plt
+
+    changed = {c: res for (case, c), res in runs.items() if case == "changed"}
+    if not changed:
+        raise ValueError("runs must hold results of the 'changed' case, got keys "
+                         f"{sorted(runs)}")
+    if ax is None:
+        fig, axes = plt.subplots(2, 1, figsize=(8, 6), sharex=True, constrained_layout=True)
+    else:
+        axes = list(ax)
+        fig = axes[0].figure
+    errs = []
+    for c, res in changed.items():
+        amp = res.scenario.reference_amplitude
+        (ln,) = axes[0].plot(res.time, 100 * res.error / amp, label=controller_label(c), lw=1)
+        errs.append(ln)
+    axes[0].set_ylabel("y - G_m r [% of reference]")
+    axes[0].legend(loc="upper right", fontsize="small")
+    health = []
+    res = changed.get("physical")
+    if res is not None:
+        for f in ("D", "C"):
+            (ln,) = axes[1].plot(res.time, res.physical[f] / res.plant_params[f],
+                                 label=f"{f} estimate / true")
+            health.append(ln)
+        axes[1].axhline(1.0, color="k", lw=0.5)
+        axes[1].legend(loc="lower right", fontsize="small")
+    axes[1].set_ylabel("estimate / true value")
+    axes[1].set_xlabel("time [s]")
+    some = next(iter(changed.values()))
+    fig.suptitle(title or f"physical-model controllers: {scenario_title(some.scenario)}")
+    return ct.ControlPlot([errs, health], np.array(axes).reshape(2, 1), fig)
 
 
 def fig6_plot(data: dict, ax=None, title=None, signals=("output", "error", "voltage", "estimates")):
@@ -229,7 +331,8 @@ def metrics_table(runs: dict, change_at: float = 10.0, settle: float = 5.0) -> s
     >>> print(metrics_table({("drop", "fixed"): res}).splitlines()[0])
     case     controller  RMS t<10s  RMS t>=15s   max |V|
     """
-    head = (f"{'case':<9}{'controller':<11}{'RMS t<' + format(change_at, 'g') + 's':>13}"
+    wc = max([len("controller")] + [len(c) for _, c in runs]) + 2
+    head = (f"{'case':<9}{'controller':<{wc}}{'RMS t<' + format(change_at, 'g') + 's':>13}"
             f"{'RMS t>=' + format(change_at + settle, 'g') + 's':>14}{'max |V|':>10}")
     lines = [head, "-" * len(head)]
     cases, amps = {}, {}
@@ -237,7 +340,7 @@ def metrics_table(runs: dict, change_at: float = 10.0, settle: float = 5.0) -> s
         amp = res.scenario.reference_amplitude
         before = window_rms(res, 0.0, change_at) / amp
         after = window_rms(res, change_at + settle) / amp
-        lines.append(f"{case:<9}{c:<11}{100 * before:>12.2f}%{100 * after:>13.2f}%"
+        lines.append(f"{case:<9}{c:<{wc}}{100 * before:>12.3f}%{100 * after:>13.3f}%"
                      f"{res.metrics['max_abs_V']:>9.3f}V")
         cases.setdefault(case, scenario_title(res.scenario))
         amps[f"{1e6 * amp:.3g} um"] = None
@@ -248,7 +351,8 @@ def metrics_table(runs: dict, change_at: float = 10.0, settle: float = 5.0) -> s
 
 def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = None,
               dpi: int = 120, verbose: bool = True) -> dict:
-    """Write fig5.png, fig6.png, bode_full_vs_reduced.png, step_full_vs_reduced.png, metrics.json.
+    """Write fig5.png, fig6.png, physical.png, bode_full_vs_reduced.png, step_full_vs_reduced.png
+    and metrics.json.
 
     Parameters
     ----------
@@ -300,7 +404,11 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
     for name, cplt in (("fig5.png", fig5_plot(f5)), ("fig6.png", fig6_plot(runs))):
         cplt.figure.savefig(os.path.join(out_dir, name), dpi=dpi)
         plt.close(cplt.figure)
-    say(metrics_table(runs))
+    phys_runs = physical_data(t_end=t_end, engine=engine)
+    cplt = physical_plot({**runs, **phys_runs})
+    cplt.figure.savefig(os.path.join(out_dir, "physical.png"), dpi=dpi)
+    plt.close(cplt.figure)
+    say(metrics_table({**runs, **phys_runs}))
 
     s, f = runs[("changed", "str")].metrics, runs[("changed", "fixed")].metrics
     o = runs[("changed", "oracle")].metrics
@@ -316,14 +424,25 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
         "str_at_most_half_of_fixed_after": bool(s["rms_err_after"] <= 0.5 * f["rms_err_after"]),
         "estimates_within_bounds": bool(s["theta_within_bounds"] == 1.0),
     }
+    ph = phys_runs[("changed", "physical")].metrics
+    comparison.update({
+        "physical_over_str_rms_after": ph["rms_err_after"] / s["rms_err_after"],
+        "physical_rms_after_at_most_0_3pct": bool(ph["rms_err_after_rel"] <= 0.003),
+        "physical_health_D_err_after": ph["health_D_err"],
+        "physical_health_C_err_after": ph["health_C_err"],
+    })
     say("\nSTR / fixed, RMS error from 15 s: {:.3f}; STR / oracle: {:.3f}; "
         "STR / fixed before the change: {:.3f}".format(
             comparison["str_over_fixed_rms_after"], comparison["str_over_oracle_rms_after"],
             comparison["str_over_fixed_rms_before"]))
+    say("physical / STR, RMS error from 15 s: {:.3f}; health estimates from 15 s within "
+        "{:.1%} (D) and {:.1%} (C) of the truth".format(
+            comparison["physical_over_str_rms_after"], ph["health_D_err"], ph["health_C_err"]))
     out = {
         "params": p.as_dict(),
         "reduction_errors": red,
-        "closed_loop": {f"{case}/{c}": res.metrics for (case, c), res in runs.items()},
+        "closed_loop": {f"{case}/{c}": res.metrics
+                        for (case, c), res in {**runs, **phys_runs}.items()},
         "comparison": comparison,
         "t_end": t_end,
         "engine": engine or "sampled",
@@ -331,6 +450,6 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
     }
     with open(os.path.join(out_dir, "metrics.json"), "w") as fh:
         json.dump(_jsonable(out), fh, indent=2)
-    say(f"\nwrote fig5.png, fig6.png, bode_full_vs_reduced.png, step_full_vs_reduced.png, "
-        f"metrics.json to {out_dir} in {out['wall_time_s']:.1f} s")
+    say(f"\nwrote fig5.png, fig6.png, physical.png, bode_full_vs_reduced.png, "
+        f"step_full_vs_reduced.png, metrics.json to {out_dir} in {out['wall_time_s']:.1f} s")
     return out
