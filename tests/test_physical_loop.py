@@ -112,10 +112,6 @@ def test_closed_loop_block_starts_at_rest():
 
 def test_what_the_physical_controllers_refuse():
     sc = pc.scenarios.paper(t_end=16.0)
-    with pytest.raises(ValueError, match="no compiled kernel"):
-        pc.simulate(sc, "physical", backend="numba")
-    with pytest.raises(ValueError, match="outlier gate"):
-        pc.simulate(sc.replace(outlier_fraction=0.01, outlier_size=1.0), "physical")
     with pytest.raises(ValueError, match="controller"):
         pc.simulate(sc, "physical_oracle", engine="digital")  # the digital form has no truth
     with pytest.raises(ValueError, match="DigitalPhysical"):
@@ -172,3 +168,35 @@ def test_digital_physical_survives_faulty_samples():
     assert d.dropouts == 0 and d.health["D"] == pytest.approx(P.D, rel=1e-12)
     frozen = pc.regulator.DigitalPhysical(P, 0.01, adapt=False)
     assert not frozen.settings.adapt
+
+
+@pytest.mark.parametrize("engine", ["sampled", "digital"])
+def test_outliers_are_gated_as_for_the_str(engine):
+    """The STR's outlier gate, on the innovation against the controller's own prediction."""
+    sc = pc.scenarios.paper(noise_std=1e-6, outlier_fraction=0.01, outlier_size=30.0)
+    clean = pc.simulate(sc.replace(outlier_fraction=0.0, outlier_size=0.0), "physical",
+                        engine=engine)
+    res = pc.simulate(sc, "physical", engine=engine)
+    tn, n = sc.noise_samples()
+    base = sc.replace(outlier_fraction=0.0, outlier_size=0.0).noise_samples()[1]
+    hits = np.interp(res.time, tn, n - base) != 0
+    assert hits.sum() >= 20  # 1% of 3001 samples
+    np.testing.assert_array_equal(res.rejected, hits)  # every outlier and nothing else
+    # measured: 0.2176% against 0.2161% clean
+    assert res.metrics["rms_err_after_rel"] <= 1.05 * clean.metrics["rms_err_after_rel"]
+    assert res.metrics["health_D_err"] < 0.05
+    off = sc.replace(settings=pc.STRSettings.default(P, outlier_gate=0.0), t_end=16.0)
+    assert pc.simulate(off, "physical").metrics["rms_err_after_rel"] > 0.1  # wrecked without
+
+
+def test_digital_physical_gate_counts_apart_from_dropouts():
+    d = pc.regulator.DigitalPhysical(P, 0.01)
+    for k in range(400):
+        d.step(1e-5 * np.sin(0.05 * k), 1e-5 * np.sin(0.05 * k))
+    est = d.estimates
+    assert np.isfinite(d.step(25.0, 1e-5)) and d.last_rejected
+    assert d.rejected == 1 and d.dropouts == 0
+    np.testing.assert_array_equal(d.estimates, est)
+    with pytest.raises(ValueError, match="outlier_gate"):
+        pc.regulator.DigitalPhysical(P, 0.01, outlier_gate=1.0)
+    assert not pc.regulator.DigitalPhysical(P, 0.01, outlier_gate=0.0)._gated

@@ -49,8 +49,8 @@ from . import physical as phys
 from .estimators import AUX_NAMES, N_AUX, SampledEstimator
 from .settings import STRSettings
 
-__all__ = ["DigitalSTR", "DigitalPhysical", "DROPOUT_MODES", "ANTI_WINDUP_MODES", "STATE_NAMES",
-           "AUX_STATE_NAMES"]
+__all__ = ["DigitalSTR", "DigitalPhysical", "physical_prediction", "DROPOUT_MODES",
+           "ANTI_WINDUP_MODES", "STATE_NAMES", "AUX_STATE_NAMES"]
 
 DROPOUT_MODES = ("predict", "hold")
 ANTI_WINDUP_MODES = ("clamp", "applied")
@@ -714,6 +714,50 @@ class DigitalSTR:
                 f"theta={self.theta.tolist()!r})")
 
 
+def physical_prediction(x, r, dt: float, settings: phys.PhysicalSettings) -> np.ndarray:
+    """What the physical controller expects to measure now: ``y_d + LP(y - y_d)``.
+
+    ``y_d`` is ``G_m``'s output advanced to this sample (its exact FOH step from the previous
+    reference to ``r``) and ``LP(y - y_d)`` the controller's low-passed tracking error of the
+    previous sample; the outlier gate judges the measurement against it
+    (:func:`~polyctl.regulator.kernels.gate_step`). Before the first sample: ``y_d``.
+
+    Parameters
+    ----------
+    x : numpy.ndarray
+        The controller's state, shape ``(..., state_size)``.
+    r : float or numpy.ndarray
+        Reference now [m].
+    dt : float
+        Sample time [s].
+    settings : PhysicalSettings
+        The controller's settings.
+
+    Returns
+    -------
+    numpy.ndarray
+        The predicted measurement [m], shape ``(...)``.
+
+    Examples
+    --------
+    >>> from polyctl.regulator import physical as phys
+    >>> from polyctl.regulator.digital import physical_prediction
+    >>> st = phys.PhysicalSettings.from_params(pc.ActuatorParams.paper())
+    >>> float(physical_prediction(phys.initial_state(st), 1e-4, 0.01, st))
+    0.0
+    """
+    L = phys.layout(settings.n_modes)
+    x = np.asarray(x, float)
+    mem = L["mem"].start
+    r_prev, started = x[..., mem + 2], x[..., mem + 4]
+    r = np.asarray(r, float)
+    Phi, G0, G1 = settings.model_foh(dt)
+    xm = x[..., L["ym"]]
+    yd = xm[..., 0] * Phi[0, 0] + xm[..., 1] * Phi[0, 1] + r_prev * G0[0] + r * G1[0]
+    lp = x[..., L["lp"].start] if math.isfinite(settings.lowpass_cutoff) else 0.0
+    return np.where(started > 0.5, yd + lp, xm[..., 0])
+
+
 class DigitalPhysical:
     """Sampled physical-model controller: ``V = d.step(y, r)`` once per sample.
 
@@ -734,12 +778,25 @@ class DigitalPhysical:
     adapt : bool, optional
         False freezes the estimates (the ``"physical_fixed"`` baseline); None keeps
         ``settings.adapt``.
+    outlier_gate, outlier_window, outlier_hold : float
+        The outlier gate, as :class:`~polyctl.regulator.settings.STRSettings`' fields of these
+        names [1, s, s]: a measurement more than ``outlier_gate`` running scales from
+        :func:`physical_prediction` is a dropout for the controller (counted in ``rejected``);
+        ``outlier_gate=0`` turns it off.
+    y_scale : float, optional
+        Output scale [m] of the gate's floor and coarse range; None is the displacement at
+        0.3 V DC, as :meth:`STRSettings.default <polyctl.regulator.settings.STRSettings.default>`.
 
     Attributes
     ----------
     dropouts : int
         Samples since :meth:`reset` whose measurement was missing (None, NaN, inf): the filters
         then use the last valid value and the estimator skips the sample.
+    rejected : int
+        Samples since :meth:`reset` the outlier gate rejected (handled as dropouts, counted
+        apart).
+    last_rejected : bool
+        Whether the last sample was rejected.
     settings : PhysicalSettings
         The settings in use.
 
@@ -757,7 +814,9 @@ class DigitalPhysical:
     """
 
     def __init__(self, params: ActuatorParams, dt: float,
-                 settings: phys.PhysicalSettings | None = None, *, adapt: bool | None = None):
+                 settings: phys.PhysicalSettings | None = None, *, adapt: bool | None = None,
+                 outlier_gate: float = 5.0, outlier_window: float = 2.0,
+                 outlier_hold: float = 0.2, y_scale: float | None = None):
         self.params = check_params(params, "params")
         self.dt = check_float(dt, "dt", "s", positive=True)
         if settings is None:
@@ -771,6 +830,19 @@ class DigitalPhysical:
             if settings.adapt != bool(adapt):
                 settings = settings.replace(adapt=bool(adapt))
         self.settings = settings
+        gate = check_float(outlier_gate, "outlier_gate", "1", nonnegative=True)
+        if 0 < gate <= K.HUBER:
+            raise ValueError(f"outlier_gate must be 0 (off) or > {K.HUBER} [1], got "
+                             f"{outlier_gate!r}")
+        window = check_float(outlier_window, "outlier_window", "s", positive=True)
+        hold = check_float(outlier_hold, "outlier_hold", "s", positive=True)
+        ys = (0.3 * self.params.dc_gain if y_scale is None
+              else check_float(y_scale, "y_scale", "m", positive=True))
+        self._gated = gate > 0
+        self._gc = compiled.gate_constants(gate, math.exp(-self.dt / window),
+                                           max(1, math.ceil(hold / self.dt - 1e-9)), ys, K.HUBER,
+                                           K.HUBER_CONSISTENCY, K.GATE_WARM, K.GATE_FLOOR,
+                                           K.GATE_COARSE)
         self.reset()
 
     def reset(self) -> None:
@@ -784,6 +856,9 @@ class DigitalPhysical:
         """
         self._x = phys.initial_state(self.settings)
         self.dropouts = 0
+        self.rejected = 0
+        self.last_rejected = False
+        self._gs = np.zeros(3)
 
     def step(self, y, r) -> float:
         """One sample: measured displacement ``y`` [m] (None/NaN/inf: dropout), reference ``r``
@@ -817,9 +892,16 @@ class DigitalPhysical:
             raise ValueError(f"r must be finite [m], got {r!r}")
         yv = math.nan if y is None else _real(y, "y must be a real number [m] (None or NaN for "
                                                   "a dropout)")
+        self.last_rejected = False
         if not math.isfinite(yv):
             self.dropouts += 1
             yv = math.nan
+        elif self._gated:
+            d = (yv - float(physical_prediction(self._x, rv, self.dt, self.settings))) / self._gc[3]
+            if compiled.gate_sample(d, self._gs, self._gc):
+                self.rejected += 1
+                self.last_rejected = True
+                yv = math.nan
         x, V = phys.sampled_step(self._x, rv, yv, self.dt, self.settings)
         V = float(V)
         if not (math.isfinite(V) and np.all(np.isfinite(x))):  # keep the last good state

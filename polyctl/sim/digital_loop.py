@@ -290,8 +290,7 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
     Raises
     ------
     ValueError
-        An unknown controller, a ``dt`` that does not divide ``t_end``, or a scenario with
-        outliers (no outlier gate in the physical controllers).
+        An unknown controller, or a ``dt`` that does not divide ``t_end``.
 
     Examples
     --------
@@ -303,13 +302,13 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
     sc = check_scenario(scenario)
     if controller not in ("physical", "physical_fixed"):
         raise ValueError(f"controller must be 'physical' or 'physical_fixed', got {controller!r}")
-    if sc.outlier_fraction > 0:
-        raise ValueError(f"scenario {sc.name or sc!r} has outliers; the physical controllers have "
-                         f"no outlier gate: use controller='str' or a scenario without outliers")
     dt = sc.dt if dt is None else check_float(dt, "dt", "s", positive=True)
     check_sample_time(dt, sc.t_end)
     pst = physical_settings(sc, controller)
-    d = DigitalPhysical(sc.params, dt, pst)
+    st = sc.str_settings
+    d = DigitalPhysical(sc.params, dt, pst, outlier_gate=st.outlier_gate,
+                        outlier_window=st.outlier_window, outlier_hold=st.outlier_hold,
+                        y_scale=st.y_scale)
     nsteps = int(round(sc.t_end / dt))
     t = np.arange(nsteps + 1) * dt
     r, noise = sc.input_samples(t)
@@ -321,6 +320,7 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
     ym = np.empty(nsteps + 1)
     V = np.empty(nsteps + 1)
     states = np.empty((nsteps + 1, phys.state_size(pst)))
+    rejected = np.zeros(nsteps + 1, bool)
     for k in range(nsteps + 1):
         if k and level[k] != level[k - 1]:
             Ad, Bd, cy = plant(levels[level[k]])
@@ -328,10 +328,10 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
         ym[k] = y[k] + noise[k]
         V[k] = vk = d.step(ym[k], r[k])
         states[k] = d.state
+        rejected[k] = d.last_rejected
         x = Ad @ x + Bd * vk
     used = [levels[i] for i in level]
     plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
-    st = sc.str_settings
     Phi, G0, G1 = pst.model_foh(dt)
     xm = np.zeros(2)
     y_model = np.empty(nsteps + 1)
@@ -341,4 +341,5 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
             xm = Phi @ xm + G0 * r[k] + G1 * r[k + 1]
     return dict(time=t, r=r, y=y, y_model=y_model, V=V, V_cmd=V.copy(), y_measured=ym,
                 theta=np.repeat(st.theta0[:, None], nsteps + 1, axis=1), e=np.zeros(nsteps + 1),
-                P_trace=None, plant_params=plant_params, physical=health_series(states, pst))
+                P_trace=None, plant_params=plant_params, physical=health_series(states, pst),
+                rejected=rejected)

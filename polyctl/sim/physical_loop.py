@@ -5,20 +5,24 @@
 parameters and ``"physical_oracle"`` the same law with the true plant's parameters at every sample.
 The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
 (zero-order hold) once per parameter level, batched over scenarios, and one
-:func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement ``y + noise``.
+:func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement ``y + noise``,
+behind the same outlier gate as the STR's (the settings' ``outlier_gate``; a rejected sample is
+a dropout for the controller), judged against :func:`physical_prediction`.
 """
 
 from __future__ import annotations
 
 import numpy as np
 
+from ..regulator import kernels as K
 from ..regulator import physical as phys
 from ..regulator.blocks import PHYSICAL_CONTROLLERS
+from ..regulator.digital import physical_prediction
 from .sampled import _Discretisation, _param_levels
 from .scenario import physical_settings
 
 __all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch",
-           "health_series", "health_errors", "HEALTH_FIELDS"]
+           "health_series", "health_errors", "physical_prediction", "HEALTH_FIELDS"]
 
 
 #: Entries of ``SimulationResult.physical`` (:func:`health_series`).
@@ -54,8 +58,7 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     Raises
     ------
     ValueError
-        An unknown controller, a ``G_m`` the law cannot follow, or a scenario with outliers (the
-        physical controllers have no outlier gate).
+        An unknown controller or a ``G_m`` the law cannot follow.
 
     Examples
     --------
@@ -67,11 +70,6 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     scs = list(scenarios)
     if not scs:
         return []
-    for sc in scs:
-        if sc.outlier_fraction > 0:
-            raise ValueError(f"scenario {sc.name or sc!r} has outliers (outlier_fraction="
-                             f"{sc.outlier_fraction!r}); the physical controllers have no "
-                             f"outlier gate: use controller='str' or a scenario without outliers")
     psts = [physical_settings(sc, controller) for sc in scs]
     groups: dict = {}
     for i, pst in enumerate(psts):
@@ -123,6 +121,14 @@ def _run(scs, pst, controller, dt, progress):
     rec_m = np.empty((N, B))
     rec_V = np.empty((N, B))
     rec_x = np.empty((N, B, keep.size))
+    rec_rej = np.zeros((N, B), bool)
+    # the outlier gate of the scenarios' settings, on the innovation against y_d + LP(e)
+    gate = np.array([st.outlier_gate for st in sts])
+    g_retain = np.array([np.exp(-dt / st.outlier_window) for st in sts])
+    g_hold = np.array([max(1, np.ceil(st.outlier_hold / dt - 1e-9)) for st in sts])
+    ys = np.array([st.y_scale for st in sts])
+    g_state = (np.zeros(B), np.zeros(B), np.zeros(B))
+    gated = bool(np.any(gate > 0))
     steps = range(N) if progress is None else progress(range(N))
     si = 0
     next_switch = switches[0] if switches else -1
@@ -139,9 +145,15 @@ def _run(scs, pst, controller, dt, progress):
         meas = y + s[:, nl + 1]
         if oracle:
             x[:, L["theta"]] = theta_true
+        if gated:
+            d = (meas - physical_prediction(x, r[k], dt, pst)) / ys
+            rej, *g_state = K.gate_step(d, *g_state, gate, g_retain, g_hold, K.GATE_FLOOR)
+            if np.any(rej):  # treated as a dropout: filters hold, the estimator skips
+                rec_rej[k] = rej
+                meas = np.where(rej, np.nan, meas)
         x, V = phys.sampled_step(x, r[k], meas, dt, pst)
         V = np.broadcast_to(V, (B,))
-        rec_y[k], rec_m[k], rec_V[k] = y, meas, V
+        rec_y[k], rec_m[k], rec_V[k] = y, y + s[:, nl + 1], V
         rec_x[k] = x[:, keep]
         if k == nsteps:
             break
@@ -163,7 +175,8 @@ def _run(scs, pst, controller, dt, progress):
                         V=np.ascontiguousarray(rec_V[:, b]), V_cmd=np.ascontiguousarray(rec_V[:, b]),
                         y_measured=np.ascontiguousarray(rec_m[:, b]),
                         theta=np.repeat(st.theta0[:, None], N, axis=1), e=np.zeros(N),
-                        P_trace=None, physical=health_series(full, pst)))
+                        P_trace=None, physical=health_series(full, pst),
+                        rejected=np.ascontiguousarray(rec_rej[:, b])))
     return out
 
 
