@@ -12,7 +12,6 @@ import argparse
 import contextlib
 import csv
 import functools
-import inspect
 import json
 import math
 import os
@@ -200,8 +199,7 @@ def _use_agg() -> None:
 def _reported_runs(say: _Say):
     """Print one line per closed-loop run of :func:`polyctl.paper.figures.reproduce`."""
     inner = figures.simulate
-    total = len(figures.FIG6_CASES) * len(
-        inspect.signature(figures.fig6_data).parameters["controllers"].default)
+    total = figures.REPRODUCE_RUNS
     count = iter(range(1, 10 ** 9))
 
     def simulate(scenario, controller="str", engine=None, **options):
@@ -490,8 +488,27 @@ def main(argv=None) -> int:
     Returns
     -------
     int
-        The exit status: 0 on success. Bad arguments, ``--help`` and ``--version`` raise
-        ``SystemExit`` (status 2 for an error naming the argument, 0 otherwise).
+        The exit status: 0 on success.
+
+    Raises
+    ------
+    SystemExit
+        For bad arguments (status 2, the message naming the argument on stderr), ``--help`` and
+        ``--version`` (status 0).
+
+    Examples
+    --------
+    >>> status = main(["params"])
+    param         value  unit     meaning
+    D             2e-10  m^2/s    ion diffusion coefficient
+    ...
+    diffusion poles p0, p1 = 0.5483, 4.935 rad/s
+    >>> status
+    0
+    >>> main(["bode", "--scale", "D=0"])
+    Traceback (most recent call last):
+        ...
+    SystemExit: 2
     """
     parser = _parser()
     args = parser.parse_args(argv)

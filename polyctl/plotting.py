@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping, Sequence
 
 import control as ct
 import matplotlib.pyplot as plt
@@ -31,7 +31,10 @@ from matplotlib.lines import Line2D
 from matplotlib.ticker import FuncFormatter
 
 from ._validate import check_str
+from .model.params import ActuatorParams
 from .sim.montecarlo import MonteCarloResult
+from .sim.results import SimulationResult
+from .sim.scenario import Scenario
 
 __all__ = ["bode_comparison_plot", "step_comparison_plot", "controllers_plot", "monte_carlo_plot",
            "SIGNALS", "describe_schedule", "scenario_title", "controller_label"]
@@ -44,7 +47,7 @@ _CONTROLLERS = {
     "str": ("STR", "STR", "C3", "-"),
     "fixed": ("fixed model following", "fixed", "C0", "--"),
     "oracle": ("oracle redesign", "oracle", "C2", ":"),
-    "physical": ("physical-model STR", "physical", "C1", "-"),
+    "physical": ("physical-model adaptive", "physical", "C1", "-"),
     "physical_fixed": ("physical model, fixed", "physical fixed", "C4", "--"),
     "physical_oracle": ("physical model, oracle", "physical oracle", "C5", ":"),
 }
@@ -69,7 +72,7 @@ _UM = 1e6
 
 # -- labels -----------------------------------------------------------------------------------------
 
-def describe_schedule(schedule) -> str:
+def describe_schedule(schedule: Callable[[float], ActuatorParams] | None) -> str:
     """Short label of a parameter schedule, e.g. ``"D x 0.8 from t = 10 s"``.
 
     Parameters
@@ -82,6 +85,14 @@ def describe_schedule(schedule) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> describe_schedule(None)
+    'nominal plant'
+    >>> describe_schedule(pc.schedules.Steps(p, [(10.0, {"D": 0.8})]))
+    'D x 0.8 from t = 10 s'
     """
     if schedule is None:
         return "nominal plant"
@@ -99,7 +110,7 @@ def describe_schedule(schedule) -> str:
     return f"schedule {name}"
 
 
-def scenario_title(scenario) -> str:
+def scenario_title(scenario: Scenario) -> str:
     """Title of a scenario for figures: its ``name`` and what its schedule does.
 
     ``"paper: D x 0.8 from t = 10 s"``, ``"nominal plant"`` (a scenario named "nominal" without a
@@ -113,6 +124,14 @@ def scenario_title(scenario) -> str:
     Returns
     -------
     str
+
+    Examples
+    --------
+    >>> scenario_title(pc.scenarios.paper())
+    'paper: D x 0.8 from t = 10 s'
+    >>> p = pc.ActuatorParams.paper()
+    >>> scenario_title(pc.Scenario(params=p, t_end=20.0, name="nominal", noise_std=1e-6))
+    'nominal plant, noise 1 um'
     """
     what = describe_schedule(getattr(scenario, "schedule", None))
     name = getattr(scenario, "name", "") or ""
@@ -232,7 +251,9 @@ def _check_responses(data, kind, what: str, name: str):
     return list(data)
 
 
-def bode_comparison_plot(data, ax=None, title=None, legend_loc="lower left"):
+def bode_comparison_plot(data: ct.FrequencyResponseData | Sequence[ct.FrequencyResponseData],
+                         ax: Sequence[Axes] | np.ndarray | None = None, title: str | bool | None = None,
+                         legend_loc: str | bool = "lower left") -> ct.ControlPlot:
     """Bode plot of :func:`~polyctl.model.analysis.bode_comparison_response`.
 
     Magnitude [dB re 1 m/V] and phase [deg] against frequency [rad/s], drawn by
@@ -254,6 +275,19 @@ def bode_comparison_plot(data, ax=None, title=None, legend_loc="lower left"):
     -------
     control.ControlPlot
         ``lines`` and ``axes`` of shape (2, 1); ``legend`` (2, 1), the legend at [0, 0].
+
+    Examples
+    --------
+    >>> from polyctl.model import analysis
+    >>> p = pc.ActuatorParams.paper()
+    >>> resp = analysis.bode_comparison_response(p, {"reduced (paper)": pc.reduced_tf(p)},
+    ...                                          omega=np.logspace(-2, 2, 50))
+    >>> cplt = bode_comparison_plot(resp)
+    >>> cplt.axes.shape, [t.get_text() for t in cplt.legend[0, 0].get_texts()]
+    ((2, 1), ['exact (eq. 14)', 'reduced (paper)'])
+    >>> cplt.figure.get_suptitle()
+    'exact (eq. 14) against 1 rational model'
+    >>> plt.close(cplt.figure)
     """
     data = _check_responses(data, ct.FrequencyResponseData,
                             "bode_comparison_response", "ComparisonBode")
@@ -282,7 +316,10 @@ def bode_comparison_plot(data, ax=None, title=None, legend_loc="lower left"):
     return ct.ControlPlot(cplt.lines, axs, fig, legend=legend)
 
 
-def step_comparison_plot(data, ax=None, title=None, legend_loc="lower right"):
+def step_comparison_plot(data: ct.TimeResponseData | Sequence[ct.TimeResponseData],
+                         ax: Axes | Sequence[Axes] | np.ndarray | None = None,
+                         title: str | bool | None = None,
+                         legend_loc: str | bool = "lower right") -> ct.ControlPlot:
     """Step responses of :func:`~polyctl.model.analysis.step_comparison_response`.
 
     Tip displacement [mm] (the data stay in metres; the axis shows millimetres) against time [s],
@@ -305,6 +342,18 @@ def step_comparison_plot(data, ax=None, title=None, legend_loc="lower right"):
     -------
     control.ControlPlot
         ``lines``, ``axes`` and ``legend`` of shape (1, 1).
+
+    Examples
+    --------
+    >>> from polyctl.model import analysis
+    >>> p = pc.ActuatorParams.paper()
+    >>> resp = analysis.step_comparison_response(p, {"reduced (paper)": pc.reduced_tf(p)}, t_end=5.0)
+    >>> cplt = step_comparison_plot(resp)
+    >>> cplt.axes[0, 0].get_ylabel()
+    'tip displacement [mm] for a 1 V step'
+    >>> [t.get_text() for t in cplt.legend[0, 0].get_texts()]
+    ['modal plant (23 modes)', 'reduced (paper)']
+    >>> plt.close(cplt.figure)
     """
     data = _check_responses(data, ct.TimeResponseData,
                             "step_comparison_response", "ComparisonStep")
@@ -451,8 +500,10 @@ def _style_traces(traces, overlay: bool, labels: Mapping | None):
                 t.linestyle = ("-", "--", "-.", ":")[k % 4]
 
 
-def controllers_plot(results, ax=None, signals=SIGNALS, overlay: bool = False, rms: str = "after",
-                     labels: Mapping | None = None, title=None):
+def controllers_plot(results: SimulationResult | Sequence[SimulationResult] | Mapping[str, SimulationResult],
+                     ax: Axes | Sequence[Axes] | np.ndarray | None = None,
+                     signals: Sequence[str] = SIGNALS, overlay: bool = False, rms: str = "after",
+                     labels: Mapping | None = None, title: str | bool | None = None) -> ct.ControlPlot:
     """Controllers on scenarios: output, tracking error, voltage and estimates against time.
 
     One column per scenario (or a single column with ``overlay``), one row per signal:
@@ -696,7 +747,9 @@ def _row_legend(row_axes, signal, extras, changes: bool):
 
 
 def monte_carlo_plot(result: MonteCarloResult, metric: str = "rms_err_after_rel",
-                     baseline: str = "fixed", challenger: str = "str", ax=None, axes=None):
+                     baseline: str = "fixed", challenger: str = "str",
+                     ax: Sequence[Axes] | np.ndarray | None = None,
+                     axes: Sequence[Axes] | np.ndarray | None = None) -> ct.ControlPlot:
     """Empirical CDFs of ``metric`` per controller, and a histogram of challenger / baseline.
 
     Parameters
@@ -716,6 +769,14 @@ def monte_carlo_plot(result: MonteCarloResult, metric: str = "rms_err_after_rel"
     control.ControlPlot
         ``axes`` (1, 2); ``lines`` (1, 2): the ECDF lines, and the ratio-1 line;
         ``legend`` (1, 2): the ECDF legend at [0, 0].
+
+    Examples
+    --------
+    >>> mc = pc.montecarlo.monte_carlo(n=2, seed=1, t_end=16.0, progress=False, backend="numpy")
+    >>> cplt = monte_carlo_plot(mc)
+    >>> [a.get_xlabel() for a in cplt.axes.flat]
+    ['rms_err_after_rel [% of ref.]', 'rms_err_after_rel: str / fixed']
+    >>> plt.close(cplt.figure)
     """
     if not isinstance(result, MonteCarloResult):
         raise TypeError(f"result must be a MonteCarloResult, got {type(result).__name__}")

@@ -3,7 +3,11 @@
 import csv
 import json
 import math
+import os
+import shutil
+import subprocess
 import sys
+import threading
 import time
 
 import matplotlib.pyplot as plt
@@ -11,6 +15,7 @@ import numpy as np
 import pytest
 
 import polyctl as pc
+import polyctl_launcher
 from polyctl.cli import main
 from polyctl.paper import figures
 from polyctl.sim.simulation import simulate
@@ -19,19 +24,20 @@ from polyctl.sim.simulation import simulate
 def test_reproduce_writes_every_artifact(tmp_path, capsys):
     out = tmp_path / "out"
     assert main(["reproduce", "--out", str(out), "--t-end", "16"]) == 0
-    for name in ("fig5.png", "fig6.png", "bode_full_vs_reduced.png", "step_full_vs_reduced.png",
-                 "metrics.json"):
+    for name in ("fig5.png", "fig6.png", "physical.png", "bode_full_vs_reduced.png",
+                 "step_full_vs_reduced.png", "metrics.json"):
         assert (out / name).stat().st_size > 1000, name
     data = json.loads((out / "metrics.json").read_text())
     assert set(data["closed_loop"]) == {f"{c}/{k}" for c in ("nominal", "changed")
-                                        for k in ("str", "fixed", "oracle")}
+                                        for k in ("str", "fixed", "oracle", *figures.PHYSICAL_CONTROLLERS)}
+    assert data["comparison"]["physical_rms_after_at_most_0_3pct"] is True
     assert data["comparison"]["estimates_within_bounds"] is True
     printed = capsys.readouterr().out
     assert "RMS t>=15s" in printed and "reduced paper" in printed
     # the table's note names the cases by their scenarios
     assert "'nominal': nominal plant; 'changed': paper: D x 0.8 from t = 10 s" in printed
     # one progress line per closed-loop run, and the library's simulate is itself again after
-    assert "run 1/6: nominal, str" in printed and "run 6/6: paper, oracle" in printed
+    assert "run 1/12: nominal, str" in printed and "run 12/12: paper, physical_oracle" in printed
     assert figures.simulate is simulate
     assert plt.get_fignums() == []  # every figure written is closed
 
@@ -248,3 +254,84 @@ def test_every_job_prints_its_first_line_within_a_second(tmp_path, monkeypatch):
         # the brief of the command line: a first line within 1 s, before the heavy work
         assert out.first is not None and out.first - t0 < 1.0, name
     assert "".join(out.text).startswith("model reduction")
+
+
+def _console_script() -> list[str]:
+    """The installed ``polyctl`` command (next to this interpreter first), else its module."""
+    exe = shutil.which("polyctl", path=os.path.dirname(sys.executable)) or shutil.which("polyctl")
+    return [exe] if exe else [sys.executable, "-m", "polyctl_launcher"]
+
+
+def _first_line(argv, cwd, timeout: float = 300.0):
+    """``(seconds from start to the first line, the first line, the rest, exit status)`` of a
+    ``polyctl`` process, stdout and stderr together."""
+    t0 = time.perf_counter()
+    proc = subprocess.Popen(_console_script() + argv, stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True, cwd=cwd)
+    watchdog = threading.Timer(timeout, proc.kill)  # a hung command fails instead of hanging
+    watchdog.start()
+    try:
+        first = proc.stdout.readline()
+        delay = time.perf_counter() - t0
+        rest = proc.stdout.read()  # the buffered rest too (communicate() would skip it)
+        status = proc.wait()
+    finally:
+        watchdog.cancel()
+        proc.stdout.close()
+    return delay, first, rest, status
+
+
+def _interpreter_start(cwd) -> float:
+    """Seconds for ``python -c pass``, on this machine, now: the part of any command's start
+    that no launcher can save."""
+    t0 = time.perf_counter()
+    subprocess.run([sys.executable, "-c", "pass"], check=True, cwd=cwd)
+    return time.perf_counter() - t0
+
+
+def test_the_console_script_prints_its_first_line_within_a_second(tmp_path):
+    """From the shell, before python-control, NumPy and SciPy are loaded (seconds)."""
+    # the brief: a first line within 1 s of the process start, plus the interpreter's own start
+    # measured in the same run (a loaded machine slows both alike; the heavy import alone takes
+    # over 2 s, so a launcher that imports polyctl first fails this)
+    limit = 1.0 + _interpreter_start(tmp_path)
+    delay, first, rest, status = _first_line(["--version"], tmp_path)
+    assert (first, rest, status) == (f"polyctl {pc.__version__}\n", "", 0)
+    assert delay < limit, f"--version: {delay:.2f} s"
+    for argv in ([], ["-h"]):
+        delay, first, rest, status = _first_line(argv, tmp_path)
+        assert first.startswith("usage: polyctl") and "simulate" in rest and status == 0, argv
+        assert delay < limit, f"{argv}: {delay:.2f} s"
+    out = tmp_path / "sim"
+    delay, first, rest, status = _first_line(["simulate", "--t-end", "2", "--nominal", "--out",
+                                              str(out)], tmp_path)
+    assert first == "polyctl simulate: starting (loading python-control, numpy, scipy)...\n"
+    assert delay < limit, f"simulate: {delay:.2f} s"
+    # then the command itself runs as polyctl.cli.main runs it
+    assert status == 0, rest
+    assert rest.startswith("simulating str on sampled, 2 s, no change")
+    assert json.loads((out / "simulation.json").read_text())["scenario"]["t_end"] == 2.0
+
+
+def test_the_launcher_prints_the_help_and_version_of_the_command_line(capsys):
+    assert polyctl_launcher.main([]) == 0
+    fast = capsys.readouterr().out
+    assert main([]) == 0
+    assert fast == capsys.readouterr().out  # the same commands, help texts and options
+    with pytest.raises(SystemExit) as exc:
+        polyctl_launcher.main(["--version"])
+    assert exc.value.code == 0 and capsys.readouterr().out == f"polyctl {pc.__version__}\n"
+
+
+def test_the_launcher_is_quiet_with_quiet_and_passes_errors_on(tmp_path, capsys):
+    assert polyctl_launcher.main(["simulate", "--t-end", "1", "--nominal", "--quiet",
+                                  "--out", str(tmp_path / "sim")]) == 0
+    assert capsys.readouterr() == ("", "")
+    with pytest.raises(SystemExit) as exc:
+        polyctl_launcher.main(["simulate", "--t-end", "nan"])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert err.startswith("polyctl simulate: starting") and "--t-end" in err
+    with pytest.raises(SystemExit) as exc:
+        polyctl_launcher.main(["nonsense"])
+    assert exc.value.code == 2 and "invalid choice: 'nonsense'" in capsys.readouterr().err

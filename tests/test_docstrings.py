@@ -5,8 +5,9 @@ the package. Each is checked in the module that defines it (a name re-exported b
 checked once): a docstring, a ``Parameters`` section listing exactly the signature's parameters
 (``self``, ``cls``, ``*args`` and ``**kwargs`` aside; a dataclass's fields may be listed under
 ``Attributes`` instead), a ``Returns`` (or ``Yields``) section when the
-function returns a value, and, for a class, the same for its public methods. The ``Examples``
-sections run as doctests.
+function returns a value, and, for a class, the same for its public methods. Every function and
+class has an ``Examples`` section (but those listed in :data:`EXAMPLES_PENDING`), and the
+``Examples`` sections run as doctests.
 """
 
 from __future__ import annotations
@@ -68,10 +69,20 @@ MODULES = [
     "polyctl.sim.simulation",
     "polyctl.sim.scenarios",
     "polyctl.sim.physical_loop",
-    # added when their docstrings are complete:
-    # "polyctl.regulator.physical",
-    # "polyctl.cli",
+    "polyctl.regulator.physical",
+    "polyctl.cli",
 ]
+
+#: Public functions and classes of MODULES still without an ``Examples`` section, each with why;
+#: a name leaves the list when its example is written (test_the_pending_examples_are_current).
+#: Constants and other plain data are not functions or classes and need none.
+EXAMPLES_PENDING = {
+    "polyctl.paper.figures.fig5_data": "to be written (a t_end=16 run takes about 0.5 s)",
+    "polyctl.paper.figures.fig5_plot": "to be written, on the data of fig5_data",
+    "polyctl.paper.figures.fig6_data": "to be written (a t_end=16 run takes about 0.7 s)",
+    "polyctl.paper.figures.fig6_plot": "to be written, on the data of fig6_data",
+    "polyctl.paper.figures.reproduce": "to be written (writes every figure: tens of seconds)",
+}
 
 #: Parameters that need no entry of their own.
 _UNDOCUMENTED_PARAMETERS = {"self", "cls"}
@@ -250,6 +261,30 @@ def test_every_defining_module_is_known():
 def test_docstrings(module):
     bad = {name: missing for name, obj in _OBJECTS.get(module, []) if (missing := missing_sections(obj))}
     assert not bad, "\n".join(f"{name}: {'; '.join(p)}" for name, p in bad.items())
+
+
+def _has_examples(obj) -> bool:
+    doc, _ = _parse(obj)
+    return doc is not None and any(line.strip() for line in doc["Examples"])
+
+
+@pytest.mark.parametrize("module", MODULES)
+def test_every_public_function_and_class_has_examples(module):
+    """An ``Examples`` section in the docstring of each function and class (its methods aside),
+    run by test_examples_run."""
+    missing = [name for name, obj in _OBJECTS.get(module, [])
+               if name not in EXAMPLES_PENDING and not _has_examples(obj)]
+    assert not missing, f"no Examples section: {missing}"
+
+
+def test_the_pending_examples_are_current():
+    """Each name of EXAMPLES_PENDING is a public name of MODULES that still has no example."""
+    objects = {name: obj for module in MODULES for name, obj in _OBJECTS.get(module, [])}
+    unknown = [name for name in EXAMPLES_PENDING if name not in objects]
+    assert not unknown, f"not public functions or classes of MODULES: {unknown}"
+    done = [name for name in EXAMPLES_PENDING if _has_examples(objects[name])]
+    assert not done, f"these have examples now; remove them from EXAMPLES_PENDING: {done}"
+    assert all(reason.strip() for reason in EXAMPLES_PENDING.values())
 
 
 def _doctests():

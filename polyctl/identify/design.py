@@ -17,6 +17,7 @@ enters only through ``sigma``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 
@@ -59,6 +60,21 @@ def fit_uncertainty(params: ActuatorParams, identifiable, method: str = "paper")
     ValueError
         If the reduced coefficients at ``params`` change along a direction the data do not
         determine (then the fit does not fix the model a regulator starts from).
+
+    Examples
+    --------
+    A step fit of D, C and Cm to data with 0.1% noise: each is determined to a fraction of a
+    percent.
+
+    >>> p = pc.ActuatorParams.paper()
+    >>> t = np.arange(0.0, 10.0, 0.05)
+    >>> V = np.where(t >= 0.5, 0.5, 0.0)
+    >>> y = pc.model.plant.zoh_response(p.scaled(D=0.7), t, V, 20)
+    >>> y = y + 1e-3 * np.max(np.abs(y)) * np.random.default_rng(0).standard_normal(t.size)
+    >>> fit = pc.identify.fit_step_response(t, V, y, n_modes=20)
+    >>> sigma = fit_uncertainty(fit.params, fit.identifiable)
+    >>> bool(0 < sigma < 0.01), sigma == max(fit.rel_stderr.values())
+    (True, True)
     """
     check_params(params, "params")
     check_choice(method, "method", REDUCTION_METHODS)
@@ -77,8 +93,8 @@ def fit_uncertainty(params: ActuatorParams, identifiable, method: str = "paper")
 
 
 def design_settings(params: ActuatorParams, sigma: float, *, method: str = "paper",
-                    span=(0.4, 2.0), widen: float = 2.0, k_sigma: float = 3.0,
-                    **changes) -> STRSettings:
+                    span: tuple[float, float] = (0.4, 2.0), widen: float = 2.0,
+                    k_sigma: float = 3.0, **changes: Any) -> STRSettings:
     """Regulator settings about fitted parameters known to a relative standard error ``sigma``.
 
     Parameters
@@ -107,6 +123,17 @@ def design_settings(params: ActuatorParams, sigma: float, *, method: str = "pape
         :func:`~polyctl.regulator.settings.projection_bounds` on the stretched box (and enclosing
         ``theta0``); the other fields as :meth:`polyctl.STRSettings.default` sets them for
         ``params`` (``y_scale``: the displacement at 0.3 V DC), then ``changes``.
+
+    Examples
+    --------
+    The bounds of parameters known to 5% enclose those of exactly known ones:
+
+    >>> p = pc.ActuatorParams.paper()
+    >>> s, exact = design_settings(p, 0.05, v_limit=1.0), design_settings(p, 0.0)
+    >>> bool(np.all(s.lower <= exact.lower) and np.all(s.upper >= exact.upper)), s.v_limit
+    (True, 1.0)
+    >>> bool(np.allclose(s.theta0, pc.STRSettings.default(p).theta0))
+    True
     """
     check_params(params, "params")
     sigma = check_float(sigma, "sigma", "1", nonnegative=True)

@@ -7,11 +7,15 @@ and of the phase [rad], so decades of magnitude weigh alike.
 
 from __future__ import annotations
 
+from collections.abc import Mapping, Sequence
+
 import control as ct
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_omega
 from ..model.exact import admittance_response, displacement_response
+from ..model.params import ActuatorParams
 from .checks import (
     check_complex_data,
     check_count,
@@ -34,8 +38,13 @@ _SETS = {"displacement": ("m/V", displacement_response),
          "admittance": ("S", admittance_response)}
 
 
-def fit_frequency_response(omega=None, displacement=None, admittance=None, initial=None,
-                           fit=DEFAULT_FIT, weights=None, *, absolute_sigma: bool = False,
+def fit_frequency_response(omega: ArrayLike | ct.FrequencyResponseData | None = None,
+                           displacement: ArrayLike | ct.FrequencyResponseData | None = None,
+                           admittance: ArrayLike | ct.FrequencyResponseData | None = None,
+                           initial: ActuatorParams | None = None,
+                           fit: str | Sequence[str] = DEFAULT_FIT,
+                           weights: float | ArrayLike | Mapping[str, float | ArrayLike] | None = None,
+                           *, absolute_sigma: bool = False,
                            singular: str = "raise", rank_rtol: float = 1e-7,
                            max_nfev: int | None = None, bad_fit: str = "flag") -> FitResult:
     """Fit actuator parameters to a measured frequency response.

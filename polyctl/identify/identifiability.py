@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import itertools
 import math
+from collections.abc import Callable
 
 import numpy as np
 
@@ -25,8 +26,8 @@ _ORTHO_TOL = 1e-5
 _MAX_EXPONENT = 2
 
 
-def identifiability(free: tuple, J: np.ndarray, cov: np.ndarray, values: dict,
-                    rank_rtol: float, hint) -> Identifiability:
+def identifiability(free: tuple[str, ...], J: np.ndarray, cov: np.ndarray, values: dict[str, float],
+                    rank_rtol: float, hint: Callable[[dict], str]) -> Identifiability:
     """Account of what the Jacobian ``J`` determines.
 
     Parameters
@@ -48,6 +49,20 @@ def identifiability(free: tuple, J: np.ndarray, cov: np.ndarray, values: dict,
     Returns
     -------
     Identifiability
+
+    Examples
+    --------
+    Residuals that depend on ``R`` and ``C`` only through their product:
+
+    >>> J = np.array([[1.0, 1.0], [2.0, 2.0], [0.5, 0.5]])
+    >>> ident = identifiability(("R", "C"), J, np.zeros((2, 2)), {"R": 200.0, "C": 0.02}, 1e-7,
+    ...                         lambda direction: "Hold one of them.")
+    >>> ident.rank, [c.name for c in ident.determined], ident.null_directions
+    (1, ['R*C'], ({'R': 1, 'C': -1},))
+    >>> print(ident.note)
+    Jacobian rank 1 of 2: the data determine R*C, but not R, C separately: (R, C) -> (k R, C/k)
+    for any k > 0 leaves the model unchanged. Hold one of them. Or pass singular='fix' to hold
+    the undetermined direction at `initial`.
     """
     n = len(free)
     _, sv, Vt = np.linalg.svd(J)  # J is m x n with m > n: Vt is n x n

@@ -28,7 +28,7 @@ check fails, or a ValueError with ``bad_fit="raise"``):
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import numpy as np
 import scipy.optimize as so
@@ -130,8 +130,8 @@ def _safe(res: np.ndarray) -> np.ndarray:
     return np.where(np.isfinite(res), res, _BAD_RESIDUAL)
 
 
-def goodness_of_fit(res: np.ndarray, null: np.ndarray, segments, scale: float, dof: int,
-                    absolute_sigma: bool) -> tuple[dict, list]:
+def goodness_of_fit(res: np.ndarray, null: np.ndarray, segments: Sequence[slice], scale: float,
+                    dof: int, absolute_sigma: bool) -> tuple[dict, list]:
     """The checks of the module docstring on the weighted residuals ``res`` of a fit.
 
     Parameters
@@ -156,6 +156,20 @@ def goodness_of_fit(res: np.ndarray, null: np.ndarray, segments, scale: float, d
         residuals), ``whiteness_z`` [1] and, with ``absolute_sigma``, ``chi2_p`` [1].
     problems : list of str
         One sentence per failed check.
+
+    Examples
+    --------
+    Small white residuals pass; residuals that follow the data are systematic:
+
+    >>> data = np.sin(np.linspace(0.0, 3.0, 200))
+    >>> noise = 0.01 * np.random.default_rng(0).standard_normal(200)
+    >>> scale = float(np.linalg.norm(data))
+    >>> goodness, problems = goodness_of_fit(noise, data, (slice(None),), scale, 199, False)
+    >>> round(goodness["explained"], 4), problems
+    (0.9998, [])
+    >>> goodness, problems = goodness_of_fit(0.5 * data, data, (slice(None),), scale, 199, False)
+    >>> round(goodness["explained"], 4), [text.split(" (")[0] for text in problems]
+    (0.75, ['the residuals are systematic, not noise'])
     """
     ss = float(res @ res)
     ss0 = float(null @ null)
@@ -192,9 +206,10 @@ def goodness_of_fit(res: np.ndarray, null: np.ndarray, segments, scale: float, d
     return out, problems
 
 
-def run(kind: str, residual, initial: ActuatorParams, free: tuple, singular: str,
-        rank_rtol: float, absolute_sigma: bool, max_nfev, hint, data: dict,
-        n_weighted: int, *, null=None, segments=(), scale: float = 0.0,
+def run(kind: str, residual: Callable[[ActuatorParams], np.ndarray], initial: ActuatorParams,
+        free: tuple[str, ...], singular: str, rank_rtol: float, absolute_sigma: bool,
+        max_nfev: int | None, hint: Callable[[dict], str], data: dict, n_weighted: int, *,
+        null: np.ndarray | None = None, segments: Sequence[slice] = (), scale: float = 0.0,
         bad_fit: str = "flag") -> FitResult:
     """Fit ``free`` so as to minimise ``sum(residual(p)**2)``, starting at ``initial``.
 
@@ -236,6 +251,18 @@ def run(kind: str, residual, initial: ActuatorParams, free: tuple, singular: str
     Returns
     -------
     FitResult
+
+    Examples
+    --------
+    Fit ``D`` of a decay ``exp(-D/D0 x)`` to the one of ``1.5 D0``:
+
+    >>> p = pc.ActuatorParams.paper()
+    >>> x = np.linspace(0.0, 1.0, 20)
+    >>> def residual(q):
+    ...     return np.exp(-q.D / p.D * x) - np.exp(-1.5 * x)
+    >>> fit = run("step", residual, p, ("D",), "raise", 1e-7, False, None, lambda d: "", {}, x.size)
+    >>> fit.success, round(fit.params.D / p.D, 6), fit.problems
+    (True, 1.5, ())
     """
     n = len(free)
 

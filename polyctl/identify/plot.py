@@ -54,6 +54,19 @@ def fit_plot(fit, ax=None, show_initial: bool = True) -> ct.ControlPlot:
         ``fit`` not a fit result, ``ax`` not matplotlib Axes, ``show_initial`` not a bool.
     ValueError
         ``ax`` of the wrong number of axes.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> true = pc.ActuatorParams.paper().scaled(D=0.7)
+    >>> t = np.arange(0.0, 10.0, 0.05)
+    >>> V = np.where(t >= 0.5, 0.5, 0.0)
+    >>> fit = pc.identify.fit_step_response(t, V, pc.model.plant.zoh_response(true, t, V, 20),
+    ...                                     n_modes=20)
+    >>> cplt = fit_plot(fit)
+    >>> cplt.axes.shape, [a.get_ylabel() for a in cplt.axes[:, 0]]
+    ((2, 1), ['displacement [mm]', 'data - fit [mm]'])
+    >>> plt.close(cplt.figure)
     """
     kind = getattr(fit, "kind", None)
     if kind not in ("frequency", "step") or not hasattr(fit, "data"):

@@ -6,9 +6,13 @@ by :func:`polyctl.model.plant.zoh_response` on uniform and non-uniform grids.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
+from numpy.typing import ArrayLike
 
 from .._validate import check_time_grid
+from ..model.params import ActuatorParams
 from ..model.plant import check_modes, mode_count_for_accuracy, zoh_response
 from .checks import check_count, check_options, check_real_series, check_weight
 from .identifiability import remedy
@@ -24,7 +28,9 @@ _MIN_MODES = 4
 _MAX_MODES = 200
 
 
-def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None, weights=None,
+def fit_step_response(t: ArrayLike, V: ArrayLike, y: ArrayLike, initial: ActuatorParams | None = None,
+                      fit: str | Sequence[str] = ("D", "C", "Cm"), n_modes: int | None = None,
+                      weights: float | ArrayLike | None = None,
                       *, absolute_sigma: bool = False, singular: str = "raise",
                       rank_rtol: float = 1e-7, max_nfev: int | None = None,
                       bad_fit: str = "flag") -> FitResult:
@@ -71,6 +77,20 @@ def fit_step_response(t, V, y, initial=None, fit=("D", "C", "Cm"), n_modes=None,
         As :func:`polyctl.identify.fit_frequency_response`, for ``t`` (not increasing,
         non-finite, < 0), ``V`` and ``y`` (other shape than ``t``, non-finite, complex,
         identically zero), too few samples (fewer than ``2 * n_free + 4`` of nonzero weight).
+
+    Examples
+    --------
+    A 0.5 V step on a plant with 70% of the Table 1 diffusion and 120% of its capacitance:
+
+    >>> true = pc.ActuatorParams.paper().scaled(D=0.7, C=1.2)
+    >>> t = np.arange(0.0, 10.0, 0.05)
+    >>> V = np.where(t >= 0.5, 0.5, 0.0)
+    >>> y = pc.model.plant.zoh_response(true, t, V, 20)
+    >>> fit = fit_step_response(t, V, y, n_modes=20)
+    >>> fit.success, fit.free
+    (True, ('D', 'C', 'Cm'))
+    >>> {k: round(getattr(fit.params, k) / getattr(true, k), 6) for k in fit.free}
+    {'D': 1.0, 'C': 1.0, 'Cm': 1.0}
     """
     initial, free, rank_rtol, max_nfev, absolute_sigma = check_options(
         initial, fit, singular, rank_rtol, absolute_sigma, max_nfev, bad_fit)

@@ -250,6 +250,14 @@ def displacement_response(p: ActuatorParams, s: ArrayLike) -> np.ndarray:
         ``p`` is not an :class:`ActuatorParams`, or ``s`` is not numeric.
     ValueError
         ``s`` holds NaN or inf.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> round(complex(displacement_response(p, 0.0)).real / p.dc_gain, 6)    # the DC gain at s = 0
+    1.0
+    >>> displacement_response(p, 1j * np.array([0.1, 1.0, 10.0])).shape
+    (3,)
     """
     check_params(p, "p")
     return p.Cm * _charge(p, _s(s))

@@ -421,6 +421,15 @@ def modal_diagonal(p: ActuatorParams, n_modes: int = 40) -> tuple:
         Poles [rad/s], real and negative, ascending.
     bz, cz : ndarray, shape (n_modes + 1,)
         Input [1/s per V, scaled states] and output [m per scaled state] vectors.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> lam, bz, cz = modal_diagonal(p, 3)
+    >>> lam.shape, bool(np.all(lam < 0)), bool(np.all(np.diff(lam) > 0))
+    ((4,), True, True)
+    >>> round(float(-np.sum(cz * bz / lam)) / p.dc_gain, 6)      # DC gain -c A^-1 b [m/V]
+    1.0
     """
     check_params(p, "p")
     m = modal_matrices(p, check_modes(n_modes))

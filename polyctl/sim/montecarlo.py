@@ -375,7 +375,12 @@ def monte_carlo(n: int = 200, controllers: str | Sequence[str] = ("str", "fixed"
     >>> mc = monte_carlo(n=2, seed=1, t_end=16.0, progress=False, backend="numpy")
     >>> sorted(mc.factors), mc.failures
     (['C', 'Cm', 'D', 'R'], [])
-    >>> cplt = pc.plotting.monte_carlo_plot(mc)          # doctest: +SKIP
+    >>> import matplotlib.pyplot as plt
+    >>> from polyctl.plotting import monte_carlo_plot
+    >>> cplt = monte_carlo_plot(mc)
+    >>> cplt.axes.shape
+    (1, 2)
+    >>> plt.close(cplt.figure)
     """
     n = check_int(n, "n", 1)
     ctrls = [controllers] if isinstance(controllers, str) else list(controllers)

@@ -101,7 +101,15 @@ class Schedule:
 
 
 class Constant(Schedule):
-    """No change."""
+    """No change: the nominal parameters at every time.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> s = Constant(p)
+    >>> s(0.0) == p, s(25.0) == p, s.change_times, s.describe()
+    (True, True, (), 'nominal plant')
+    """
 
 
 class Steps(Schedule):

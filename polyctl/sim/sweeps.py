@@ -80,13 +80,44 @@ DEFAULT_RETRIES = 1
 
 
 class SweepWarning(RuntimeWarning):
-    """Some runs of a sweep failed; their entries are :class:`SweepFailure` objects."""
+    """Some runs of a sweep failed; their entries are :class:`SweepFailure` objects.
+
+    Also issued when scenarios that could share a batch run apart (one ``t_end`` and ``dt``,
+    different ``n_modes``).
+
+    Examples
+    --------
+    >>> import warnings
+    >>> p = pc.ActuatorParams.paper()
+    >>> scs = [pc.Scenario(p, t_end=2.0, n_modes=5), pc.Scenario(p, t_end=2.0, n_modes=8)]
+    >>> with warnings.catch_warnings(record=True) as caught:
+    ...     warnings.simplefilter("always", SweepWarning)
+    ...     res = pc.sweep(scs, progress=False, backend="numpy")
+    >>> [type(w.message).__name__ for w in caught], len(res), res.failures
+    (['SweepWarning'], 2, [])
+    """
 
 
 class BrokenExecutorWarning(SweepWarning):
     """The executor passed to :func:`sweep` broke (a worker of a process pool died, or was
     terminated after a timeout): the sweep finished on a replacement, and the executor passed in
-    cannot be used again."""
+    cannot be used again.
+
+    Examples
+    --------
+    A :class:`SweepWarning`, so one filter covers both; to stop at a broken pool instead:
+
+    >>> import warnings
+    >>> issubclass(BrokenExecutorWarning, SweepWarning)
+    True
+    >>> with warnings.catch_warnings():
+    ...     warnings.simplefilter("error", BrokenExecutorWarning)
+    ...     try:
+    ...         warnings.warn(BrokenExecutorWarning("the executor passed to sweep broke"))
+    ...     except BrokenExecutorWarning as exc:
+    ...         print(f"stopped: {exc}")
+    stopped: the executor passed to sweep broke
+    """
 
 
 @dataclass
