@@ -115,7 +115,8 @@ def test_reference_nan_between_check_times_is_caught_before_simulating(p):
 def test_unknown_names_list_the_valid_ones(p):
     sc = pc.Scenario(p, t_end=10.0)
     with pytest.raises(ValueError, match=r"unknown controller 'pid'; valid: \['str', 'fixed', "
-                                         r"'oracle'\]"):
+                                         r"'oracle', 'physical', 'physical_fixed', "
+                                         r"'physical_oracle'\]"):
         pc.simulate(sc, "pid")
     with pytest.raises(ValueError, match=r"unknown engine 'rk4'; valid: \['sampled', "
                                          r"'interconnect', 'digital'\] or None"):

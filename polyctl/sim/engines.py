@@ -495,7 +495,8 @@ class SampledEngine(Engine):
         Option("progress", None, "", "callable wrapping the iterator over samples (e.g. tqdm)",
                _progress),
         Option("backend", None, "", "per-sample loop: 'numba' (compiled) or 'numpy'; None is "
-               "numba when it is installed", compiled.resolve_backend),
+               "numba when it is installed (the physical controllers always run NumPy)",
+               compiled.resolve_backend),
     )
 
     def batch_key(self, scenario: Scenario) -> tuple:
@@ -552,9 +553,8 @@ class SampledEngine(Engine):
         for sc in scenarios:
             self.preflight(sc, options)
         if controller in blocks.PHYSICAL_CONTROLLERS:
-            if options.get("backend") == "numba":
-                raise ValueError(f"controller={controller!r} has no compiled kernel: use "
-                                 f"backend='numpy' or None (the NumPy loop runs it)")
+            # one implementation (NumPy, batched) whatever the backend: the backends differ
+            # only in speed, never in the numbers
             return physical_loop.simulate_physical_batch(scenarios, controller, options.get("dt"),
                                                          options.get("progress"))
         return sampled.simulate_batch(scenarios, controller, **options)
