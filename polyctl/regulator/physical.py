@@ -158,7 +158,10 @@ class PhysicalSettings:
         is held at ``kappa0``.
     p0, p_max : float
         Initial covariance ``p0 I`` and bound of every eigenvalue of ``P`` [1, log units
-        squared]; ``p_max >= p0``.
+        squared]; ``p_max >= p0``. ``p_max = 1`` bounds the Gauss-Newton steps: with 10 the
+        estimator adapted twice as fast on single changes but diverged in 4 of the 80 jumps of
+        ``{0.4, 1, 2}`` in D, R, C, Cm (all with C and Cm x0.4 together, the DC gain x0.16);
+        with 1 none diverges.
     forgetting : float
         Rate [1/s] of the stabilised forgetting ``dP/dt = forgetting (P - P^2/p_max) - ...``
         (memory ``1/forgetting`` in the excited directions, no windup in the others), >= 0.
@@ -176,6 +179,43 @@ class PhysicalSettings:
     excitation_floor : float
         Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2`` below which
         :func:`excitation` reports the data as not identifying all four parameters, >= 0.
+
+    Attributes
+    ----------
+    theta0 : ndarray, shape (4,)
+        Initial log-parameters ``[ln alpha0, ln beta0, ln tau0, ln kappa0]`` (SI units inside).
+    mask : ndarray, shape (4,)
+        1.0 for each estimated log-parameter, 0.0 for a held one.
+    bounds : (ndarray, ndarray)
+        Projection bounds ``(lower, upper)`` of the log-parameters, ``theta0 -+ ln bound_factor``.
+    mode_constants : ndarray, shape (n_modes,)
+        ``c_n = pi^2 (2n+1)^2 / 4`` [1] of the series for ``g``: the poles are ``c_n / tau``
+        [rad/s].
+    remainder_fraction : float
+        ``rho_N`` [1] of the module docstring, ``r_N = kappa rho_N``.
+    model_matrices : (ndarray, ndarray)
+        ``(A, b)`` of ``G_m`` in the state ``[y_d, dy_d/dt]`` [m, m/s]: ``A`` [1/s, 1/s^2],
+        ``b`` [1/s^2].
+
+    Raises
+    ------
+    TypeError
+        A field of the wrong type (a bool or a string for a number, a non-integer ``n_modes``).
+    ValueError
+        A field out of its range: a non-positive or non-finite number where > 0 is required,
+        ``n_modes`` outside 1 ... 400, ``bound_factor <= 1``, ``p_max < p0``.
+
+    Examples
+    --------
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper())
+    >>> f"{st.alpha0:.4g} V s/m, {st.beta0:.4g} V/m, {st.tau0:.4g} s, {st.kappa0:.4g}"
+    '2795 V s/m, 3.496e+06 V/m, 4.5 s, 1200'
+    >>> st.n_modes, st.mask
+    (20, array([1., 1., 1., 0.]))
+    >>> PhysicalSettings(1.0, 1.0, 1.0, 1.0, bound_factor=1.0)
+    Traceback (most recent call last):
+        ...
+    ValueError: bound_factor must be > 1 [1], got 1.0
     """
 
     alpha0: float
@@ -194,7 +234,7 @@ class PhysicalSettings:
     adapt: bool = True
     estimate_kappa: bool = False
     p0: float = 0.5
-    p_max: float = 10.0
+    p_max: float = 1.0
     forgetting: float = 0.5
     bound_factor: float = 10.0
     v_scale: float = 0.1
@@ -236,7 +276,35 @@ class PhysicalSettings:
     @classmethod
     def from_params(cls, p: ActuatorParams, **changes) -> PhysicalSettings:
         """Settings whose initial estimates are the physical parameters ``p`` (Table 1 by
-        :meth:`ActuatorParams.paper`); ``changes`` set any other field."""
+        :meth:`ActuatorParams.paper`); ``changes`` set any other field.
+
+        Parameters
+        ----------
+        p : ActuatorParams
+            The nominal plant: ``alpha0 = R/Cm`` [V s/m], ``beta0 = 1/(Cm C)`` [V/m],
+            ``tau0 = h^2/D`` [s], ``kappa0 = h/delta`` [1] (:func:`log_parameters`), and ``h``
+            [m], ``delta`` [m], ``Cm`` [m/C] for :func:`health`.
+        **changes
+            Other fields of :class:`PhysicalSettings` (in their units), or these ones overridden.
+
+        Returns
+        -------
+        PhysicalSettings
+
+        Raises
+        ------
+        TypeError
+            ``p`` is not an :class:`~polyctl.ActuatorParams`, or an unknown field in ``changes``.
+        ValueError
+            A field out of its range (as :class:`PhysicalSettings`).
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> st = PhysicalSettings.from_params(p, n_modes=10, lam=10.0)
+        >>> st.n_modes, st.lam, round(st.tau0, 6), st.h == p.h
+        (10, 10.0, 4.5, True)
+        """
         check_params(p, "p")
         valid = {f.name for f in dataclasses.fields(cls)}
         unknown = sorted(set(changes) - valid)
@@ -248,7 +316,28 @@ class PhysicalSettings:
         return cls(**fields)
 
     def replace(self, **changes) -> PhysicalSettings:
-        """A new validated instance with some fields changed."""
+        """A new validated instance with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            Fields of :class:`PhysicalSettings` and their new values (in their units).
+
+        Returns
+        -------
+        PhysicalSettings
+
+        Raises
+        ------
+        TypeError, ValueError
+            An unknown field, or a value :class:`PhysicalSettings` refuses.
+
+        Examples
+        --------
+        >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper())
+        >>> st.replace(v_limit=1.0).v_limit, st.v_limit
+        (1.0, None)
+        """
         return dataclasses.replace(self, **changes)
 
     # -- derived constants (cached on the frozen instance) -------------------------------------
@@ -298,7 +387,32 @@ class PhysicalSettings:
 
     def model_foh(self, dt: float):
         """``(Phi, G0, G1)``: exact first-order-hold step of ``G_m``,
-        ``x[k+1] = Phi x[k] + G0 r[k] + G1 r[k+1]``, at the sample ``dt`` [s]."""
+        ``x[k+1] = Phi x[k] + G0 r[k] + G1 r[k+1]``, at the sample ``dt`` [s].
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s], > 0.
+
+        Returns
+        -------
+        Phi : ndarray, shape (2, 2)
+            State transition [1, s; 1/s, 1] of ``[y_d, dy_d/dt]``.
+        G0, G1 : ndarray, shape (2,)
+            Input vectors [1, 1/s] of ``r[k]`` and ``r[k+1]`` [m].
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``dt`` not a finite number > 0.
+
+        Examples
+        --------
+        >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper())
+        >>> Phi, G0, G1 = st.model_foh(0.01)
+        >>> round(float(Phi[0] @ [1.0, 0.0] + G0[0] + G1[0]), 12)   # unit DC gain: y_d stays 1
+        1.0
+        """
         dt = check_float(dt, "dt", "s", positive=True)
         cache = self._cached("_foh", dict)
         if dt not in cache:
@@ -307,7 +421,36 @@ class PhysicalSettings:
         return cache[dt]
 
     def lowpass_foh(self, dt: float):
-        """``(phi, g0, g1)`` of the law low-pass at ``dt`` [s] (identity when disabled)."""
+        """``(phi, g0, g1)`` of the law low-pass at ``dt`` [s] (identity when disabled).
+
+        The exact first-order-hold step ``x[k+1] = phi x[k] + g0 u[k] + g1 u[k+1]`` of
+        ``x' = lowpass_cutoff (u - x)``.
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s], > 0.
+
+        Returns
+        -------
+        phi, g0, g1 : float
+            Coefficients [1]; ``(0, 0, 1)`` with ``lowpass_cutoff = inf`` (the output is the
+            input).
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``dt`` not a finite number > 0.
+
+        Examples
+        --------
+        >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper())
+        >>> phi, g0, g1 = st.lowpass_foh(0.01)
+        >>> round(phi, 6), round(phi + g0 + g1, 12)                 # exp(-20 * 0.01), unit DC gain
+        (0.818731, 1.0)
+        >>> st.replace(lowpass_cutoff=float("inf")).lowpass_foh(0.01)
+        (0.0, 0.0, 1.0)
+        """
         dt = check_float(dt, "dt", "s", positive=True)
         if not math.isfinite(self.lowpass_cutoff) or self.lowpass_cutoff * dt > 700.0:
             return 0.0, 0.0, 1.0   # the limit of the exact step (exp(-700) underflows)
@@ -338,7 +481,31 @@ def _check_settings(settings):
 
 @functools.lru_cache(maxsize=64)
 def layout(n_modes: int) -> dict:
-    """Slices of the state vector (last axis) for ``n_modes`` terms; see the module docstring."""
+    """Slices of the state vector (last axis) for ``n_modes`` terms; see the module docstring.
+
+    Parameters
+    ----------
+    n_modes : int
+        Terms ``N`` of the controller's series, 1 ... 400.
+
+    Returns
+    -------
+    dict
+        ``{name: slice}`` for ``"ym"``, ``"z"``, ``"s_tau"``, ``"s_kap"``, ``"f"``, ``"theta"``,
+        ``"P"``, ``"s2"``, ``"ex"``, ``"lp"``, ``"mem"``, and ``"size"``: the state's length
+        ``3 n_modes + 44`` (an int).
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``n_modes`` not an integer in 1 ... 400.
+
+    Examples
+    --------
+    >>> L = layout(10)
+    >>> L["z"], L["theta"], L["size"]
+    (slice(2, 12, None), slice(42, 46, None), 74)
+    """
     n = check_int(n_modes, "n_modes", 1, 400)
     sizes = (("ym", 2), ("z", n), ("s_tau", n), ("s_kap", n), ("f", 10), ("theta", N_PAR),
              ("P", _N_TRI), ("s2", 1), ("ex", _N_TRI), ("lp", 1), ("mem", _N_MEM))
@@ -351,7 +518,27 @@ def layout(n_modes: int) -> dict:
 
 
 def state_size(settings: PhysicalSettings) -> int:
-    """Length of the state vector's last axis: ``3 n_modes + 45``."""
+    """Length of the state vector's last axis: ``3 n_modes + 44``.
+
+    Parameters
+    ----------
+    settings : PhysicalSettings
+        The controller's settings (``n_modes``).
+
+    Returns
+    -------
+    int
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`.
+
+    Examples
+    --------
+    >>> state_size(PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10))
+    74
+    """
     return layout(_check_settings(settings).n_modes)["size"]
 
 
@@ -361,12 +548,27 @@ def initial_state(settings: PhysicalSettings, batch_shape=()) -> np.ndarray:
     Parameters
     ----------
     settings : PhysicalSettings
+        The controller's settings (``n_modes``, ``theta0``, ``p0``, ``estimate_kappa``).
     batch_shape : tuple of int
         Leading axes (e.g. ``(B,)`` for ``B`` loops).
 
     Returns
     -------
     ndarray, shape ``batch_shape + (state_size,)``
+        The state in the units of the module docstring's table.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`.
+
+    Examples
+    --------
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> initial_state(st).shape, initial_state(st, (3,)).shape
+    ((74,), (3, 74))
+    >>> bool(np.allclose(estimates(initial_state(st), st), [st.alpha0, st.beta0, st.tau0, st.kappa0]))
+    True
     """
     st = _check_settings(settings)
     L = layout(st.n_modes)
@@ -393,14 +595,66 @@ def _state(x, settings, name="x"):
 
 def log_parameters(p: ActuatorParams) -> np.ndarray:
     """``[ln alpha, ln beta, ln tau, ln kappa]`` of physical parameters ``p``: ``alpha = R/Cm``
-    [V s/m], ``beta = 1/(Cm C)`` [V/m], ``tau = h^2/D`` [s], ``kappa = h/delta`` [1]."""
+    [V s/m], ``beta = 1/(Cm C)`` [V/m], ``tau = h^2/D`` [s], ``kappa = h/delta`` [1].
+
+    Parameters
+    ----------
+    p : ActuatorParams
+        Physical parameters (SI units).
+
+    Returns
+    -------
+    ndarray, shape (4,)
+        The natural logarithms of ``alpha``, ``beta``, ``tau`` and ``kappa`` in SI units.
+
+    Raises
+    ------
+    TypeError
+        ``p`` is not an :class:`~polyctl.ActuatorParams`.
+
+    Examples
+    --------
+    >>> [f"{v:.4g}" for v in np.exp(log_parameters(pc.ActuatorParams.paper()))]
+    ['2795', '3.496e+06', '4.5', '1200']
+    """
     check_params(p, "p")
     return np.log([p.R / p.Cm, 1.0 / (p.Cm * p.C), p.h**2 / p.D, p.h / p.delta])
 
 
 def with_parameters(x, theta, settings: PhysicalSettings) -> np.ndarray:
     """A copy of the state ``x`` with the log-parameters set to ``theta`` (shape ``(..., 4)``):
-    how an oracle feeds the true parameters to the law."""
+    how an oracle feeds the true parameters to the law.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state (module docstring).
+    theta : array_like, shape (4,) or (..., 4)
+        Log-parameters ``[ln alpha, ln beta, ln tau, ln kappa]`` (SI units inside), e.g.
+        :func:`log_parameters` of the true plant; broadcast against ``x``'s leading axes.
+    settings : PhysicalSettings
+        The controller's settings (``n_modes``).
+
+    Returns
+    -------
+    ndarray, shape (..., state_size)
+        A new state; ``x`` is left as it is.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
+
+    Examples
+    --------
+    >>> p = pc.ActuatorParams.paper()
+    >>> st = PhysicalSettings.from_params(p, n_modes=10)
+    >>> x = with_parameters(initial_state(st), log_parameters(p.scaled(D=0.8)), st)
+    >>> round(float(estimates(x, st)[2] / st.tau0), 6)               # tau = h^2/D
+    1.25
+    """
     st = _check_settings(settings)
     out = np.array(_state(x, st), dtype=float, copy=True)
     out[..., layout(st.n_modes)["theta"]] = theta
@@ -512,11 +766,27 @@ def control_output(x, r, y, settings: PhysicalSettings) -> np.ndarray:
         Measured displacement [m]; the law uses ``y_c = y_d + LP(y - y_d)`` (``"lp"`` state);
         without the low-pass a non-finite value is replaced by ``y_d``.
     settings : PhysicalSettings
+        The controller's settings.
 
     Returns
     -------
     ndarray, shape (...)
         ``V`` [V], saturated at ``v_limit`` when given.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
+
+    Examples
+    --------
+    At rest, on the reference model's state, the law applies nothing:
+
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> float(control_output(initial_state(st), 0.0, 0.0, st))
+    0.0
     """
     st = _check_settings(settings)
     x = _state(x, st)
@@ -555,11 +825,19 @@ def derivative(x, r, y, settings: PhysicalSettings) -> np.ndarray:
         Measured displacement [m]. A non-finite value holds the error low-pass and zeroes the
         estimator's derivatives (no update on a faulty sample).
     settings : PhysicalSettings
+        The controller's settings.
 
     Returns
     -------
     ndarray, shape (..., state_size)
         The derivative [unit of each state per second]; the ``"mem"`` slots have derivative 0.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
 
     Notes
     -----
@@ -568,6 +846,15 @@ def derivative(x, r, y, settings: PhysicalSettings) -> np.ndarray:
     (``psi_n = psi/v_scale``, ``e_n = e/v_scale``, ``m^2 = 1 + psi_n^T psi_n``, ``b`` the forgetting
     rate), both scaled by the dead-zone factor. The projection zeroes any component that would
     leave the bounds.
+
+    Examples
+    --------
+    A reference step of 0.1 mm at rest accelerates the reference model's output first:
+
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> dx = derivative(initial_state(st), 1e-4, 0.0, st)
+    >>> dx.shape, [f"{v:.4g}" for v in dx[layout(10)["ym"]]]        # [m/s, m/s^2]
+    ((74,), ['0', '0.000225'])
     """
     st = _check_settings(settings)
     x = _state(x, st)
@@ -637,12 +924,33 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
     dt : float
         Sample time [s], > 0 (the same at every call).
     settings : PhysicalSettings
+        The controller's settings.
 
     Returns
     -------
     x_new : ndarray, shape (..., state_size)
+        The state at this sample (module docstring), broadcast over the leading axes of ``x``,
+        ``r`` and ``y``.
     V : ndarray, shape (...)
         Voltage [V] to apply (zero-order hold) until the next sample, saturated at ``v_limit``.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array, ``dt`` not a
+        number.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`, ``dt`` not finite and > 0.
+
+    Examples
+    --------
+    Two 10 ms samples of a 0.1 mm reference step, the actuator not yet moving:
+
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> x, V1 = sampled_step(initial_state(st), 1e-4, 0.0, 0.01, st)
+    >>> x, V2 = sampled_step(x, 1e-4, 0.0, 0.01, st)
+    >>> x.shape, f"{float(V1):.3g} V", f"{float(V2):.3g} V"
+    ((74,), '0.00311 V', '0.0104 V')
 
     Notes
     -----
@@ -752,7 +1060,33 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
 # -- read-outs -----------------------------------------------------------------------------------------
 
 def estimates(x, settings: PhysicalSettings) -> np.ndarray:
-    """``[alpha, beta, tau, kappa]`` [V s/m, V/m, s, 1] of the state, shape ``(..., 4)``."""
+    """``[alpha, beta, tau, kappa]`` [V s/m, V/m, s, 1] of the state, shape ``(..., 4)``.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state (module docstring).
+    settings : PhysicalSettings
+        The controller's settings (``n_modes``).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        ``exp(theta)``: ``alpha`` [V s/m], ``beta`` [V/m], ``tau`` [s], ``kappa`` [1].
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
+
+    Examples
+    --------
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> [f"{v:.4g}" for v in estimates(initial_state(st), st)]
+    ['2795', '3.496e+06', '4.5', '1200']
+    """
     st = _check_settings(settings)
     return np.exp(_state(x, st)[..., layout(st.n_modes)["theta"]])
 
@@ -764,6 +1098,34 @@ def standard_errors(x, settings: PhysicalSettings) -> np.ndarray:
     residual (running variance ``s2``) is white noise passed through ``F`` (whose autocorrelation
     integrates to ``4/lambda_f`` times its variance). Model error is not white, so read them as
     the order of magnitude of the estimates' scatter, not as exact confidence intervals.
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state (module docstring).
+    settings : PhysicalSettings
+        The controller's settings (``n_modes``, ``filter_pole``).
+
+    Returns
+    -------
+    ndarray, shape (..., 4)
+        Relative standard errors [1] of ``alpha``, ``beta``, ``tau``, ``kappa``; 0 for a held
+        parameter.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
+
+    Examples
+    --------
+    Before any data: ``sqrt(p0 * 1 * 4/lambda_f)`` for the estimated ones, ``kappa`` held:
+
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> np.round(standard_errors(initial_state(st), st), 4)
+    array([0.6325, 0.6325, 0.6325, 0.    ])
     """
     st = _check_settings(settings)
     x = _state(x, st)
@@ -776,7 +1138,37 @@ def standard_errors(x, settings: PhysicalSettings) -> np.ndarray:
 def excitation(x, settings: PhysicalSettings):
     """``(lambda_min, identifiable)``: smallest eigenvalue [1] of the running information
     matrix of the normalised gradient, and whether it exceeds ``excitation_floor`` (the data of
-    the last ``excitation_window`` seconds determine all four parameters)."""
+    the last ``excitation_window`` seconds determine all four parameters).
+
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state (module docstring).
+    settings : PhysicalSettings
+        The controller's settings (``n_modes``, ``excitation_floor``; a held parameter's
+        direction does not count).
+
+    Returns
+    -------
+    lambda_min : ndarray, shape (...)
+        Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2``.
+    identifiable : ndarray of bool, shape (...)
+        ``lambda_min > excitation_floor``.
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
+
+    Examples
+    --------
+    >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10)
+    >>> lam, ok = excitation(initial_state(st), st)         # no data yet
+    >>> float(lam), bool(ok)
+    (0.0, False)
+    """
     st = _check_settings(settings)
     x = _state(x, st)
     held = np.diag(1.0 - st.mask)  # a held parameter's direction does not count
@@ -787,6 +1179,13 @@ def excitation(x, settings: PhysicalSettings):
 def health(x, settings: PhysicalSettings) -> dict:
     """Physical health figures from the estimates, with ``h``, ``delta`` and ``Cm`` at nominal.
 
+    Parameters
+    ----------
+    x : array_like, shape (..., state_size)
+        Controller state (module docstring).
+    settings : PhysicalSettings
+        The controller's settings, with the nominal ``h`` [m], ``delta`` [m] and ``Cm`` [m/C].
+
     Returns
     -------
     dict of ndarray, shape (...)
@@ -794,6 +1193,23 @@ def health(x, settings: PhysicalSettings) -> dict:
         ``h_over_delta = kappa`` [1], ``se_D``, ``se_R``, ``se_C``, ``se_kappa`` (relative [1]),
         ``excitation`` [1] and ``identifiable`` (bool). A change of ``Cm`` itself shows as equal
         relative changes of ``1/R`` and ``C`` (only ``R/Cm`` and ``Cm C`` are identifiable).
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+    ValueError
+        ``x``'s last axis is not :func:`state_size`.
+
+    Examples
+    --------
+    At the initial estimates, the nominal plant:
+
+    >>> p = pc.ActuatorParams.paper()
+    >>> st = PhysicalSettings.from_params(p, n_modes=10)
+    >>> h = health(initial_state(st), st)
+    >>> [round(float(h[k] / getattr(p, k)), 6) for k in ("D", "R", "C")], bool(h["identifiable"])
+    ([1.0, 1.0, 1.0], False)
     """
     a, b, t, k = np.moveaxis(estimates(x, settings), -1, 0)
     se = np.moveaxis(standard_errors(x, settings), -1, 0)
