@@ -107,9 +107,7 @@ def test_estimator_converges_on_noise_free_data():
     # controller model = plant (8 modes); estimates start 30% / 20% / 25% off
     st = ph.PhysicalSettings.from_params(P0, n_modes=8)
     a, b, tau, kap = np.exp(ph.log_parameters(P0))
-    # p_max = 10: the Gauss-Newton steps of the algorithm unbounded by the default's robustness
-    # margin (p_max = 1 converges the same way, about three times slower)
-    st = st.replace(alpha0=1.3 * a, beta0=0.8 * b, tau0=1.25 * tau, p_max=10.0)
+    st = st.replace(alpha0=1.3 * a, beta0=0.8 * b, tau0=1.25 * tau)
     t, y, V, th, xc = _sampled_loop(st, P0, 20.0, paper_reference())
     rel = np.exp(th[-1] - ph.log_parameters(P0))
     assert np.all(np.isfinite(th))

@@ -24,13 +24,13 @@ def paper_runs():
 
 def test_paper_case_past_the_second_order_floor(paper_runs):
     err = {c: r.metrics["rms_err_after_rel"] for c, r in paper_runs.items()}
-    # the issue's target: 0.3% of the reference from 15 s (measured 0.079%; STR 1.39%)
+    # the issue's target: 0.3% of the reference from 15 s (measured 0.040%; STR 1.39%)
     assert err["physical"] < 0.003
     assert err["physical"] < 0.5 * err["str"]
     # the oracle checks the law: the true model's inverse (measured 6e-4%)
     assert err["physical_oracle"] < 1e-4
-    # the law frozen at nominal misses the D change (measured 0.48%, 6x the adaptive law's)
-    assert err["physical_fixed"] > 3 * err["physical"]
+    # the law frozen at nominal misses the D change (measured 0.48%, 12x the adaptive law's)
+    assert err["physical_fixed"] > 5 * err["physical"]
 
 
 def test_health_estimates_follow_the_plant(paper_runs):
@@ -41,19 +41,18 @@ def test_health_estimates_follow_the_plant(paper_runs):
     late = res.time >= 15.0  # 5 s after the change of D
     D_true = res.plant_params["D"][late]
     C_true = res.plant_params["C"][late]
-    # from 5 s after the change: measured 14.3% (D, the weakest direction of the data) and 5.3%
-    # (C) at the default p_max = 1; the issue's 5% within 10 s needs p_max = 10, which diverges
-    # on some large changes (see PhysicalSettings)
-    assert np.max(np.abs(res.physical["D"][late] / D_true - 1)) < 0.2
-    assert np.max(np.abs(res.physical["C"][late] / C_true - 1)) < 0.1
-    assert res.metrics["health_D_err"] < 0.2 and res.metrics["health_C_err"] < 0.1
+    # 5% of the truth within 10 s of the change (the issue's target; measured 2.7% and 1.3%
+    # from 5 s after it)
+    assert np.max(np.abs(res.physical["D"][late] / D_true - 1)) < 0.05
+    assert np.max(np.abs(res.physical["C"][late] / C_true - 1)) < 0.05
+    assert res.metrics["health_D_err"] < 0.05 and res.metrics["health_C_err"] < 0.05
     # the estimate moves towards the truth: closer at the end than 5 s after the change
     k15 = int(np.searchsorted(res.time, 15.0))
     assert (abs(res.physical["D"][-1] / D_true[-1] - 1)
             < abs(res.physical["D"][k15] / D_true[0] - 1))
     # h/delta is held (not identifiable from displacement) and R is what the data say
     np.testing.assert_allclose(res.physical["h_over_delta"], P.h / P.delta, rtol=1e-12)
-    assert abs(res.physical["R"][-1] / P.R - 1) < 0.1  # measured 5.6% at 30 s
+    assert abs(res.physical["R"][-1] / P.R - 1) < 0.05
     # the standard errors are reported, positive and finite
     assert np.all(np.isfinite(res.physical["se_D"])) and np.all(res.physical["se_D"] > 0)
     # the fixed law's health figures are the nominal values
@@ -64,10 +63,10 @@ def test_health_estimates_follow_the_plant(paper_runs):
 def test_the_continuous_engine_agrees():
     sc = pc.scenarios.paper()
     cont = {c: pc.simulate(sc, c, engine="interconnect") for c in ("physical", "physical_oracle")}
-    # measured 0.072% and 3e-4% on the continuous engine
+    # measured 0.036% and 3e-4% on the continuous engine
     assert cont["physical"].metrics["rms_err_after_rel"] < 0.003
     assert cont["physical_oracle"].metrics["rms_err_after_rel"] < 1e-4
-    assert cont["physical"].metrics["health_D_err"] < 0.2  # measured 14.2%, as sampled
+    assert cont["physical"].metrics["health_D_err"] < 0.05  # measured 3.1%
 
 
 def test_nominal_plant_tracks_to_the_model_error():
@@ -80,7 +79,7 @@ def test_nominal_plant_tracks_to_the_model_error():
 def test_jumps_at_most_half_the_str_error(field, factor):
     sc = pc.Scenario(P, t_end=40.0, schedule=StepChange(P, at=10.0, **{field: factor}))
     phys, stru = pc.simulate(sc, "physical"), pc.simulate(sc, "str")
-    # the issue's target: at most half the STR's error (measured 0.09-0.16 of it)
+    # the issue's target: at most half the STR's error (measured 0.04-0.16 of it)
     assert phys.metrics["rms_err_after_rel"] < 0.5 * stru.metrics["rms_err_after_rel"]
     assert phys.metrics["diverged"] == 0.0
 
@@ -189,7 +188,7 @@ def test_outliers_are_gated_as_for_the_str(engine):
     np.testing.assert_array_equal(res.rejected, hits)  # every outlier and nothing else
     # measured: within 1% of the clean run's error
     assert res.metrics["rms_err_after_rel"] <= 1.05 * clean.metrics["rms_err_after_rel"]
-    assert res.metrics["health_D_err"] < 0.2
+    assert res.metrics["health_D_err"] < 0.05
     off = sc.replace(settings=pc.STRSettings.default(P, outlier_gate=0.0), t_end=16.0)
     assert pc.simulate(off, "physical").metrics["rms_err_after_rel"] > 0.1  # wrecked without
 
@@ -205,3 +204,19 @@ def test_digital_physical_gate_counts_apart_from_dropouts():
     with pytest.raises(ValueError, match="outlier_gate"):
         pc.regulator.DigitalPhysical(P, 0.01, outlier_gate=1.0)
     assert not pc.regulator.DigitalPhysical(P, 0.01, outlier_gate=0.0)._gated
+
+
+def test_large_simultaneous_jumps_do_not_diverge():
+    """C and Cm x0.4 together (the DC gain x0.16 at once), the jumps that drove an unbounded
+    Gauss-Newton step to diverge: the rate limit keeps the estimator on course."""
+    cases = [dict(C=0.4, Cm=0.4), dict(R=0.4, C=0.4, Cm=0.4), dict(D=2.0, C=0.4, Cm=0.4)]
+    for ch in cases:
+        sc = pc.Scenario(P, t_end=40.0, schedule=StepChange(P, at=10.0, **ch))
+        phys, stru = pc.simulate(sc, "physical"), pc.simulate(sc, "str")
+        assert phys.metrics["diverged"] == 0.0
+        # measured 1.1-1.3% against the STR's 1.8-2.8% (17000% without the rate limit)
+        assert phys.metrics["rms_err_after_rel"] < stru.metrics["rms_err_after_rel"]
+    unbounded = pc.regulator.PhysicalSettings.from_params(P, rate_limit=np.inf)
+    sc = pc.Scenario(P, t_end=40.0, schedule=StepChange(P, at=10.0, C=0.4, Cm=0.4),
+                     physical=unbounded)
+    assert pc.simulate(sc, "physical").metrics["diverged"] == 1.0  # why the limit is there

@@ -148,7 +148,7 @@ def physical_data(t_end: float = 30.0, engine: str | None = None,
     --------
     >>> runs = physical_data(t_end=16.0, controllers=("physical",))
     >>> sorted(runs), f"{runs[('changed', 'physical')].metrics['rms_err_after_rel']:.1e}"
-    ([('changed', 'physical'), ('nominal', 'physical')], '3.0e-04')
+    ([('changed', 'physical'), ('nominal', 'physical')], '1.2e-03')
     """
     return fig6_data(t_end, engine, controllers)
 

@@ -158,10 +158,13 @@ class PhysicalSettings:
         is held at ``kappa0``.
     p0, p_max : float
         Initial covariance ``p0 I`` and bound of every eigenvalue of ``P`` [1, log units
-        squared]; ``p_max >= p0``. ``p_max = 1`` bounds the Gauss-Newton steps: with 10 the
-        estimator adapted twice as fast on single changes but diverged in 4 of the 80 jumps of
-        ``{0.4, 1, 2}`` in D, R, C, Cm (all with C and Cm x0.4 together, the DC gain x0.16);
-        with 1 none diverges.
+        squared]; ``p_max >= p0``.
+    rate_limit : float
+        Largest rate [1/s] of each log-parameter estimate (a trust region on the Gauss-Newton
+        steps), > 0; ``inf`` removes it. Without it the estimator diverged in 4 of the 80 jumps of
+        ``{0.4, 1, 2}`` in D, R, C, Cm (all with C and Cm x0.4 together, the DC gain x0.16 at
+        once): large prediction errors right after the jump drove steps of the wrong sign. At
+        1/s (a factor e per second at most) none diverges and the paper case is unchanged.
     forgetting : float
         Rate [1/s] of the stabilised forgetting ``dP/dt = forgetting (P - P^2/p_max) - ...``
         (memory ``1/forgetting`` in the excited directions, no windup in the others), >= 0.
@@ -234,7 +237,8 @@ class PhysicalSettings:
     adapt: bool = True
     estimate_kappa: bool = False
     p0: float = 0.5
-    p_max: float = 1.0
+    p_max: float = 10.0
+    rate_limit: float = 1.0
     forgetting: float = 0.5
     bound_factor: float = 10.0
     v_scale: float = 0.1
@@ -254,6 +258,13 @@ class PhysicalSettings:
         object.__setattr__(self, "n_modes", check_int(self.n_modes, "n_modes", 1, 400))
         object.__setattr__(self, "adapt", check_bool(self.adapt, "adapt"))
         object.__setattr__(self, "estimate_kappa", check_bool(self.estimate_kappa, "estimate_kappa"))
+        rl = self.rate_limit
+        if isinstance(rl, bool) or not isinstance(rl, (int, float, np.floating, np.integer)):
+            raise TypeError(f"rate_limit must be a real number [1/s] (inf disables), got "
+                            f"{type(rl).__name__} {rl!r}")
+        if not (rl == math.inf or (math.isfinite(rl) and rl > 0)):
+            raise ValueError(f"rate_limit must be > 0 [1/s] or inf, got {rl!r}")
+        object.__setattr__(self, "rate_limit", float(rl))
         for f, unit in (("forgetting", "1/s"), ("dead_zone", "V"), ("excitation_floor", "1")):
             object.__setattr__(self, f, check_float(getattr(self, f), f, unit, nonnegative=True))
         bf = check_float(self.bound_factor, "bound_factor", "1", positive=True)
@@ -892,6 +903,8 @@ def derivative(x, r, y, settings: PhysicalSettings) -> np.ndarray:
     e_s = np.where(act, e_n, 0.0)
     Pp = np.where(act[..., None], Pp, 0.0)
     dth = Pp * (e_s / m2)[..., None]
+    if math.isfinite(st.rate_limit):  # the trust region of rate_limit
+        dth = np.clip(dth, -st.rate_limit, st.rate_limit)
     lo, up = st.bounds
     dth = np.where(((th >= up) & (dth > 0)) | ((th <= lo) & (dth < 0)), 0.0, dth)
     dP = (st.forgetting * (P - (P @ P) / st.p_max)
@@ -1024,7 +1037,10 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
         Pp = (Pf @ psi_n[..., None])[..., 0]
         den = m2 + dt * (psi_n * Pp).sum(axis=-1)
         lo, up = st.bounds
-        th_new = np.clip(th + Pp * (dt * e_n / den)[..., None], lo, up)
+        step = Pp * (dt * e_n / den)[..., None]
+        if math.isfinite(st.rate_limit):  # the trust region of rate_limit
+            step = np.clip(step, -st.rate_limit * dt, st.rate_limit * dt)
+        th_new = np.clip(th + step, lo, up)
         P_new = Pf - (Pp[..., :, None] * Pp[..., None, :]) * (dt / den)[..., None, None]
         fd = np.where(act, _dead_zone(e_n * st.v_scale, st.dead_zone), 0.0)
         th_new = th + fd[..., None] * (th_new - th)
