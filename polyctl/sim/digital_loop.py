@@ -24,7 +24,7 @@ from ..model.plant import modal_matrices
 from ..regulator import physical as phys
 from ..regulator.digital import DigitalPhysical, DigitalSTR
 from ..regulator.estimators import excitation_every
-from .physical_loop import health_series
+from .physical_loop import health_series, reference_response
 from .scenario import Scenario, check_scenario, physical_settings
 
 __all__ = ["discrete_plant", "digital_closed_loop", "run_digital", "run_digital_physical"]
@@ -332,13 +332,7 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
         x = Ad @ x + Bd * vk
     used = [levels[i] for i in level]
     plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
-    Phi, G0, G1 = pst.model_foh(dt)
-    xm = np.zeros(2)
-    y_model = np.empty(nsteps + 1)
-    for k in range(nsteps + 1):
-        y_model[k] = xm[0]
-        if k < nsteps:
-            xm = Phi @ xm + G0 * r[k] + G1 * r[k + 1]
+    y_model = reference_response(pst, r, dt)
     return dict(time=t, r=r, y=y, y_model=y_model, V=V, V_cmd=V.copy(), y_measured=ym,
                 theta=np.repeat(st.theta0[:, None], nsteps + 1, axis=1), e=np.zeros(nsteps + 1),
                 P_trace=None, plant_params=plant_params, physical=health_series(states, pst),

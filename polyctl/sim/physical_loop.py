@@ -169,7 +169,7 @@ def _run(scs, pst, controller, dt, progress):
         plant_params = {f: np.array([getattr(p, f) for p in lev])[seg] for f in _FIELDS}
         full = np.zeros((N, L["size"]))
         full[:, keep] = rec_x[:, b]
-        ym = _reference_response(pst, r[:, b], dt)
+        ym = reference_response(pst, r[:, b], dt)
         out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]), plant_params=plant_params,
                         y=np.ascontiguousarray(rec_y[:, b]), y_model=ym,
                         V=np.ascontiguousarray(rec_V[:, b]), V_cmd=np.ascontiguousarray(rec_V[:, b]),
@@ -180,8 +180,33 @@ def _run(scs, pst, controller, dt, progress):
     return out
 
 
-def _reference_response(pst: phys.PhysicalSettings, r: np.ndarray, dt: float) -> np.ndarray:
-    """``y_d = G_m r`` on the grid by the exact FOH step the controller uses."""
+def reference_response(pst: phys.PhysicalSettings, r: np.ndarray, dt: float) -> np.ndarray:
+    """``y_d = G_m r`` on the grid by the exact FOH step the physical controller uses.
+
+    Parameters
+    ----------
+    pst : PhysicalSettings
+        The controller's settings (its ``G_m``).
+    r : numpy.ndarray
+        Reference [m] at the samples.
+    dt : float
+        Sample time [s].
+
+    Returns
+    -------
+    numpy.ndarray
+        ``y_d`` [m] at the samples, from rest.
+
+    Examples
+    --------
+    >>> import numpy as np
+    >>> from polyctl.regulator import physical as phys
+    >>> from polyctl.sim.physical_loop import reference_response
+    >>> st = phys.PhysicalSettings.from_params(pc.ActuatorParams.paper())
+    >>> y = reference_response(st, np.ones(2001), 0.01)
+    >>> float(y[0]), round(float(y[-1]), 6)
+    (0.0, 1.0)
+    """
     Phi, G0, G1 = pst.model_foh(dt)
     xm = np.zeros(2)
     out = np.empty(r.size)
