@@ -22,7 +22,8 @@ from .sampled import _Discretisation, _param_levels
 from .scenario import physical_settings
 
 __all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch",
-           "health_series", "health_errors", "physical_prediction", "HEALTH_FIELDS"]
+           "health_series", "health_errors", "physical_prediction", "reference_response",
+           "HEALTH_FIELDS"]
 
 
 #: Entries of ``SimulationResult.physical`` (:func:`health_series`).
