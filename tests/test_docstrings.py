@@ -77,11 +77,6 @@ MODULES = [
 #: a name leaves the list when its example is written (test_the_pending_examples_are_current).
 #: Constants and other plain data are not functions or classes and need none.
 EXAMPLES_PENDING = {
-    "polyctl.paper.figures.fig5_data": "to be written (a t_end=16 run takes about 0.5 s)",
-    "polyctl.paper.figures.fig5_plot": "to be written, on the data of fig5_data",
-    "polyctl.paper.figures.fig6_data": "to be written (a t_end=16 run takes about 0.7 s)",
-    "polyctl.paper.figures.fig6_plot": "to be written, on the data of fig6_data",
-    "polyctl.paper.figures.reproduce": "to be written (writes every figure: tens of seconds)",
 }
 
 #: Parameters that need no entry of their own.

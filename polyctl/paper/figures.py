@@ -73,6 +73,12 @@ def fig5_data(t_end: float = 30.0, engine: str | None = None) -> dict:
     -------
     dict
         ``{"nominal": result, "changed": result}`` (see :data:`FIG5_CASES`).
+
+    Examples
+    --------
+    >>> data = fig5_data(t_end=16.0)
+    >>> sorted(data), f"{data['changed'].metrics['rms_err_after_rel']:.3f}"
+    (['changed', 'nominal'], '0.015')
     """
     return {case: simulate(sc, "str", engine=engine) for case, sc in _cases(t_end).items()}
 
@@ -94,6 +100,14 @@ def fig5_plot(data: dict, ax=None, title=None):
     -------
     control.ControlPlot
         As :func:`polyctl.plotting.controllers_plot` (one column, results overlaid).
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> cplt = fig5_plot(fig5_data(t_end=16.0))
+    >>> cplt.axes.shape
+    (3, 1)
+    >>> plt.close(cplt.figure)
     """
     runs = _ordered(data, FIG5_CASES, "fig5_plot", "case")
     if title is None and ax is None:
@@ -121,6 +135,12 @@ def fig6_data(t_end: float = 30.0, engine: str | None = None,
     -------
     dict
         ``{(case, controller): result}`` for case in :data:`FIG6_CASES`.
+
+    Examples
+    --------
+    >>> runs = fig6_data(t_end=16.0, controllers=("str", "fixed"))
+    >>> sorted(runs)
+    [('changed', 'fixed'), ('changed', 'str'), ('nominal', 'fixed'), ('nominal', 'str')]
     """
     return {(case, c): simulate(sc, c, engine=engine)
             for case, sc in _cases(t_end).items() for c in controllers}
@@ -240,6 +260,15 @@ def fig6_plot(data: dict, ax=None, title=None, signals=("output", "error", "volt
     -------
     control.ControlPlot
         As :func:`polyctl.plotting.controllers_plot`.
+
+    Examples
+    --------
+    >>> import matplotlib.pyplot as plt
+    >>> cplt = fig6_plot(fig6_data(t_end=16.0, controllers=("str", "fixed")),
+    ...                  signals=("output", "error"))
+    >>> cplt.axes.shape
+    (2, 2)
+    >>> plt.close(cplt.figure)
     """
     runs = _ordered(data, FIG6_CASES, "fig6_plot", "(case, controller)",
                     key=lambda k: k[0] if isinstance(k, tuple) else k)
@@ -371,6 +400,13 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
     -------
     dict
         The metrics written to ``metrics.json``.
+
+    Examples
+    --------
+    >>> import tempfile
+    >>> out = reproduce(tempfile.mkdtemp(), t_end=16.0, verbose=False)
+    >>> out["comparison"]["physical_rms_after_at_most_0_3pct"], out["engine"]
+    (True, 'sampled')
     """
     import matplotlib
 
