@@ -40,7 +40,7 @@ except ImportError:  # pragma: no cover - exercised in CI without the extra
     AVAILABLE = False
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measured",
-           "DIGITAL_CONSTANTS", "gate_sample", "gate_constants"]
+           "DIGITAL_CONSTANTS", "gate_sample"]
 
 #: Backends of the sampled engine.
 BACKENDS = ("numba", "numpy")
@@ -617,7 +617,7 @@ def gate_sample(d: float, gs: np.ndarray, gc: np.ndarray) -> bool:
         The gate's state ``[S, W, run]`` (:func:`~polyctl.regulator.kernels.gate_step`), updated
         in place.
     gc : ndarray, shape (9,)
-        Its constants (:func:`gate_constants`).
+        Its constants (:func:`polyctl.regulator.kernels.gate_constants`).
 
     Returns
     -------
@@ -627,52 +627,13 @@ def gate_sample(d: float, gs: np.ndarray, gc: np.ndarray) -> bool:
     Examples
     --------
     >>> from polyctl import compiled
-    >>> gc = compiled.gate_constants(5.0, 0.99, 20, 1e-4, 2.0, 0.9, 0.5, 1e-6, 1e3)
+    >>> from polyctl.regulator.kernels import gate_constants
+    >>> gc = gate_constants(5.0, 1.0, 0.2, 0.01, 1e-4)
     >>> gs = np.zeros(3)
-    >>> compiled.gate_sample(0.5, gs, gc), gs
-    (False, array([0.0025, 0.01  , 0.    ]))
+    >>> compiled.gate_sample(0.5, gs, gc), np.round(gs, 5)
+    (False, array([0.00249, 0.00995, 0.     ]))
     """
     return bool(_gate_python(d, gs, gc))
-
-
-def gate_constants(gate: float, retain: float, hold: float, y_scale: float, huber: float,
-                   consistency: float, warm: float, floor: float, coarse: float) -> np.ndarray:
-    """The row ``gc`` of :func:`_gate` from the gate's settings and the kernels' constants.
-
-    Parameters
-    ----------
-    gate : float
-        Rejection threshold in running scales [1]; 0 disables the gate.
-    retain : float
-        Weight of the past per sample, ``exp(-dt / outlier_window)`` [1].
-    hold : float
-        Rejections in a row after which a change is accepted [samples].
-    y_scale : float
-        Output scale [m].
-    huber : float
-        Clip of the scale's update (:data:`~polyctl.regulator.kernels.HUBER`) [1].
-    consistency : float
-        :data:`~polyctl.regulator.kernels.HUBER_CONSISTENCY` [1].
-    warm : float
-        Weight from which the gate judges (:data:`~polyctl.regulator.kernels.GATE_WARM`) [1].
-    floor : float
-        Smallest scale (:data:`~polyctl.regulator.kernels.GATE_FLOOR`) [1].
-    coarse : float
-        Threshold while warming up (:data:`~polyctl.regulator.kernels.GATE_COARSE`) [1].
-
-    Returns
-    -------
-    ndarray, shape (9,)
-        ``[gate, retain, hold, y_scale, consistency, huber^2 consistency, warm, floor, coarse]``.
-
-    Examples
-    --------
-    >>> from polyctl import compiled
-    >>> compiled.gate_constants(5.0, 0.99, 20, 1e-4, 2.0, 0.9, 0.5, 1e-6, 1e3)[:6]
-    array([5.0e+00, 9.9e-01, 2.0e+01, 1.0e-04, 9.0e-01, 3.6e+00])
-    """
-    return np.array([gate, retain, hold, y_scale, consistency, huber * huber * consistency, warm,
-                     floor, coarse], float)
 
 
 def numba_version() -> str | None:

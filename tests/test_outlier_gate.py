@@ -43,8 +43,7 @@ def test_gate_kernel_and_its_scalar_form_agree():
     retain, hold = math.exp(-0.01 / 2.0), 20
     S = W = run = 0.0
     gs = np.zeros(3)
-    gc = compiled.gate_constants(5.0, retain, hold, 1.0, K.HUBER, K.HUBER_CONSISTENCY,
-                                 K.GATE_WARM, K.GATE_FLOOR, K.GATE_COARSE)
+    gc = K.gate_constants(5.0, 2.0, 0.2, 0.01, 1.0)
     rejects = []
     for x in d:
         rej, S, W, run = K.gate_step(x, S, W, run, 5.0, retain, hold, K.GATE_FLOOR)

@@ -247,10 +247,8 @@ class DigitalSTR:
         #: whether the reset counter and the monitor change the dynamics (then part of `state`)
         self._aux_in_state = st.reset_threshold > 0 or st.excitation_floor > 0
         self._gated = st.outlier_gate > 0
-        self._gc = compiled.gate_constants(
-            st.outlier_gate, math.exp(-dt / st.outlier_window),
-            max(1, math.ceil(st.outlier_hold / dt - 1e-9)), st.y_scale, K.HUBER,
-            K.HUBER_CONSISTENCY, K.GATE_WARM, K.GATE_FLOOR, K.GATE_COARSE)
+        self._gc = K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
+                                    st.y_scale)
         self._gc_off = np.zeros_like(self._gc)
 
         # -- exact discretisations -----------------------------------------------------------------
@@ -830,19 +828,11 @@ class DigitalPhysical:
             if settings.adapt != bool(adapt):
                 settings = settings.replace(adapt=bool(adapt))
         self.settings = settings
-        gate = check_float(outlier_gate, "outlier_gate", "1", nonnegative=True)
-        if 0 < gate <= K.HUBER:
-            raise ValueError(f"outlier_gate must be 0 (off) or > {K.HUBER} [1], got "
-                             f"{outlier_gate!r}")
-        window = check_float(outlier_window, "outlier_window", "s", positive=True)
-        hold = check_float(outlier_hold, "outlier_hold", "s", positive=True)
+        gate, window, hold = K.check_gate(outlier_gate, outlier_window, outlier_hold)
         ys = (0.3 * self.params.dc_gain if y_scale is None
               else check_float(y_scale, "y_scale", "m", positive=True))
         self._gated = gate > 0
-        self._gc = compiled.gate_constants(gate, math.exp(-self.dt / window),
-                                           max(1, math.ceil(hold / self.dt - 1e-9)), ys, K.HUBER,
-                                           K.HUBER_CONSISTENCY, K.GATE_WARM, K.GATE_FLOOR,
-                                           K.GATE_COARSE)
+        self._gc = K.gate_constants(gate, window, hold, self.dt, ys)
         self.reset()
 
     def reset(self) -> None:

@@ -27,6 +27,8 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .._validate import check_float
+
 __all__ = [
     "N_THETA",
     "N_TRI",
@@ -63,6 +65,8 @@ __all__ = [
     "GATE_COARSE",
     "prediction",
     "gate_step",
+    "check_gate",
+    "gate_constants",
     "control_output",
     "control_derivative",
     "control_step",
@@ -1190,6 +1194,78 @@ def gate_step(d: ArrayLike, S: ArrayLike, W: ArrayLike, run: ArrayLike, gate: Ar
     S_new = np.where(restart, W_new * HUBER_CONSISTENCY * d2, S_new)
     run_new = np.where(reject, run + 1.0, 0.0)
     return reject, S_new, W_new, run_new
+
+
+def check_gate(gate, window, hold) -> tuple[float, float, float]:
+    """The outlier gate's settings, checked: ``(gate [1], window [s], hold [s])`` as floats.
+
+    Parameters
+    ----------
+    gate : float
+        Threshold in running scales [1]: 0 (off) or above :data:`HUBER` (at or below the scale's
+        clip it would reject ordinary noise).
+    window : float
+        Memory of the running scale [s], > 0.
+    hold : float
+        Rejections in a row [s] after which a change is accepted, > 0.
+
+    Returns
+    -------
+    tuple of float
+        The three values.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Naming the argument (``outlier_gate``, ``outlier_window``, ``outlier_hold``) and unit.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.kernels import check_gate
+    >>> check_gate(5, 2.0, 0.2)
+    (5.0, 2.0, 0.2)
+    """
+    g = check_float(gate, "outlier_gate", "1", nonnegative=True)
+    if 0 < g <= HUBER:
+        raise ValueError(f"outlier_gate must be 0 (off) or > {HUBER} [1] (running scales of the "
+                         f"innovation; at or below the scale's clip it would reject ordinary "
+                         f"noise), got {gate!r}")
+    return (g, check_float(window, "outlier_window", "s", positive=True),
+            check_float(hold, "outlier_hold", "s", positive=True))
+
+
+def gate_constants(gate: float, window: float, hold: float, dt: float, y_scale: float
+                   ) -> np.ndarray:
+    """The constants row of the outlier gate at sample time ``dt``, in the layout of the compiled
+    gate (:func:`polyctl.compiled.gate_sample`): ``[gate, retain, hold, y_scale,
+    HUBER_CONSISTENCY, HUBER^2 HUBER_CONSISTENCY, GATE_WARM, GATE_FLOOR, GATE_COARSE]``, with
+    ``retain = exp(-dt/window)`` and ``hold`` in whole samples (at least one).
+
+    Parameters
+    ----------
+    gate, window, hold : float
+        As :func:`check_gate` [1, s, s] (checked by the caller).
+    dt : float
+        Sample time [s].
+    y_scale : float
+        Output scale [m] the innovations are divided by.
+
+    Returns
+    -------
+    numpy.ndarray, shape (9,)
+        The row; its first three entries are the ``gate``, ``retain``, ``hold`` of
+        :func:`gate_step`.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.kernels import gate_constants
+    >>> gc = gate_constants(5.0, 2.0, 0.2, 0.01, 1e-4)
+    >>> round(float(gc[1]), 6), float(gc[2])
+    (0.995012, 20.0)
+    """
+    return np.array([gate, math.exp(-dt / window), max(1, math.ceil(hold / dt - 1e-9)), y_scale,
+                     HUBER_CONSISTENCY, HUBER * HUBER * HUBER_CONSISTENCY, GATE_WARM, GATE_FLOOR,
+                     GATE_COARSE], float)
 
 
 def signed_floor(x: ArrayLike, floor: ArrayLike) -> np.ndarray:

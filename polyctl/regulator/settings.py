@@ -626,13 +626,7 @@ class STRSettings:
             raise ValueError(f"excitation_floor must be < 1 [1] (the excitation of the normalised "
                              f"regressor is below 1), got {self.excitation_floor!r}")
         check_float(self.excitation_window, "excitation_window", "s", positive=True)
-        gate = check_float(self.outlier_gate, "outlier_gate", "1", nonnegative=True)
-        if 0 < gate <= K.HUBER:
-            raise ValueError(f"outlier_gate must be 0 (off) or > {K.HUBER} [1] (running scales of "
-                             f"the innovation; at or below the scale's clip it would reject "
-                             f"ordinary noise), got {self.outlier_gate!r}")
-        check_float(self.outlier_window, "outlier_window", "s", positive=True)
-        check_float(self.outlier_hold, "outlier_hold", "s", positive=True)
+        K.check_gate(self.outlier_gate, self.outlier_window, self.outlier_hold)
 
     @classmethod
     def default(cls, p: ActuatorParams, method: str = "paper", **changes) -> STRSettings:

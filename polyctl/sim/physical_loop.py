@@ -124,10 +124,9 @@ def _run(scs, pst, controller, dt, progress):
     rec_x = np.empty((N, B, keep.size))
     rec_rej = np.zeros((N, B), bool)
     # the outlier gate of the scenarios' settings, on the innovation against y_d + LP(e)
-    gate = np.array([st.outlier_gate for st in sts])
-    g_retain = np.array([np.exp(-dt / st.outlier_window) for st in sts])
-    g_hold = np.array([max(1, np.ceil(st.outlier_hold / dt - 1e-9)) for st in sts])
-    ys = np.array([st.y_scale for st in sts])
+    gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
+                                     st.y_scale) for st in sts])
+    gate, g_retain, g_hold, ys = gcs[:, :4].T
     g_state = (np.zeros(B), np.zeros(B), np.zeros(B))
     gated = bool(np.any(gate > 0))
     steps = range(N) if progress is None else progress(range(N))

@@ -28,7 +28,6 @@ chunk of levels.
 
 from __future__ import annotations
 
-import math
 from collections.abc import Callable, Iterable
 
 import numpy as np
@@ -457,13 +456,14 @@ def _run(scs, sts, mode, dt, progress, backend):
     # the estimator's step, with its excitation monitor always on (recorded)
     est = SampledEstimator(sts, dt, single=single, monitor=True) if adaptive else None
     aux = est.initial_aux() if adaptive else None
-    gate = per([st.outlier_gate for st in sts])
+    # the outlier gate: one constants row per scenario (kernels.gate_constants)
+    gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
+                                     st.y_scale) for st in sts])
+    gate, g_retain, g_hold = (per(gcs[:, i]) for i in range(3))
     gated = bool(np.any(gate > 0))
-    g_retain = per([math.exp(-dt / st.outlier_window) for st in sts])
-    g_hold = per([max(1, math.ceil(st.outlier_hold / dt - 1e-9)) for st in sts])
     g_state = (0.0, 0.0, 0.0) if single else (np.zeros(B), np.zeros(B), np.zeros(B))
     x_every = excitation_every(dt)
-    ysp = per([st.y_scale for st in sts])
+    ysp = per(gcs[:, 3])
     oracle_at = {}
     if mode == "oracle":
         for b, (st, (idx, lev)) in enumerate(zip(sts, levels)):
@@ -493,13 +493,12 @@ def _run(scs, sts, mode, dt, progress, backend):
     rec_Pd = np.empty((N, B, 4)) if adaptive and not single else None
     rec_rej = np.zeros((N, B), bool)
     rec_x = np.zeros((N, B))
-    cy_row = None
 
     if backend == "numba":
         rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x = _loop_compiled(
             B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn, noise,
             dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min, b2_min,
-            progress, est, (gate, g_retain, g_hold, ysp, x_every))
+            progress, est, (gcs, x_every))
     else:
         steps = range(N)
         if progress is not None:
@@ -524,9 +523,8 @@ def _run(scs, sts, mode, dt, progress, backend):
                 si += 1
                 next_switch = switches[si] if si < len(switches) else -1
             if gated:  # the measurement y + noise against the model's one-step prediction
-                cy_row = C[..., 0, :]
                 pred = K.prediction(s[..., j:j + 4], th, l1, l2)
-                y_now = (cy_row * s).sum(axis=-1)
+                y_now = (C[..., 0, :] * s).sum(axis=-1)
                 d = (y_now + s[..., nl + 1]) / ysp - pred
                 rej, *g_state = K.gate_step(d, *g_state, gate, g_retain, g_hold, K.GATE_FLOOR)
                 if np.any(rej):  # replaced by the prediction: the noise input that gives it
@@ -613,7 +611,7 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
     """The per-sample loop on :func:`polyctl.compiled.advance`, window by window of events.
 
     Same state, inputs and constants as the NumPy loop (scalars of a single run broadcast to one
-    row), ``gating = (gate, retain, hold, y_scale, x_every)``; returns the records
+    row), ``gating = (gate constants (B, 9), x_every)``; returns the records
     ``(o, V, V_cmd, theta, e, P_diag, rejected, excitation)`` of shapes ``(N, B, ...)``.
     """
     def rows(x, width=None):
@@ -639,10 +637,7 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
               rows(l1),
               rows(l2), rows(inf if vlim is None else vlim), rows(inf if vclamp is None else vclamp),
               rows(b1_min), rows(b2_min))
-    gate, g_retain, g_hold, ysp, x_every = gating
-    gc = np.array([compiled.gate_constants(*row, K.HUBER, K.HUBER_CONSISTENCY, K.GATE_WARM,
-                                           K.GATE_FLOOR, K.GATE_COARSE)
-                   for row in zip(rows(gate), rows(g_retain), rows(g_hold), rows(ysp))])
+    gc, x_every = gating
     gs = np.zeros((B, 3))
     # scenario-major records: each thread of a batch writes its own rows
     rec_o = np.zeros((B, N, 2))
