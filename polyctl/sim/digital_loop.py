@@ -25,7 +25,7 @@ from ..regulator import physical as phys
 from ..regulator.digital import DigitalPhysical, DigitalSTR
 from ..regulator.estimators import excitation_every
 from .physical_loop import health_series, reference_response
-from .scenario import Scenario, check_scenario, physical_settings
+from .scenario import Scenario, check_scenario, parameter_series, physical_settings
 
 __all__ = ["discrete_plant", "digital_closed_loop", "run_digital", "run_digital_physical"]
 
@@ -261,8 +261,7 @@ def run_digital(scenario: Scenario, adapt: bool = True, dt: float | None = None,
         if k % x_every == 0:
             excitation[k:k + x_every] = d.excitation
         x = Ad @ x + Bd * vk
-    used = [levels[i] for i in level]
-    plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
+    plant_params = parameter_series(levels, level)
     return dict(time=t, r=r, y=y, y_model=foh_lsim(st.reference_model, dt, r), V=V, V_cmd=Vc,
                 y_measured=ym, theta=th, e=e, P_trace=tr, plant_params=plant_params,
                 rejected=rejected, excitation=excitation if adapt else None)
@@ -330,8 +329,7 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
         states[k] = d.state
         rejected[k] = d.last_rejected
         x = Ad @ x + Bd * vk
-    used = [levels[i] for i in level]
-    plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
+    plant_params = parameter_series(levels, level)
     y_model = reference_response(pst, r, dt)
     return dict(time=t, r=r, y=y, y_model=y_model, V=V, V_cmd=V.copy(), y_measured=ym,
                 theta=np.repeat(st.theta0[:, None], nsteps + 1, axis=1), e=np.zeros(nsteps + 1),

@@ -61,7 +61,7 @@ from ..regulator.digital import DigitalSTR
 from ..regulator.oracle import OracleTheta
 from . import digital_loop, physical_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, loop_initial_state
-from .scenario import Scenario, physical_settings, prepare_level_reductions
+from .scenario import Scenario, parameter_series, physical_settings, prepare_level_reductions
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
            "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS", "SAMPLED_POLE_DT",
@@ -671,7 +671,7 @@ class InterconnectEngine(Engine):
         # on [t_k, t_k+1) wherever the holds start on samples
         sched = sc.plant_schedule
         used = [sc.params if sched is None else sched(float(ti)) for ti in t]
-        plant_params = {f: np.array([getattr(p, f) for p in used]) for f in ("D", "R", "C", "Cm")}
+        plant_params = parameter_series(used, np.arange(len(used)))
         return dict(time=t, r=r, y=out["y"], y_model=out["y_model"], V=out["V"],
                     V_cmd=out["V_cmd"], y_measured=out["y_f"], theta=theta, e=e, P_trace=P_trace,
                     plant_params=plant_params, physical=physical)

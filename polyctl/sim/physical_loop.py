@@ -19,7 +19,7 @@ from ..regulator import physical as phys
 from ..regulator.blocks import PHYSICAL_CONTROLLERS
 from ..regulator.digital import physical_prediction
 from .sampled import _Discretisation, _param_levels
-from .scenario import physical_settings
+from .scenario import parameter_series, physical_settings
 
 __all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch",
            "health_series", "health_errors", "physical_prediction", "reference_response",
@@ -30,7 +30,6 @@ __all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch
 HEALTH_FIELDS = ("D", "R", "C", "h_over_delta", "se_D", "se_R", "se_C", "se_kappa", "alpha",
                  "beta", "tau", "kappa", "excitation", "identifiable")
 
-_FIELDS = ("D", "R", "C", "Cm")
 
 
 def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
@@ -163,10 +162,7 @@ def _run(scs, pst, controller, dt, progress):
     out = []
     for b, st in enumerate(sts):
         idx, lev = levels[b]
-        seg = np.zeros(N, int)
-        for q, k in enumerate(idx):
-            seg[k:] = q
-        plant_params = {f: np.array([getattr(p, f) for p in lev])[seg] for f in _FIELDS}
+        plant_params = parameter_series(lev, np.searchsorted(idx, np.arange(N), side="right") - 1)
         full = np.zeros((N, L["size"]))
         full[:, keep] = rec_x[:, b]
         ym = reference_response(pst, r[:, b], dt)
@@ -207,7 +203,7 @@ def reference_response(pst: phys.PhysicalSettings, r: np.ndarray, dt: float) -> 
     >>> float(y[0]), round(float(y[-1]), 6)
     (0.0, 1.0)
     """
-    Phi, G0, G1 = pst.model_foh(dt)
+    Phi, G0, G1 = pst.model_foh(dt)  # the controller's own causal step, so y_d is its target
     xm = np.zeros(2)
     out = np.empty(r.size)
     for k in range(r.size):

@@ -19,7 +19,7 @@ from numpy.typing import ArrayLike
 from ..regulator.blocks import THETA_NAMES
 from .metrics import tracking_metrics
 from .physical_loop import health_errors
-from .scenario import Scenario
+from .scenario import Scenario, parameter_series
 
 __all__ = ["SimulationResult", "build_result", "check_and_measure", "OUTPUT_UNITS"]
 
@@ -480,8 +480,7 @@ def build_result(sc: Scenario, controller: str, engine: str, data: dict,
     t = np.asarray(data["time"])
     given = data.pop("plant_params", None)
     if given is None:
-        idx, levels = sc.plant_levels(t)
-        given = {f: np.array([getattr(p, f) for p in levels])[idx] for f in ("D", "R", "C", "Cm")}
+        given = parameter_series(*sc.plant_levels(t)[::-1])
     return SimulationResult(reference_model=sc.str_settings.reference_model, metrics=metrics,
                             controller=controller, engine=engine, scenario=sc, wall_time=wall,
                             plant_params=given, **data)

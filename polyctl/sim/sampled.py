@@ -50,14 +50,13 @@ from ..regulator.estimators import (
 from ..regulator.oracle import ORACLE_METHOD
 from ..regulator.settings import STRSettings
 from .loops import check_controller
-from .scenario import Scenario, check_scenario
+from .scenario import Scenario, check_scenario, parameter_series
 
 __all__ = ["simulate_batch", "linear_block", "batch_key"]
 
 
 
 #: Plant parameters an engine reports per sample.
-_FIELDS = ("D", "R", "C", "Cm")
 
 #: Parameter levels discretised per stacked exponential (bounds the memory of a long drift).
 _CHUNK = 512
@@ -584,10 +583,7 @@ def _run(scs, sts, mode, dt, progress, backend):
         ym = ss.lfilter(*filters[key], r[:, b])
         tr = rec_Pd[:, b].sum(axis=1) if adaptive else np.full(N, 4 * st.p0)
         idx, lev = levels[b]
-        seg = np.zeros(N, int)
-        for q, k in enumerate(idx):
-            seg[k:] = q
-        plant_params = {f: np.array([getattr(p, f) for p in lev])[seg] for f in _FIELDS}
+        plant_params = parameter_series(lev, np.searchsorted(idx, np.arange(N), side="right") - 1)
         out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]), plant_params=plant_params,
                         y=np.ascontiguousarray(rec_o[:, b, 0]), y_model=ym,
                         V=np.ascontiguousarray(rec_V[:, b]),

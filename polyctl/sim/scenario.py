@@ -24,7 +24,8 @@ from ..regulator.settings import STRSettings
 from .references import paper_reference
 from .schedules import SCHEDULE_DT, held_schedule, is_piecewise_constant
 
-__all__ = ["Scenario", "check_scenario", "physical_settings", "MAX_SAMPLES", "BYTES_PER_SAMPLE", "MODE_RTOL",
+__all__ = ["Scenario", "check_scenario", "physical_settings", "parameter_series", "MAX_SAMPLES",
+           "BYTES_PER_SAMPLE", "MODE_RTOL",
            "MAX_DEFAULT_MODES", "prepare_level_reductions"]
 
 #: Most samples a scenario may ask for, on each of its grids: the engines' ``t_end/dt + 1``, the
@@ -832,3 +833,29 @@ def physical_settings(scenario: Scenario, controller: str = "physical") -> Physi
             v_limit=st.v_limit)
     adapt = controller == "physical"
     return base if base.adapt == adapt else base.replace(adapt=adapt)
+
+
+def parameter_series(levels, index) -> dict:
+    """``{"D", "R", "C", "Cm": array}``: the plant's parameters on each sample interval.
+
+    Parameters
+    ----------
+    levels : sequence of ActuatorParams
+        The distinct plants.
+    index : array_like of int
+        Which of them holds on each sample interval.
+
+    Returns
+    -------
+    dict of numpy.ndarray
+        One array per changeable field [SI units], shaped like ``index``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.scenario import parameter_series
+    >>> p = pc.ActuatorParams.paper()
+    >>> parameter_series([p, p.scaled(D=0.5)], [0, 0, 1])["D"]
+    array([2.e-10, 2.e-10, 1.e-10])
+    """
+    index = np.asarray(index, int)
+    return {f: np.array([getattr(p, f) for p in levels])[index] for f in ("D", "R", "C", "Cm")}
