@@ -360,3 +360,11 @@ def test_extra_dynamics_are_refused_where_they_cannot_be_exact():
         sc.replace(mechanics=ct.tf([1.0], [1.0, -0.5], 0.01))
     with pytest.raises(ValueError, match="delay"):
         sc.replace(delay=-0.01)
+
+
+@pytest.mark.parametrize("bad, kind", [(-1.0, ValueError), (0.0, ValueError), (float("nan"), ValueError),
+                                       ("1 V", TypeError)])
+def test_a_bad_supervisor_limit_is_named_before_any_work(bad, kind):
+    # the factories of the named laws take the limit first: the check must come before them
+    with pytest.raises(kind, match="supervisor option v_limit"):
+        pc.simulate(SHORT, "str", engine="digital", supervisor={"v_limit": bad})

@@ -26,6 +26,7 @@ import math
 import control as ct
 import numpy as np
 
+from .._validate import check_positive_or_inf
 from ..regulator import physical as phys
 from ..regulator.blocks import CONTROLLERS, PHYSICAL_CONTROLLERS, THETA_NAMES
 from ..regulator.digital import DigitalPhysical, DigitalSTR
@@ -474,7 +475,7 @@ def check_supervisor(value) -> dict | None:
     Raises
     ------
     TypeError, ValueError
-        Another type, or an unknown option.
+        Another type, an unknown option, or a ``v_limit`` [V] that is not > 0 (``inf``: none).
 
     Examples
     --------
@@ -492,7 +493,10 @@ def check_supervisor(value) -> dict | None:
     unknown = sorted(set(value) - set(_SUPERVISOR_OPTIONS))
     if unknown:
         raise ValueError(f"unknown supervisor options {unknown}; valid: {list(_SUPERVISOR_OPTIONS)}")
-    return dict(value)
+    out = dict(value)
+    if out.get("v_limit") is not None:  # checked here: the controller factories take it first
+        out["v_limit"] = check_positive_or_inf(out["v_limit"], "supervisor option v_limit", "V")
+    return out
 
 
 _SUPERVISOR_OPTIONS = ("v_limit", "fallback", "error_limit", "window", "rms_limit", "rms_window",
