@@ -48,6 +48,7 @@ try:  # numba is optional
 except ImportError:  # pragma: no cover - exercised in CI without the extra
     numba = None
     AVAILABLE = False
+    prange = range  # the kernels' batch loop, run as plain Python
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measured", "digital_ready",
            "DIGITAL_CONSTANTS", "gate_sample", "PHYSICAL_CONSTANTS", "PHYSICAL_SCRATCH",
@@ -1274,28 +1275,6 @@ def _physical_sample(c, x, r, y, gs, gc, xn, S):
     return V, ok, rejected
 
 
-# the physical controller's step in plain Python: the same source, with its helpers in plain
-# Python too (a namespace of its own, so that the compiled helpers below do not replace them)
-_python_names = dict(globals())
-for _name in ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
-              "_physical_prediction", "_physical_sample"):
-    _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
-_python_names["_gate"] = _gate_python
-_physical_step_python = _python_names["_physical_step"]
-
-if AVAILABLE:
-    # division by zero gives inf or NaN as in NumPy (the guard then keeps the last good state),
-    # no ZeroDivisionError, and no test on every division
-    _njit_numpy = njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-    _psum_block = _njit_numpy(_psum_block)
-    _psum_part = _njit_numpy(_psum_part)
-    _psum = _njit_numpy(_psum)
-    _physical_solve = _njit_numpy(_physical_solve)
-    _physical_step = _njit_numpy(_physical_step)
-    _physical_prediction = _njit_numpy(_physical_prediction)
-    _physical_sample = _njit_numpy(_physical_sample)
-
-
 def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_th, ev_has_th,
                      ev_lo, ev_hi, rn, noise, c, x, th_true, xn, S, gc, gs, keep,
                      rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd):
@@ -1375,6 +1354,34 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
             sb[nl + 1] = noise[b, k + 1]
 
 
+# the physical controller's step in plain Python: the same source, with its helpers in plain
+# Python too (a namespace of its own, so that the compiled helpers below do not replace them)
+_python_names = dict(globals())
+for _name in ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
+              "_physical_prediction", "_physical_sample", "_physical_kernel"):
+    _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
+_python_names["_gate"] = _gate_python
+#: :func:`_physical_step` as plain Python (:func:`polyctl.regulator.physical.sampled_step`).
+physical_step_python = _python_names["_physical_step"]
+#: :func:`_physical_sample` as plain Python (the NumPy backend of DigitalPhysical).
+physical_sample_python = _python_names["_physical_sample"]
+#: :func:`_physical_prediction` as plain Python.
+physical_prediction_python = _python_names["_physical_prediction"]
+_physical_kernel_python = _python_names["_physical_kernel"]
+
+if AVAILABLE:
+    # division by zero gives inf or NaN as in NumPy (the guard then keeps the last good state),
+    # no ZeroDivisionError, and no test on every division
+    _njit_numpy = njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+    _psum_block = _njit_numpy(_psum_block)
+    _psum_part = _njit_numpy(_psum_part)
+    _psum = _njit_numpy(_psum)
+    _physical_solve = _njit_numpy(_physical_solve)
+    _physical_step = _njit_numpy(_physical_step)
+    _physical_prediction = _njit_numpy(_physical_prediction)
+    _physical_sample = _njit_numpy(_physical_sample)
+
+
 if AVAILABLE:
     _physical_serial = _njit_numpy(_physical_kernel)
     _physical_parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True,
@@ -1383,9 +1390,10 @@ else:  # pragma: no cover
     _physical_serial = _physical_parallel = None
 
 
-def physical_advance(*args) -> None:
-    """Run :func:`_physical_kernel` compiled (serial for one scenario, parallel for a batch);
-    the first call in a process that compiles says so once on stderr.
+def physical_advance(*args, backend: str = "numba") -> None:
+    """Run :func:`_physical_kernel`: compiled (serial for one scenario, parallel for a batch; the
+    first call in a process that compiles says so once on stderr) or, with ``backend="numpy"``,
+    the same source as plain Python.
 
     Parameters
     ----------
@@ -1393,11 +1401,14 @@ def physical_advance(*args) -> None:
         The arguments of :func:`_physical_kernel`, arrays it updates in place (the states and
         records of every scenario of the batch);
         :func:`polyctl.sim.physical_loop.simulate_physical_batch` assembles them.
+    backend : {"numba", "numpy"}
+        Compiled, or plain Python (no numba needed; the same numbers, about a thousand times
+        slower).
 
     Examples
     --------
-    :func:`~polyctl.sim.physical_loop.simulate_physical_batch` calls it for
-    ``backend="numba"``; ``backend="numpy"`` runs the vectorised loop, to the same numbers:
+    :func:`~polyctl.sim.physical_loop.simulate_physical_batch` calls it; ``backend="numpy"``
+    runs the same source uncompiled, to the same numbers:
 
     >>> from polyctl.sim.physical_loop import simulate_physical_batch
     >>> sc = pc.scenarios.paper(t_end=1.0)
@@ -1405,6 +1416,9 @@ def physical_advance(*args) -> None:
     >>> a["y"].shape
     (101,)
     """
+    if backend == "numpy":
+        _physical_kernel_python(*args)
+        return
     _call_compiled(_physical_serial if args[5].shape[0] == 1 else _physical_parallel,
                    "the physical controllers' sampled loop", args)
 

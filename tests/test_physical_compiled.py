@@ -1,5 +1,7 @@
-"""The physical controller's scalar step (``polyctl.compiled._physical_step``) is the vectorised
-``physical.sampled_step``: over long closed-loop runs, compiled and as plain Python."""
+"""The physical controller's one source, the scalar step ``polyctl.compiled._physical_step``,
+runs the same compiled by numba and as plain Python (``physical.sampled_step``, the NumPy
+backend): over long closed-loop runs. Its correctness against the model is in test_physical.py
+(the oracle's tracking, the TR-BDF2 filter against the exact discretisation)."""
 
 import math
 
@@ -17,11 +19,10 @@ DT = 0.01
 needs_numba = pytest.mark.skipif(getattr(compiled, "TURNED_OFF", False),
                                  reason="run with --without-numba")
 
-#: 1e-12 of each state entry's (and V's) peak over the run. The two forms do the same
-#: arithmetic in the same order (the sums over the modes in NumPy's pairwise order); only the
-#: 2 x 2 and 4 x 4 products (BLAS with fused multiply-adds) and exp (NumPy's SIMD kernel)
-#: round differently, by an ulp, and the closed loop does not amplify that: measured 1e-15 to
-#: 2e-14 at 20 modes, 3e-13 at 150 (the w-filter's ``y - sum z`` cancels ~kappa-fold).
+#: 1e-12 of each state entry's (and V's) peak over the run. Both runs execute one source in the
+#: same order (numba with fastmath off keeps IEEE order); only exp/expm1 (LLVM's against the C
+#: library's) may round differently, by an ulp, and the closed loop does not amplify an ulp
+#: beyond ~1e-13 (the w-filter's ``y - sum z`` cancels ~kappa-fold: 3e-13 at 150 modes).
 RTOL = 1e-12
 
 #: Samples where the measurement is missing and where it jumps by 0.3 mm (not gated here: the
@@ -109,15 +110,6 @@ def test_compiled_step_is_sampled_step_in_closed_loop(case):
                               [True, True, True, st.estimate_kappa])
 
 
-def test_plain_python_step_is_sampled_step():
-    """The same source without numba (what runs where numba is not installed)."""
-    for ch in ({}, dict(n_modes=150, v_limit=0.05, lowpass_cutoff=math.inf)):
-        st = ph.PhysicalSettings.from_params(P, **ch)
-        ref = closed_loop(st, 6.0, reference_step(st))
-        got = closed_loop(st, 6.0, scalar_step(st, compiled._physical_step_python))
-        assert_same(got, ref, ch)
-
-
 def test_the_sums_round_as_numpy_sums():
     rng = np.random.default_rng(0)
     for n in [*range(1, 40), 127, 128, 129, 135, 136, 207, 255, 256, 257, 300, 399, 400]:
@@ -150,7 +142,7 @@ def test_constant_layout_is_named_and_complete():
 def test_a_non_finite_sample_keeps_the_last_good_state(kernel):
     if kernel == "compiled" and getattr(compiled, "TURNED_OFF", False):
         pytest.skip("run with --without-numba")
-    fn = compiled._physical_step if kernel == "compiled" else compiled._physical_step_python
+    fn = compiled._physical_step if kernel == "compiled" else compiled.physical_step_python
     st = ph.PhysicalSettings.from_params(P)
     step = scalar_step(st, fn)
     x = ph.initial_state(st)

@@ -894,7 +894,8 @@ def physical_prediction(x, r, dt: float, settings: phys.PhysicalSettings) -> np.
     ``y_d`` is ``G_m``'s output advanced to this sample (its exact FOH step from the previous
     reference to ``r``) and ``LP(y - y_d)`` the controller's low-passed tracking error of the
     previous sample; the outlier gate judges the measurement against it
-    (:func:`~polyctl.regulator.kernels.gate_step`). Before the first sample: ``y_d``.
+    (:func:`~polyctl.regulator.kernels.gate_step`). Before the first sample: ``y_d``. The
+    controller's own scalar source (``polyctl.compiled._physical_prediction``), per entry.
 
     Parameters
     ----------
@@ -920,16 +921,15 @@ def physical_prediction(x, r, dt: float, settings: phys.PhysicalSettings) -> np.
     >>> float(physical_prediction(phys.initial_state(st), 1e-4, 0.01, st))
     0.0
     """
-    L = phys.layout(settings.n_modes)
     x = np.asarray(x, float)
-    mem = L["mem"].start
-    r_prev, started = x[..., mem + 2], x[..., mem + 4]
     r = np.asarray(r, float)
-    Phi, G0, G1 = settings.model_foh(dt)
-    xm = x[..., L["ym"]]
-    yd = xm[..., 0] * Phi[0, 0] + xm[..., 1] * Phi[0, 1] + r_prev * G0[0] + r * G1[0]
-    lp = x[..., L["lp"].start] if math.isfinite(settings.lowpass_cutoff) else 0.0
-    return np.where(started > 0.5, yd + lp, xm[..., 0])
+    c = phys.scalar_constants(settings, dt)
+    shape = np.broadcast_shapes(x.shape[:-1], r.shape)
+    xs = np.broadcast_to(x, shape + x.shape[-1:]).reshape(-1, x.shape[-1])
+    rs = np.broadcast_to(r, shape).ravel()
+    out = np.array([compiled.physical_prediction_python(c, xs[i], float(rs[i]))
+                    for i in range(len(xs))])
+    return out.reshape(shape)
 
 
 class DigitalPhysical:
@@ -938,10 +938,9 @@ class DigitalPhysical:
     The controller of :mod:`polyctl.regulator.physical` (online estimates of ``R/Cm``,
     ``1/(Cm C)`` and ``h^2/D``, and model following through the inverse of the estimated
     physical model) as an object a real-time loop steps, like :class:`DigitalSTR`. Each sample
-    runs the scalar form of :func:`~polyctl.regulator.physical.sampled_step` compiled with
-    numba (``polyctl.compiled._physical_step``, the outlier gate included; the same numbers to
-    1e-12 relative), or with ``backend="numpy"`` the vectorised reference itself (about
-    0.3-0.5 ms of Python a sample at 20 modes).
+    runs the controller's one scalar source (``polyctl.compiled._physical_step``, the outlier
+    gate included) compiled with numba, or with ``backend="numpy"`` the same source as plain
+    Python (about a millisecond a sample at 20 modes; the same numbers).
 
     Parameters
     ----------
@@ -967,9 +966,9 @@ class DigitalPhysical:
         larger of :data:`~polyctl.regulator.kernels.GATE_PRIOR` output scales and this, so it
         judges from the first sample (as :class:`DigitalSTR`).
     backend : {None, "numba", "numpy"}
-        The step: compiled (:func:`polyctl.compiled.physical_sample`, a few microseconds) or the
-        vectorised :func:`~polyctl.regulator.physical.sampled_step`; None picks numba when it is
-        installed (:func:`polyctl.compiled.resolve_backend`).
+        The step (:func:`polyctl.compiled.physical_sample`): compiled (a few microseconds) or
+        its source as plain Python; None picks numba when it is installed
+        (:func:`polyctl.compiled.resolve_backend`).
     warm_up : bool
         Compile (or load from numba's cache) the compiled step now, so that no call of
         :meth:`step` pays for it (:meth:`warm_up`); with the NumPy backend, nothing.
@@ -1118,26 +1117,15 @@ class DigitalPhysical:
             self.rejected += 1
             self.last_rejected = True
             yv = math.nan
-        if self.backend == "numba":
-            return self._step_compiled(rv, yv)
-        if self._gated and not math.isnan(yv):
-            d = (yv - float(physical_prediction(self._x, rv, self.dt, self.settings))) / self._gc[3]
-            if compiled.gate_sample(d, self._gs, self._gc):
-                self.rejected += 1
-                self.last_rejected = True
-                yv = math.nan
-        x, V = phys.sampled_step(self._x, rv, yv, self.dt, self.settings)
-        V = float(V)
-        if not (math.isfinite(V) and np.all(np.isfinite(x))):  # keep the last good state
-            return 0.0
-        self._x = x
-        return V
+        return self._step_kernel(rv, yv)
 
-    def _step_compiled(self, rv: float, yv: float) -> float:
-        """:meth:`step` after its checks on the compiled kernel: the gate and the sample in one
-        call (:func:`polyctl.compiled.physical_sample`), the state updated in place."""
-        V, _, rejected = compiled.physical_sample(self._c, self._x, rv, yv, self._gs, self._gc,
-                                                  self._xn, self._S)
+    def _step_kernel(self, rv: float, yv: float) -> float:
+        """:meth:`step` after its checks: the gate and the sample in one call of the one source
+        (:func:`polyctl.compiled.physical_sample`, compiled, or its plain-Python run for the
+        NumPy backend), the state updated in place."""
+        sample = (compiled.physical_sample if self.backend == "numba"
+                  else compiled.physical_sample_python)
+        V, _, rejected = sample(self._c, self._x, rv, yv, self._gs, self._gc, self._xn, self._S)
         if rejected:
             self.rejected += 1
             self.last_rejected = True

@@ -700,39 +700,6 @@ def _bank_rhs(z, sa, sk, f, y, V, mdl, lf):
     return dz, dsa, dsk, df
 
 
-def _bank_solve(c, bz, bsa, bsk, bf, y, V, mdl, lf):
-    """Solve ``x - c f(x) = b`` for the filter bank (``f`` of :func:`_bank_rhs`), O(N).
-
-    The w-filter and sensitivity blocks are ``diag(1 + c p) + c g 1 1^T``: Sherman-Morrison;
-    the blocks are solved in their triangular order (z, then the sensitivities, then the filters).
-    """
-    p, k, r, g, _, _ = mdl
-    d = 1.0 + c * p
-    cg = c * g
-    den = 1.0 + cg * (1.0 / d).sum(axis=-1)
-    rhs = bz + (cg * y)[..., None]
-    S = (rhs / d).sum(axis=-1) / den
-    z = (rhs - (cg * S)[..., None]) / d
-    w = (y - S) / (1.0 + r)
-    dz = -p * z + (k * w)[..., None]
-    rhs = bsa - c * dz
-    T = (rhs / d).sum(axis=-1) / den
-    sa = (rhs - (cg * T)[..., None]) / d
-    rhs = bsk + (cg * w)[..., None]
-    U = (rhs / d).sum(axis=-1) / den
-    sk = (rhs - (cg * U)[..., None]) / d
-    wt = -T / (1.0 + r)
-    wk = -(U + r * w) / (1.0 + r)
-    u = np.stack([V + 0.0 * y, y, w, wt, wk], axis=-1)
-    q = 1.0 / (1.0 + c * lf)
-    a = (bf[..., 0::2] + c * lf * u) * q
-    b = (bf[..., 1::2] + c * lf * a) * q
-    f = np.empty_like(bf)
-    f[..., 0::2] = a
-    f[..., 1::2] = b
-    return z, sa, sk, f
-
-
 def _regression(f, mdl, lf):
     """Gradient ``psi`` [V] and prediction error ``e`` [V] of the filtered voltage."""
     _, _, _, _, alpha, beta = mdl
@@ -968,6 +935,11 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
 
     Notes
     -----
+    This runs the controller's one source, the scalar ``polyctl.compiled._physical_step`` (as
+    plain Python, once per entry of the leading axes): the NumPy backend of the engines and of
+    :class:`~polyctl.regulator.DigitalPhysical` run the same source, numba compiles it, and the
+    C code generator translates it. A state that turns non-finite is returned as it is.
+
     Per call: (1) ``G_m`` advances by its exact FOH step from ``r_prev`` to ``r``; (2) the filter
     bank by one TR-BDF2 step with ``y_c`` linear from ``yc_prev`` to ``y_c`` and ``V_prev`` held; (3) the
     estimator takes the exact Sherman-Morrison step of the weighted least squares
@@ -978,101 +950,23 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
     st = _check_settings(settings)
     x = _state(x, st)
     dt = check_float(dt, "dt", "s", positive=True)
-    L = layout(st.n_modes)
-    mem = L["mem"].start
-    y_prev, V_prev, r_prev, w_prev, started, ein_prev = (x[..., mem + i] for i in range(_N_MEM))
     yr = np.asarray(y, dtype=float)
-    ok = np.isfinite(yr)
     rr = np.asarray(r, dtype=float)
-    rr = np.where(np.isfinite(rr), rr, r_prev)
     shape = np.broadcast_shapes(x.shape[:-1], yr.shape, rr.shape)
-    xn = np.array(np.broadcast_to(x, shape + (x.shape[-1],)), dtype=float)
-    rr = np.broadcast_to(rr, shape)
-    ok = np.broadcast_to(ok, shape)
-    first = started < 0.5
-    r0 = np.where(first, rr, r_prev)
-    lf = st.filter_pole
-    # (1) reference model
-    Phi, G0, G1 = st.model_foh(dt)
-    xm = x[..., L["ym"]]
-    xm_new = xm @ Phi.T + r0[..., None] * G0 + rr[..., None] * G1
-    xn[..., L["ym"]] = np.where(first[..., None], xm, xm_new)
-    # the controller's measurement y_c = y_d + LP(y - y_d), the low-pass exact for a linear input
-    yd = xn[..., 0]
-    ein = np.where(ok, yr - yd, ein_prev)
-    phi_l, g0_l, g1_l = st.lowpass_foh(dt)
-    lp = x[..., L["lp"].start]
-    lp_new = np.where(first, ein, phi_l * lp + g0_l * ein_prev + g1_l * ein)
-    xn[..., L["lp"].start] = lp_new
-    ym = yd + lp_new
-    y0 = np.where(first, ym, y_prev)
-    # (2) filter bank, TR-BDF2 with the estimates of the previous sample
-    th = x[..., L["theta"]]
-    mdl = _model(th, st)
-    z, sa, sk, f = x[..., L["z"]], x[..., L["s_tau"]], x[..., L["s_kap"]], x[..., L["f"]]
-    c = 0.5 * _GAMMA * dt
-    fz, fa, fk, ff = _bank_rhs(z, sa, sk, f, y0, V_prev, mdl, lf)
-    yg = y0 + _GAMMA * (ym - y0)
-    s1 = _bank_solve(c, z + c * fz, sa + c * fa, sk + c * fk, f + c * ff, yg, V_prev, mdl, lf)
-    a1 = 1.0 / (_GAMMA * (2.0 - _GAMMA))
-    a0 = (1.0 - _GAMMA) ** 2 * a1
-    s2_ = _bank_solve(c, a1 * s1[0] - a0 * z, a1 * s1[1] - a0 * sa, a1 * s1[2] - a0 * sk,
-                      a1 * s1[3] - a0 * f, ym, V_prev, mdl, lf)
-    keep = first[..., None]
-    for name, new, old in zip(("z", "s_tau", "s_kap", "f"), s2_, (z, sa, sk, f)):
-        xn[..., L[name]] = np.where(keep, old, new)
-    # (3) estimator
-    f_new = xn[..., L["f"]]
-    psi, e = _regression(f_new, mdl, lf)
-    psi_n, e_n = psi * (st.mask / st.v_scale), e / st.v_scale
-    act = (ok & ~first & np.all(np.isfinite(psi_n), axis=-1) & np.isfinite(e_n))
-    psi_n = np.where(act[..., None], psi_n, 0.0)
-    e_n = np.where(act, e_n, 0.0)
-    m2 = 1.0 + (psi_n * psi_n).sum(axis=-1)
-    P = _unpack(x[..., L["P"]])
-    if st.adapt:
-        # stabilised forgetting (eigenvalues stay in [0, p_max] for forgetting dt <= 1), then the
-        # exact information update P^-1 += dt psi_n psi_n^T / m^2 (Sherman-Morrison)
-        bd = min(st.forgetting * dt, 1.0)
-        Pf = P + bd * (P - (P @ P) / st.p_max)
-        Pp = (Pf @ psi_n[..., None])[..., 0]
-        den = m2 + dt * (psi_n * Pp).sum(axis=-1)
-        lo, up = st.bounds
-        step = Pp * (dt * e_n / den)[..., None]
-        if math.isfinite(st.rate_limit):  # the trust region of rate_limit
-            step = np.clip(step, -st.rate_limit * dt, st.rate_limit * dt)
-        th_new = np.clip(th + step, lo, up)
-        P_new = Pf - (Pp[..., :, None] * Pp[..., None, :]) * (dt / den)[..., None, None]
-        fd = np.where(act, _dead_zone(e_n * st.v_scale, st.dead_zone), 0.0)
-        th_new = th + fd[..., None] * (th_new - th)
-        P_new = P + fd[..., None, None] * (P_new - P)
-        xn[..., L["theta"]] = th_new
-        xn[..., L["P"]] = _pack(P_new)
-    a_s = 1.0 - math.exp(-dt / st.residual_window)
-    s2 = x[..., L["s2"].start]
-    xn[..., L["s2"].start] = np.where(act, s2 + a_s * (e_n * e_n / m2 - s2), s2)
-    a_x = 1.0 - math.exp(-dt / st.excitation_window)
-    info = _pack(psi_n[..., :, None] * psi_n[..., None, :] / m2[..., None, None])
-    ex = x[..., L["ex"]]
-    xn[..., L["ex"]] = np.where(act[..., None], ex + a_x * (info - ex), ex)
-    # (4) law on the new estimates
-    mdl_new = _model(xn[..., L["theta"]], st)
-    x_pred = xn[..., L["ym"]] @ Phi.T + rr[..., None] * G0 + (2.0 * rr - r0)[..., None] * G1
-    yd_rate = (x_pred[..., 0] - yd) / dt
-    y_law = ym
-    decay = -math.expm1(-st.lam * dt) / dt
-    _, _, rr_m, _, alpha, beta = mdl_new
-    w = (y_law - xn[..., L["z"]].sum(axis=-1)) / (1.0 + rr_m)
-    w_mean = np.where(first, w, 1.5 * w - 0.5 * w_prev)
-    V = _saturate(alpha * (yd_rate - decay * (y_law - yd)) + beta * w_mean, st)
-    xn[..., mem] = ym
-    xn[..., mem + 1] = V
-    xn[..., mem + 2] = rr
-    xn[..., mem + 3] = w
-    xn[..., mem + 4] = 1.0
-    xn[..., mem + 5] = ein
-    return xn, V
-
+    n = x.shape[-1]
+    xs = np.array(np.broadcast_to(x, shape + (n,)), dtype=float).reshape(-1, n)
+    rs = np.broadcast_to(rr, shape).ravel()
+    ys = np.broadcast_to(yr, shape).ravel()
+    c = scalar_constants(st, dt)
+    S = compiled.physical_scratch(st.n_modes)
+    xn = np.empty(n)
+    V = np.empty(len(xs))
+    for i in range(len(xs)):
+        V[i], ok = compiled.physical_step_python(c, xs[i], float(rs[i]), float(ys[i]), xn, S)
+        if not ok:  # returned as it is (the step's guard would keep the last good state)
+            xs[i] = xn
+            V[i] = xn[-5]
+    return xs.reshape(shape + (n,)), V.reshape(shape)
 
 
 def scalar_constants(settings: PhysicalSettings, dt: float) -> np.ndarray:

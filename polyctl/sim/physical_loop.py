@@ -4,12 +4,12 @@
 (:mod:`polyctl.regulator.physical`), ``"physical_fixed"`` runs the same law frozen at the nominal
 parameters and ``"physical_oracle"`` the same law with the true plant's parameters at every sample.
 The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
-(zero-order hold) once per parameter level, batched over scenarios, and one
-:func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement ``y + noise``,
-behind the same outlier gate as the STR's (the settings' ``outlier_gate``; a rejected sample is
-a dropout for the controller), judged against :func:`physical_prediction`. With numba the whole
-loop runs compiled (:func:`polyctl.compiled.physical_advance`: the scalar form of
-``sampled_step``, one scenario per thread), to the same numbers to 1e-12 relative.
+(zero-order hold) once per parameter level, batched over scenarios, and the controller's sample
+(:func:`~polyctl.regulator.physical.sampled_step`) on the measurement ``y + noise``, behind the
+same outlier gate as the STR's (the settings' ``outlier_gate``; a rejected sample is a dropout
+for the controller), judged against :func:`physical_prediction`. The loop is one scalar source,
+:func:`polyctl.compiled.physical_advance`: compiled with numba (one scenario per thread) or run
+as plain Python (the NumPy backend), to the same numbers.
 """
 
 from __future__ import annotations
@@ -50,9 +50,9 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     progress : callable, optional
         Wraps the iterator over samples (e.g. ``tqdm.tqdm``).
     backend : {None, "numba", "numpy"}
-        The loop compiled (:func:`polyctl.compiled.physical_advance`) or vectorised over the
-        batch with :func:`~polyctl.regulator.physical.sampled_step`; None picks numba when it is
-        installed. The numbers agree to 1e-12 relative.
+        The loop (:func:`polyctl.compiled.physical_advance`) compiled or run as plain Python
+        (about a thousand times slower); None picks numba when it is installed. The numbers
+        agree to 1e-12 relative.
 
     Returns
     -------
@@ -123,68 +123,26 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
     theta_true = x[:, L["theta"]].copy()
     for b, v in truth.pop(0, ()):
         theta_true[b] = v
-    s = np.zeros((B, nl + 2))
-    s[:, nl + 1] = noise[0]
     keep = np.r_[np.arange(L["theta"].start, L["theta"].stop), np.arange(L["P"].start, L["P"].stop),
                  np.arange(L["s2"].start, L["s2"].stop), np.arange(L["ex"].start, L["ex"].stop)]
-    rec_y = np.empty((N, B))
-    rec_m = np.empty((N, B))
-    rec_V = np.empty((N, B))
-    rec_x = np.empty((N, B, keep.size))
-    rec_rej = np.zeros((N, B), bool)
     # the outlier gate of the scenarios' settings, on the innovation against y_d + LP(e)
     gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
                                      st.y_scale) for st in sts])
-    gate, g_retain, g_hold, ys = gcs[:, :4].T
     # judging from the first sample: the prior scale, or the scenario's noise where larger
-    g_state = tuple(K.gate_initial([K.gate_prior(sc.noise_std, st.y_scale)
-                                    for sc, st in zip(scs, sts)]).T)
-    gated = bool(np.any(gate > 0))
-    if backend == "numba":
-        rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd = _loop_compiled(
-            B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
-            theta_true, gcs, np.stack(g_state, axis=-1), keep, progress)
-        return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x,
-                        dt, rec_yd)
-    steps = range(N) if progress is None else progress(range(N))
-    si = 0
-    next_switch = switches[0] if switches else -1
-    for k in steps:
-        if k == next_switch:
-            if k in disc.events:
-                for b, Mb, Cb in disc.at(k):
-                    M[b], C[b] = Mb, Cb
-            for b, v in truth.get(k, ()):
-                theta_true[b] = v
-            si += 1
-            next_switch = switches[si] if si < len(switches) else -1
-        y = np.einsum("bi,bi->b", C[:, 0, :], s)
-        meas = y + s[:, nl + 1]
-        if oracle:
-            x[:, L["theta"]] = theta_true
-        if gated:
-            d = (meas - physical_prediction(x, r[k], dt, pst)) / ys
-            rej, *g_state = K.gate_step(d, *g_state, gate, g_retain, g_hold, K.GATE_FLOOR)
-            if np.any(rej):  # treated as a dropout: filters hold, the estimator skips
-                rec_rej[k] = rej
-                meas = np.where(rej, np.nan, meas)
-        x, V = phys.sampled_step(x, r[k], meas, dt, pst)
-        V = np.broadcast_to(V, (B,))
-        rec_y[k], rec_m[k], rec_V[k] = y, y + s[:, nl + 1], V
-        rec_x[k] = x[:, keep]
-        if k == nsteps:
-            break
-        s[:, nl] = V
-        s[:, :nl] = np.einsum("bij,bj->bi", M, s)
-        s[:, nl + 1] = noise[k + 1]
-    return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, dt)
+    g_state = K.gate_initial([K.gate_prior(sc.noise_std, st.y_scale) for sc, st in zip(scs, sts)])
+    rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd = _loop(
+        B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
+        theta_true, gcs, g_state, keep, progress, backend)
+    return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x,
+                    rec_yd)
 
 
-def _loop_compiled(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
-                   theta_true, gcs, gate_state, keep, progress):
-    """The loop of :func:`_run` on :func:`polyctl.compiled.physical_advance`, window by window
-    of events (as the STR's, :func:`polyctl.sim.sampled._loop_compiled`); returns the records
-    ``(y, measured, V, rejected, kept states, y_d)`` of shapes ``(N, B, ...)``."""
+def _loop(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
+          theta_true, gcs, gate_state, keep, progress, backend):
+    """The loop of :func:`_run` on :func:`polyctl.compiled.physical_advance` (compiled, or its
+    source as plain Python for the NumPy backend), window by window of events (as the STR's,
+    :func:`polyctl.sim.sampled._loop_compiled`); returns the records ``(y, measured, V,
+    rejected, kept states, y_d)`` of shapes ``(N, B, ...)``."""
     s = np.zeros((B, nl + 2))
     s[:, nl + 1] = noise[0]
     M = np.ascontiguousarray(M)
@@ -210,7 +168,8 @@ def _loop_compiled(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noi
             switches, truth, disc, M, C, N):
         compiled.physical_advance(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_th,
                                   ev_has_th, ev_lo, ev_hi, rn, noise2, c, x, th_true, xn, S, gc,
-                                  gs, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd)
+                                  gs, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd,
+                                  backend=backend)
         if ticks is not None:
             for _ in range(k1 - k0):
                 next(ticks, None)
@@ -218,8 +177,7 @@ def _loop_compiled(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noi
                                                  rec_yd))
 
 
-def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, dt,
-             rec_yd=None):
+def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd):
     """One dict of result fields per scenario from the records ``(N, B, ...)``."""
     out = []
     for b in range(len(scs)):
@@ -227,9 +185,7 @@ def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, r
         plant_params = parameter_series(lev, np.searchsorted(idx, np.arange(N), side="right") - 1)
         full = np.zeros((N, L["size"]))
         full[:, keep] = rec_x[:, b]
-        # y_d: the controller's own G_m state (the same FOH recursion), or computed apart
-        ym = (reference_response(pst, r[:, b], dt) if rec_yd is None
-              else np.ascontiguousarray(rec_yd[:, b]))
+        ym = np.ascontiguousarray(rec_yd[:, b])  # y_d: the controller's own G_m state
         out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]), plant_params=plant_params,
                         y=np.ascontiguousarray(rec_y[:, b]), y_model=ym,
                         V=np.ascontiguousarray(rec_V[:, b]), V_cmd=np.ascontiguousarray(rec_V[:, b]),
