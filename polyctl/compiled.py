@@ -727,7 +727,7 @@ PHYSICAL_CONSTANTS = _named_slices((
     ("gamma", 1), ("c", 1), ("a0", 1), ("a1", 1), ("rho", 1), ("mask_scale", 4), ("v_scale", 1),
     ("adapt", 1), ("forget", 1), ("p_max", 1), ("lo", 4), ("up", 4), ("rate", 1),
     ("dead_zone", 1), ("a_s", 1), ("a_x", 1), ("decay", 1), ("v_limit", 1), ("lp_finite", 1),
-    ("n_modes", 1)))
+    ("n_modes", 1), ("n_known", 1)))
 
 # offsets of the named constants, as plain ints (numba freezes module-level ints)
 _C_DT = PHYSICAL_CONSTANTS["dt"].start
@@ -756,6 +756,7 @@ _C_DECAY = PHYSICAL_CONSTANTS["decay"].start
 _C_VLIM = PHYSICAL_CONSTANTS["v_limit"].start
 _C_LPF = PHYSICAL_CONSTANTS["lp_finite"].start
 _C_N = PHYSICAL_CONSTANTS["n_modes"].start
+_C_NK = PHYSICAL_CONSTANTS["n_known"].start
 _C_CN = PHYSICAL_CONSTANTS["size"]  # the mode constants follow the fixed part
 
 #: Rows of the scratch array of :func:`_physical_step` (``(PHYSICAL_SCRATCH["size"],
@@ -784,14 +785,19 @@ _S_PP = PHYSICAL_SCRATCH["Pp"].start
 _S_TH = PHYSICAL_SCRATCH["th"].start
 
 
-def physical_constants_layout(n_modes: int) -> dict:
+def physical_constants_layout(n_modes: int, n_known: int = 0) -> dict:
     """``{name: slice}`` of the constant vector of the physical controller's compiled step for
-    ``n_modes`` terms: :data:`PHYSICAL_CONSTANTS` and ``"cn"``, the mode constants at its end.
+    ``n_modes`` terms: :data:`PHYSICAL_CONSTANTS`, then ``"cn"``, the mode constants, and the
+    known dynamics' exact zero-order-hold matrices ``"kA"`` (``n_known`` x ``n_known``, row by
+    row), ``"kB"``, ``"kC"`` (``n_known`` each) and ``"kD"`` (1; all empty for ``n_known = 0``).
 
     Parameters
     ----------
     n_modes : int
         Terms of the controller's series, 1 ... 400 (as ``PhysicalSettings``).
+    n_known : int
+        Order of the known dynamics the regressor's voltage passes through, 0 ... 32
+        (``PhysicalSettings.known_order``).
 
     Returns
     -------
@@ -801,21 +807,30 @@ def physical_constants_layout(n_modes: int) -> dict:
     Raises
     ------
     ValueError
-        ``n_modes`` not an integer in 1 ... 400.
+        ``n_modes`` not an integer in 1 ... 400, ``n_known`` not in 0 ... 32.
 
     Examples
     --------
     >>> from polyctl import compiled
     >>> L = compiled.physical_constants_layout(20)
     >>> L["dt"], L["cn"], L["size"] - L["cn"].start
-    (slice(0, 1, None), slice(42, 62, None), 20)
+    (slice(0, 1, None), slice(43, 63, None), 20)
+    >>> compiled.physical_constants_layout(20, 2)["kA"]
+    slice(63, 67, None)
     """
     if (isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer))
             or not 1 <= n_modes <= 400):
         raise ValueError(f"n_modes must be an integer in 1 ... 400 [1], got {n_modes!r}")
+    if (isinstance(n_known, bool) or not isinstance(n_known, (int, np.integer))
+            or not 0 <= n_known <= 32):
+        raise ValueError(f"n_known must be an integer in 0 ... 32 [1], got {n_known!r}")
+    n, m = int(n_modes), int(n_known)
     out = dict(PHYSICAL_CONSTANTS)
-    out["cn"] = slice(_C_CN, _C_CN + int(n_modes))
-    out["size"] = _C_CN + int(n_modes)
+    out.pop("size")
+    tail = _named_slices((("cn", n), ("kA", m * m), ("kB", m), ("kC", m), ("kD", 1 if m else 0)))
+    for k, v in tail.items():
+        out[k] = v if k == "size" else slice(v.start + _C_CN, v.stop + _C_CN)
+    out["size"] = _C_CN + tail["size"]
     return out
 
 
@@ -1006,11 +1021,19 @@ def _physical_step(c, x, r, y, xn, S):
     oex = os2 + 1
     olp = oex + 10
     om = olp + 1
+    m = int(c[_C_NK])
+    oxk = om + 6  # the known dynamics' state and the regressor's voltage follow (m > 0)
+    ovr = oxk + m
     size = om + 6
+    if m > 0:
+        size = ovr + 1
     for i in range(size):
         xn[i] = x[i]
     y_prev = x[om]
     V_prev = x[om + 1]
+    Vb = V_prev  # the voltage of the regressor filter: through the known dynamics where m > 0
+    if m > 0:
+        Vb = x[ovr]
     r_prev = x[om + 2]
     w_prev = x[om + 3]
     started = x[om + 4]
@@ -1079,7 +1102,7 @@ def _physical_step(c, x, r, y, xn, S):
         S[_S_B + 1, i] = x[osa + i] + cc * dsa
         S[_S_B + 2, i] = x[osk + i] + cc * dsk
     for j in range(5):
-        u = V_prev + 0.0 * y0
+        u = Vb + 0.0 * y0
         if j == 1:
             u = y0
         elif j == 2:
@@ -1094,7 +1117,7 @@ def _physical_step(c, x, r, y, xn, S):
         S[_S_BF, 2 * j + 1] = b + cc * (lf * (a - b))
     gam = c[_C_GAMMA]
     yg = y0 + gam * (ym - y0)
-    _physical_solve(c, n, S, k, rm, g, dsm, yg, V_prev)
+    _physical_solve(c, n, S, k, rm, g, dsm, yg, Vb)
     # second stage (BDF2): b = a1 u_gamma - a0 u_0
     a1 = c[_C_A1]
     a0 = c[_C_A0]
@@ -1104,7 +1127,7 @@ def _physical_step(c, x, r, y, xn, S):
         S[_S_B + 2, i] = a1 * S[_S_S + 2, i] - a0 * x[osk + i]
     for j in range(10):
         S[_S_BF, j] = a1 * S[_S_SF, j] - a0 * x[of + j]
-    _physical_solve(c, n, S, k, rm, g, dsm, ym, V_prev)
+    _physical_solve(c, n, S, k, rm, g, dsm, ym, Vb)
     if not first:
         for i in range(n):
             xn[oz + i] = S[_S_S, i]
@@ -1232,6 +1255,20 @@ def _physical_step(c, x, r, y, xn, S):
     xn[om + 3] = wn
     xn[om + 4] = 1.0
     xn[om + 5] = ein
+    if m > 0:
+        # the known dynamics (exact ZOH) driven by V over the coming sample; the regressor's
+        # voltage is the mean of their output over it (trapezoid)
+        okn = _C_CN + n
+        okb = okn + m * m
+        okc = okb + m
+        acc = 0.0
+        for i in range(m):
+            v = c[okb + i] * V
+            for j in range(m):
+                v += c[okn + m * i + j] * x[oxk + j]
+            xn[oxk + i] = v
+            acc += c[okc + i] * (x[oxk + i] + v)
+        xn[ovr] = 0.5 * acc + c[okc + m] * V
     # the divergence guard: keep the last good state
     good = math.isfinite(V)
     for i in range(size):
@@ -1298,6 +1335,8 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
     oth = 2 + 3 * n + 10
     om = oth + 4 + 10 + 1 + 10 + 1
     size = om + 6
+    if c[_C_NK] > 0.5:  # the known dynamics' state and the regressor's voltage
+        size = om + 7 + int(c[_C_NK])
     for b in prange(B):
         e_i = ev_lo[b]
         sb = s[b]

@@ -24,6 +24,7 @@ import re
 import shutil
 import subprocess
 
+import control as ct
 import numpy as np
 import pytest
 
@@ -180,6 +181,9 @@ PHYS_BRANCHES = {
     "1_mode": dict(n_modes=1),
     "60_modes_fast_forgetting": dict(n_modes=60, forgetting=2.0),
     "no_gate": dict(gate=0.0),
+    # the regressor's voltage through a 5 Hz mode, a 30 ms sensor and 20 ms of delay (Pade)
+    "known_dynamics": dict(known_dynamics=ct.tf([987.0], [1.0, 3.14, 987.0]) * ct.tf([1.0], [0.03, 1.0]),
+                           known_delay=0.02),
 }
 
 

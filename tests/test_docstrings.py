@@ -75,6 +75,7 @@ MODULES = [
     "polyctl.sim.scenarios",
     "polyctl.sim.physical_loop",
     "polyctl.regulator.physical",
+    "polyctl.regulator.physical_design",
     "polyctl.regulator.protocol",
     "polyctl.regulator.pole_placement",
     "polyctl.sim.plants",

@@ -5,6 +5,7 @@ backend): over long closed-loop runs. Its correctness against the model is in te
 
 import math
 
+import control as ct
 import numpy as np
 import pytest
 
@@ -89,6 +90,7 @@ CASES = {
     "kappa estimated, 5 modes": dict(estimate_kappa=True, n_modes=5),
     "1 mode": dict(n_modes=1),
     "60 modes, fast forgetting": dict(n_modes=60, forgetting=2.0),
+    "known dynamics and delay": dict(known_dynamics=ct.tf([1.0], [0.03, 1.0]), known_delay=0.03),
 }
 
 

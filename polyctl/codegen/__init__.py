@@ -165,7 +165,7 @@ def _describe_physical(d: DigitalPhysical) -> dict:
         settings[f] = text if len(text) <= 160 else text[:157] + "..."
     settings.update(dt=repr(d.dt), outlier_gate=repr(float(d._gc[0])),
                     noise_std=repr(d.noise_std))
-    L = compiled.physical_constants_layout(st.n_modes)
+    L = compiled.physical_constants_layout(st.n_modes, st.known_order)
     names = [""] * L["size"]
     for key, sl in L.items():
         if isinstance(sl, slice):

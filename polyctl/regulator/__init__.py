@@ -9,7 +9,9 @@ voltage out); :mod:`.physical` (adaptive control on the physical model: settings
 its sampled form :class:`DigitalPhysical`; :mod:`.protocol` (what any controller of the engines
 has: ``dt``, ``step``, ``reset``) and :mod:`.pole_placement` (the self-tuning regulator for
 plants of relative degree two); :mod:`.supervisor` (:class:`Supervisor`: a voltage limit,
-failure detection and a safe fallback around any of them).
+failure detection and a safe fallback around any of them); :mod:`.physical_design`
+(:func:`design_physical`: the physical law's bandwidth from the known delay, sensor, mechanics
+and noise).
 """
 
 from . import (
@@ -18,6 +20,7 @@ from . import (
     estimators,
     kernels,
     physical,
+    physical_design,
     pole_placement,
     protocol,
     settings,
@@ -33,6 +36,7 @@ from .blocks import (
 from .digital import DigitalPhysical, DigitalSTR
 from .estimators import RecursiveEstimator
 from .physical import PhysicalSettings
+from .physical_design import PhysicalDesign, design_physical
 from .pole_placement import PolePlacementSTR
 from .protocol import Controller, DiscreteSystemController
 from .settings import STRSettings, output_filter, projection_bounds, reference_model, regressor_filter
@@ -44,5 +48,5 @@ __all__ = [
     "STRSettings", "reference_model", "regressor_filter", "output_filter", "projection_bounds",
     "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
     "DigitalSTR", "RecursiveEstimator", "DigitalPhysical", "PhysicalSettings", "supervisor",
-    "Supervisor", "V_LIMIT_DEFAULT",
+    "Supervisor", "V_LIMIT_DEFAULT", "physical_design", "design_physical", "PhysicalDesign",
 ]

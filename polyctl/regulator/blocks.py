@@ -520,6 +520,9 @@ def physical_block(settings: phys.PhysicalSettings, theta_fn: Callable[[float], 
     ------
     TypeError
         ``settings`` is not a PhysicalSettings, or ``theta_fn`` not callable.
+    ValueError
+        ``settings`` with ``known_dynamics`` or ``known_delay``: the consistent filtering of the
+        regressor is in the sampled form only (the sampled and digital engines).
 
     Examples
     --------
@@ -536,6 +539,10 @@ def physical_block(settings: phys.PhysicalSettings, theta_fn: Callable[[float], 
                         f"{type(theta_fn).__name__}")
     check_str(name, "name")
     st = settings
+    if st.known_order:
+        raise ValueError("the physical controller's continuous form has no known_dynamics / "
+                         "known_delay filtering of its regressor (the sampled form has): run "
+                         "engine='digital' or engine='sampled', or clear them")
     x0 = phys.initial_state(st)
     sl = phys.layout(st.n_modes)["theta"]
 

@@ -90,6 +90,7 @@ import functools
 import math
 from dataclasses import dataclass
 
+import control as ct
 import numpy as np
 import scipy.linalg
 
@@ -187,6 +188,18 @@ class PhysicalSettings:
     excitation_floor : float
         Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2`` below which
         :func:`excitation` reports the data as not identifying all four parameters, >= 0.
+    known_dynamics : control.TransferFunction or control.StateSpace, optional
+        What is known of the dynamics between the actuator's displacement and the measurement
+        (the bender's mechanics times the sensor: stable, continuous-time, SISO, order <= 24).
+        The estimator then passes the voltage of its regressor through them (consistent
+        filtering: ``P^-1 y_m = (M S) V`` holds where ``y_m = M S P V``), so they do not bias
+        the estimates; the law is unchanged (its robustness is
+        :func:`polyctl.regulator.physical_design.design_physical`'s). Sampled form only.
+        Stored as the tuple ``(A, B, C, D)`` of a state-space realisation.
+    known_delay : float
+        Known transport delay [s] of the voltage, >= 0, passed through the regressor's voltage
+        as a Pade approximation (order :attr:`known_order` less the dynamics', accurate in the
+        estimator's band to well under 0.1% at ``2 filter_pole``); with ``known_dynamics``.
 
     Attributes
     ----------
@@ -252,6 +265,8 @@ class PhysicalSettings:
     residual_window: float = 2.0
     excitation_window: float = 10.0
     excitation_floor: float = 1e-4
+    known_dynamics: object = None
+    known_delay: float = 0.0
 
     def __post_init__(self):
         for f, unit in (("alpha0", "V s/m"), ("beta0", "V/m"), ("tau0", "s"), ("kappa0", "1"),
@@ -278,6 +293,41 @@ class PhysicalSettings:
         if self.v_limit is not None:
             object.__setattr__(self, "v_limit", check_float(self.v_limit, "v_limit", "V",
                                                             positive=True))
+        object.__setattr__(self, "known_dynamics", _known_lti(self.known_dynamics))
+        object.__setattr__(self, "known_delay", check_float(self.known_delay, "known_delay", "s",
+                                                            nonnegative=True))
+
+    @property
+    def pade_order(self) -> int:
+        """Order of the Pade approximation of ``known_delay`` (0 without a delay): the
+        smallest one whose phase error at ``2 filter_pole`` [rad/s] is below 1e-4 rad, at most
+        10 (beyond, the delay is longer than the estimator's band can tell apart)."""
+        return _pade_order(self.known_delay, 2.0 * self.filter_pole)
+
+    @property
+    def known_order(self) -> int:
+        """States of the known dynamics and delay the regressor's voltage passes through."""
+        kd = self.known_dynamics
+        return (0 if kd is None else len(kd[1])) + self.pade_order
+
+    def known_filter(self):
+        """The known dynamics times the Pade approximation of the known delay.
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            ``(A, B, C, D)`` of a continuous-time realisation, ``known_order`` states; None when
+            neither ``known_dynamics`` nor ``known_delay`` is given.
+
+        Examples
+        --------
+        >>> import control as ct
+        >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(),
+        ...                                   known_dynamics=ct.tf([1.0], [0.03, 1.0]))
+        >>> [a.shape for a in st.known_filter()], st.known_order
+        ([(1, 1), (1, 1), (1, 1), (1, 1)], 1)
+        """
+        return _known_filter(self.known_dynamics, self.known_delay, self.pade_order)
 
     @classmethod
     def from_params(cls, p: ActuatorParams, **changes) -> PhysicalSettings:
@@ -496,8 +546,73 @@ def _check_settings(settings):
     return settings
 
 
+#: Largest order of ``known_dynamics``.
+KNOWN_ORDER_MAX = 24
+
+
+def _known_lti(sys):
+    """``known_dynamics`` as the hashable ``(A, B, C, D)`` tuple (or None), checked."""
+    if sys is None:
+        return None
+    if isinstance(sys, tuple) and len(sys) == 4:  # the stored form (replace, copies)
+        A, B, C, D = (np.asarray(v, dtype=float) for v in sys)
+        A = A.reshape(len(B), len(B))
+    elif isinstance(sys, (ct.TransferFunction, ct.StateSpace)):
+        if not (sys.ninputs == 1 and sys.noutputs == 1):
+            raise ValueError(f"known_dynamics must be SISO, got {sys.ninputs} inputs and "
+                             f"{sys.noutputs} outputs")
+        if sys.dt not in (0, None):
+            raise ValueError(f"known_dynamics must be continuous-time (dt=0), got dt={sys.dt!r}")
+        ss = ct.ss(sys)
+        A, B, C, D = (np.asarray(v, dtype=float) for v in (ss.A, ss.B, ss.C, ss.D))
+    else:
+        raise TypeError(f"known_dynamics must be a python-control TransferFunction or "
+                        f"StateSpace (or None), got {type(sys).__name__}")
+    n = A.shape[0]
+    if not 1 <= n <= KNOWN_ORDER_MAX:
+        raise ValueError(f"known_dynamics must have 1 ... {KNOWN_ORDER_MAX} states, got {n} "
+                         f"(a static gain: scale the plant instead)")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(C))
+            and np.all(np.isfinite(D))):
+        raise ValueError("known_dynamics must have finite matrices")
+    poles = np.linalg.eigvals(A)
+    if not np.all(poles.real < 0):
+        raise ValueError(f"known_dynamics must be stable (every pole in the left half-plane), "
+                         f"got poles {np.round(poles, 6).tolist()}")
+    return (tuple(map(float, A.ravel())), tuple(map(float, np.ravel(B))),
+            tuple(map(float, np.ravel(C))), float(np.ravel(D)[0]))
+
+
+def _pade_order(delay, omega):
+    if delay <= 0.0:
+        return 0
+    w = 1j * omega
+    for q in range(1, 11):
+        num, den = ct.pade(delay, q)
+        err = abs(np.angle(np.polyval(num, w) / np.polyval(den, w) * np.exp(w * delay)))
+        if err < 1e-4:
+            return q
+    return 10
+
+
 @functools.lru_cache(maxsize=64)
-def layout(n_modes: int) -> dict:
+def _known_filter(kd, delay, q):
+    parts = []
+    if kd is not None:
+        A, B, C, D = kd
+        m = len(B)
+        parts.append(ct.ss(np.reshape(A, (m, m)), np.reshape(B, (m, 1)), np.reshape(C, (1, m)),
+                           [[D]]))
+    if q:
+        parts.append(ct.ss(ct.tf(*ct.pade(delay, q))))
+    if not parts:
+        return None
+    sys = parts[0] if len(parts) == 1 else ct.series(parts[0], parts[1])
+    return tuple(np.array(v, dtype=float) for v in (sys.A, sys.B, sys.C, sys.D))
+
+
+@functools.lru_cache(maxsize=64)
+def layout(n_modes: int, n_known: int = 0) -> dict:
     """Slices of the state vector (last axis) for ``n_modes`` terms; see the module docstring.
 
     Parameters
@@ -524,8 +639,10 @@ def layout(n_modes: int) -> dict:
     (slice(2, 12, None), slice(42, 46, None), 74)
     """
     n = check_int(n_modes, "n_modes", 1, 400)
+    m = check_int(n_known, "n_known", 0, 32)
     sizes = (("ym", 2), ("z", n), ("s_tau", n), ("s_kap", n), ("f", 10), ("theta", N_PAR),
-             ("P", _N_TRI), ("s2", 1), ("ex", _N_TRI), ("lp", 1), ("mem", _N_MEM))
+             ("P", _N_TRI), ("s2", 1), ("ex", _N_TRI), ("lp", 1), ("mem", _N_MEM),
+             ("xk", m), ("vr", 1 if m else 0))
     return compiled._named_slices(sizes)
 
 
@@ -551,7 +668,8 @@ def state_size(settings: PhysicalSettings) -> int:
     >>> state_size(PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10))
     74
     """
-    return layout(_check_settings(settings).n_modes)["size"]
+    st = _check_settings(settings)
+    return layout(st.n_modes, st.known_order)["size"]
 
 
 def initial_state(settings: PhysicalSettings, batch_shape=()) -> np.ndarray:
@@ -583,7 +701,7 @@ def initial_state(settings: PhysicalSettings, batch_shape=()) -> np.ndarray:
     True
     """
     st = _check_settings(settings)
-    L = layout(st.n_modes)
+    L = layout(st.n_modes, st.known_order)
     x = np.zeros(tuple(batch_shape) + (L["size"],))
     x[..., L["theta"]] = st.theta0
     x[..., L["P"]] = _pack(st.p0 * np.diag(st.mask))
@@ -1007,7 +1125,7 @@ def scalar_constants(settings: PhysicalSettings, dt: float) -> np.ndarray:
     """
     st = _check_settings(settings)
     dt = check_float(dt, "dt", "s", positive=True)
-    L = compiled.physical_constants_layout(st.n_modes)
+    L = compiled.physical_constants_layout(st.n_modes, st.known_order)
     c = np.zeros(L["size"])
     Phi, G0, G1 = st.model_foh(dt)
     lo, up = st.bounds
@@ -1024,13 +1142,25 @@ def scalar_constants(settings: PhysicalSettings, dt: float) -> np.ndarray:
         "decay": -math.expm1(-st.lam * dt) / dt,
         "v_limit": math.inf if st.v_limit is None else st.v_limit,
         "lp_finite": 1.0 if math.isfinite(st.lowpass_cutoff) else 0.0,
-        "n_modes": float(st.n_modes), "cn": st.mode_constants}
+        "n_modes": float(st.n_modes), "cn": st.mode_constants,
+        "n_known": float(st.known_order), **_known_constants(st, dt)}
     missing = sorted(set(L) - set(values) - {"size"})
     if missing:  # pragma: no cover - the layout and this table are edited together
         raise AssertionError(f"no value for the constants {missing}")
     for name, v in values.items():
         c[L[name]] = v
     return c
+
+def _known_constants(st, dt):
+    """The exact zero-order-hold matrices of :meth:`PhysicalSettings.known_filter` at ``dt``."""
+    kf = st.known_filter()
+    if kf is None:
+        return {"kA": [], "kB": [], "kC": [], "kD": []}
+    A, B, C, D = kf
+    m = A.shape[0]
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, m + 1))]]) * dt)
+    return {"kA": E[:m, :m].ravel(), "kB": E[:m, m], "kC": C.ravel(), "kD": D.ravel()}
+
 
 # -- read-outs -----------------------------------------------------------------------------------------
 

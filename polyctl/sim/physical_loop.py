@@ -118,7 +118,7 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
     noise = np.empty((N, B))
     for b, sc in enumerate(scs):
         r[:, b], noise[:, b] = sc.input_samples(t)
-    L = phys.layout(pst.n_modes)
+    L = phys.layout(pst.n_modes, pst.known_order)
     x = phys.initial_state(pst, (B,))
     theta_true = x[:, L["theta"]].copy()
     for b, v in truth.pop(0, ()):

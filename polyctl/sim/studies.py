@@ -22,14 +22,16 @@ from typing import NamedTuple
 
 import control as ct
 
-from .._validate import check_float
+from .._validate import check_bool, check_float
 from ..model.params import ActuatorParams
+from ..regulator.physical_design import PhysicalDesign, design_physical
 from ..regulator.settings import STRSettings
-from .scenario import Scenario
+from .scenario import Scenario, physical_settings
 from .scenarios import paper
 from .sweeps import SweepFailure, SweepWarning, metrics_only, sweep
 
 __all__ = ["LabEffect", "LabEffectsTable", "bender_mode", "sensor_lag", "lab_effects",
+           "physical_design_for",
            "lab_effects_table", "LAB_EFFECT_NAMES", "DIVERGED_PCT", "STUDY_CONTROLLERS"]
 
 #: Controllers the study compares by default.
@@ -349,9 +351,52 @@ def _row(effect: LabEffect, controller: str, entry) -> dict:
             "fallback": _first_failure(entry.get("events", ()))}
 
 
+def physical_design_for(scenario: Scenario, dt: float | None = None, **kw) -> PhysicalDesign:
+    """:func:`~polyctl.regulator.physical_design.design_physical` for what a scenario declares:
+    its mechanics, sensor, delay and noise taken as known to the designer (measured in the lab,
+    e.g. by :mod:`polyctl.identify`), at its nominal parameters and reference model.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        A scenario built from :class:`~polyctl.ActuatorParams` (``params``).
+    dt : float, optional
+        Sample time [s] of the digital law; default the scenario's ``dt``.
+    **kw
+        Passed to :func:`~polyctl.regulator.physical_design.design_physical`
+        (``sensitivity_max``, ``noise_voltage_max``, ``lam_max``).
+
+    Returns
+    -------
+    PhysicalDesign
+        Its ``settings`` go into ``scenario.replace(physical=...)``.
+
+    Raises
+    ------
+    ValueError
+        A scenario with a plant of its own (no physical parameters to design from).
+
+    Examples
+    --------
+    >>> from polyctl.sim.studies import physical_design_for, bender_mode
+    >>> d = physical_design_for(pc.scenarios.paper(mechanics=bender_mode(2.0)))
+    >>> d.met, d.lam < 20.0
+    (True, True)
+    """
+    if scenario.plant is not None:
+        raise ValueError(f"scenario {scenario.name or 'scenario'!r} has a plant of its own; the "
+                         f"physical law is designed from ActuatorParams (params=)")
+    dt = scenario.dt if dt is None else dt
+    return design_physical(scenario.params, dt, mechanics=scenario.mechanics,
+                           sensor=scenario.sensor, delay=scenario.delay,
+                           noise_std=scenario.noise_std,
+                           base=physical_settings(scenario).replace(adapt=True), **kw)
+
+
 def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: float = 30.0,
                       names: Sequence[str] | None = None, progress: bool = False,
-                      supervisor: bool | dict = True, **kw) -> LabEffectsTable:
+                      supervisor: bool | dict = True, design: bool = False,
+                      **kw) -> LabEffectsTable:
     """Each controller on each lab effect of :func:`lab_effects`: error, peak voltage, divergence.
 
     Runs :func:`polyctl.sweep` on the exact ``"digital"`` engine (the plant sampled exactly with
@@ -377,6 +422,10 @@ def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: flo
         True (default) runs each controller behind the supervisor and fills the ``fallback``
         column with its first declared failure; False runs the laws as they are (how they
         fail unsupervised).
+    design : bool
+        True runs the physical controllers designed for what each scenario declares
+        (:func:`physical_design_for`: ``lam`` and the low-pass from the mechanics, sensor,
+        delay and noise, taken as known); False (default) with the default settings.
     **kw
         Passed to :func:`lab_effects` (``seed``, fields of the scenarios).
 
@@ -397,6 +446,9 @@ def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: flo
     if not controllers:
         raise ValueError("controllers must name at least one controller")
     effects = lab_effects(t_end=t_end, names=names, **kw)
+    if check_bool(design, "design"):
+        effects = [e._replace(scenario=e.scenario.replace(
+            physical=physical_design_for(e.scenario).settings)) for e in effects]
     with warnings.catch_warnings():
         # failed runs are rows of the table (diverged, with the error), not a warning
         warnings.simplefilter("ignore", SweepWarning)
