@@ -39,8 +39,20 @@ data determine, with their values and standard errors.
 import warnings
 
 from ..model.plant import zoh_response as _zoh_response
-from . import checks, design, frequency, identifiability, impedance, lsq, plot, result, step
+from . import (
+    checks,
+    design,
+    dynamics,
+    frequency,
+    identifiability,
+    impedance,
+    lsq,
+    plot,
+    result,
+    step,
+)
 from .design import design_settings, fit_uncertainty
+from .dynamics import DynamicsFit, fit_extra_dynamics
 from .frequency import DEFAULT_FIT, fit_frequency_response
 from .impedance import BiasFit, fit_bias_curves, fit_impedance
 from .plot import fit_plot
@@ -49,10 +61,11 @@ from .step import fit_step_response
 
 __all__ = [
     "fit_frequency_response", "fit_step_response", "DEFAULT_FIT",
-    "fit_impedance", "fit_bias_curves", "BiasFit",
+    "fit_impedance", "fit_bias_curves", "BiasFit", "fit_extra_dynamics", "DynamicsFit",
     "FitResult", "Identifiability", "Combination",
     "fit_plot", "design_settings", "fit_uncertainty",
-    "checks", "design", "frequency", "identifiability", "impedance", "lsq", "plot", "result", "step",
+    "checks", "design", "dynamics", "frequency", "identifiability", "impedance", "lsq", "plot",
+    "result", "step",
 ]
 
 

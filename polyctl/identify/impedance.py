@@ -56,7 +56,7 @@ from .lsq import jacobian, run
 from .result import Combination, FitResult, Identifiability
 
 __all__ = ["IMPEDANCE_FIT", "MAX_REL_STDERR", "fit_impedance", "impedance_data",
-           "practical_identifiability", "BiasFit", "fit_bias_curves", "BIAS_TABLE_KEYS"]
+           "practical_identifiability", "poorly_determined", "BiasFit", "fit_bias_curves", "BIAS_TABLE_KEYS"]
 
 #: Fields fitted by default by :func:`fit_impedance`: ``delta`` (and ``h``) held, since below
 #: ``D/delta^2`` the spectrum determines ``C`` and ``delta`` only as ``C/delta``.
@@ -277,21 +277,59 @@ def practical_identifiability(fit: FitResult, max_rel_stderr: float = MAX_REL_ST
     (('C', 'delta'), ['C/delta'])
     """
     limit = check_float(max_rel_stderr, "max_rel_stderr", "1", positive=True)
-    free = fit.free
-    poor_idx = [i for i, k in enumerate(free) if not fit.rel_stderr[k] <= limit]
+    return poorly_determined(fit.free, fit.rel_stderr, fit.covariance, fit.params.as_dict(),
+                             fit.identifiable.null_directions, limit)
+
+
+def poorly_determined(free: tuple, rel_stderr: dict, covariance: np.ndarray, values: dict,
+                      null_directions: Sequence[dict], limit: float) -> tuple[tuple, list]:
+    """:func:`practical_identifiability` from the parts of any fit in log-parameters.
+
+    Parameters
+    ----------
+    free : tuple of str
+        Names of the fitted parameters, the order of ``covariance``.
+    rel_stderr : dict of str -> float
+        Relative standard error of each [1].
+    covariance : ndarray, shape (n, n)
+        Covariance of the log-parameters [1].
+    values : dict of str -> float
+        Value of each parameter (> 0) [its unit].
+    null_directions : sequence of dict
+        Exact invariances, name -> exponent (:attr:`Identifiability.null_directions`).
+    limit : float
+        Relative standard error [1] above which a parameter counts as not determined.
+
+    Returns
+    -------
+    poor : tuple of str
+        As :func:`practical_identifiability`.
+    products : list of Combination
+        As :func:`practical_identifiability`.
+
+    Examples
+    --------
+    Two parameters known only through their ratio:
+
+    >>> cov = np.array([[1.0, 1.0], [1.0, 1.0 + 1e-6]])
+    >>> poor, products = poorly_determined(("a", "b"), {"a": 1.0, "b": 1.0}, cov,
+    ...                                    {"a": 2.0, "b": 4.0}, (), 0.1)
+    >>> poor, [(c.name, c.value) for c in products]
+    (('a', 'b'), [('a/b', 0.5)])
+    """
+    poor_idx = [i for i, k in enumerate(free) if not rel_stderr[k] <= limit]
     poor = tuple(free[i] for i in poor_idx)
     if len(poor_idx) < 2:
         return poor, []
     cands = _integer_vectors(len(poor_idx))
     full = np.zeros((len(cands), len(free)))
     full[:, poor_idx] = cands
-    cov = np.nan_to_num(fit.covariance, nan=np.inf)
+    cov = np.nan_to_num(np.asarray(covariance, dtype=float), nan=np.inf)
     rel = np.sqrt(np.maximum(np.einsum("ij,jk,ik->i", full, cov, full), 0.0))
-    values = fit.params.as_dict()
     # a product along an exact invariance has no variance in the pseudo-inverse: it is not fixed
     ok = rel <= limit
     unit = full / np.linalg.norm(full, axis=1, keepdims=True)
-    for d in fit.identifiable.null_directions:
+    for d in null_directions:
         n = np.array([float(d.get(k, 0.0)) for k in free])
         ok &= np.abs(unit @ (n / np.linalg.norm(n))) < _NULL_TOL
     chosen = _greedy_basis(full, ok, len(poor_idx) - 1)
