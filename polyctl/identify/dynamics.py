@@ -237,10 +237,8 @@ def _hint(direction: dict) -> str:
     actuator = {k: e for k, e in direction.items() if k in FIELDS}
     if actuator and len(actuator) == len(direction):
         return remedy(actuator, True, False)
-    names = ", ".join(direction)
-    return (f"The response does not separate {names} here: leave one of the elements out "
-            f"(mode=False, sensor=False or delay=False), hold an actuator field, or measure over "
-            f"a band that contains each element's frequency.")
+    return ("Leave an element out (mode=False, sensor=False or delay=False), hold an actuator "
+            "field, or measure over a band that contains each element's frequency.")
 
 
 def _starts(w: np.ndarray, ratio: np.ndarray, mode: bool, sensor: bool, delay: bool,
@@ -473,8 +471,12 @@ def fit_extra_dynamics(omega: ArrayLike | ct.FrequencyResponseData,
     if at_clip:
         problems.append(f"{', '.join(at_clip)} ran to the search's limit: no finite value fits "
                         f"(an element the data do not contain? leave it out)")
-    if ident.rank < len(names):
-        problems.append(f"the data do not determine all of {names}: {ident.note}")
+    if ident.rank < ident0.rank:
+        text = (f"at the solution the data no longer determine all of {names} (Jacobian rank "
+                f"{ident.rank}, {ident0.rank} at the start): {ident.note}")
+        if singular == "raise":
+            raise ValueError(text)
+        problems.append(text)
     lg = np.log(data)
     null = np.concatenate([wts * (part - float(np.sum(wts**2 * part) / np.sum(wts**2)))
                            for part in (lg.real, lg.imag)])
@@ -483,7 +485,7 @@ def fit_extra_dynamics(omega: ArrayLike | ct.FrequencyResponseData,
                                     n_weighted - rank, absolute_sigma)
     problems += bad
     poor, products = poorly_determined(names, rel, cov, all_values, ident.null_directions, limit)
-    if poor and not at_clip:
+    if poor:
         text = (f"the data do not determine {', '.join(poor)} (relative standard errors "
                 + ", ".join(f"{k} {rel[k]:.3g}" for k in poor) + f", above max_rel_stderr={limit:g})")
         if products:

@@ -270,8 +270,11 @@ def practical_identifiability(fit: FitResult, max_rel_stderr: float = MAX_REL_ST
     >>> p = pc.ActuatorParams.paper()
     >>> f = np.logspace(-2, 2, 41)
     >>> Z = 1.0 / pc.admittance_response(p, 2j * np.pi * f)
-    >>> noise = 1.0 + 0.01 * np.random.default_rng(0).standard_normal((2, 41)) @ [1.0, 1j]
-    >>> fit = pc.identify.fit_impedance(f, Z * noise, fit=("D", "R", "C", "delta"))
+    >>> re, im = 0.01 * np.random.default_rng(0).standard_normal((2, 41))   # 1% noise
+    >>> fit = pc.identify.fit_impedance(f, Z * (1 + re + 1j * im), fit=("D", "R", "C", "delta"),
+    ...                                 singular="fix")
+    >>> fit.success
+    False
     >>> poor, products = practical_identifiability(fit)
     >>> poor, [c.name for c in products]
     (('C', 'delta'), ['C/delta'])
@@ -534,6 +537,8 @@ class BiasFit:
         Every fit passed its checks (and the joint fit converged).
     problems : tuple of str
         One sentence per failed check, naming the bias.
+    message : str
+        The outcome in words.
 
     Examples
     --------
