@@ -156,6 +156,8 @@ def test_impedance_units_and_sign_conventions_are_checked_first():
         idf.fit_impedance(F_SPARSE, np.conj(Z))
     with pytest.raises(ValueError, match="kohm"):
         idf.fit_impedance(F_SPARSE, Z / 1000.0)
+    with pytest.raises(ValueError, match="radians"):
+        idf.fit_impedance(F_SPARSE, magnitude=np.abs(Z), phase_deg=np.angle(Z))
     # skipped, the check leaves the fit to find the actuator the data describe: Z/1000 is R/1000
     # and C x 1000 (exact data: to the optimiser's tolerance)
     fit = idf.fit_impedance(F_SPARSE, Z / 1000.0, check_units=False)

@@ -1,6 +1,6 @@
 """Identification of the actuator's physical parameters from measured responses.
 
-Two estimators share one result type, :class:`FitResult`:
+Three estimators share one result type, :class:`FitResult`:
 
 - :func:`fit_frequency_response`: measured displacement ``y/V`` [m/V] and/or admittance ``I/V`` [S]
   (the current whose charge drives the displacement, as :func:`polyctl.admittance_response`) on a
@@ -8,6 +8,16 @@ Two estimators share one result type, :class:`FitResult`:
   (eqs. 8 and 14 corrected, see :mod:`polyctl.model.exact`).
 - :func:`fit_step_response`: sampled voltage and displacement in time, fitted with the modal plant
   simulated exactly under a zero-order hold (:func:`polyctl.model.plant.zoh_response`).
+- :func:`fit_impedance`: an electrochemical impedance spectrum ``Z = V/I`` [ohm] against
+  frequency [Hz] (or the admittance, or ``|Z|`` and phase), fitted with the exact admittance;
+  it says when the band determines ``C`` and ``delta`` only as ``C/delta``
+  (:mod:`.impedance`).
+
+For the actuator as it is in the lab, :func:`fit_bias_curves` fits spectra at several DC biases
+(:class:`BiasFit`, whose ``table`` is the curves over bias of a large-signal model) and
+:func:`fit_extra_dynamics` fits a bender mode, a sensor pole and a delay on top of the actuator
+to a measured ``y/V`` (:class:`DynamicsFit`, whose ``scenario_kwargs()`` are the
+``mechanics``, ``sensor`` and ``delay`` of :class:`polyctl.Scenario`).
 
 Any subset of the six fields of :class:`~polyctl.ActuatorParams` is free; the others are held at
 ``initial``. A fit gives :meth:`FitResult.plot` (a :class:`control.ControlPlot`) and
@@ -17,7 +27,7 @@ the fit's uncertainty).
 Modules, in the direction of their imports: :mod:`.checks` (argument checks), :mod:`.plot` and
 :mod:`.design` (functions of a fit's data) -> :mod:`.result` (result types) ->
 :mod:`.identifiability` -> :mod:`.lsq` (the least-squares driver) -> :mod:`.frequency`,
-:mod:`.step` (the two fits).
+:mod:`.step` (the two fits) -> :mod:`.impedance` -> :mod:`.dynamics`.
 
 Identifiability
 ---------------
@@ -26,7 +36,10 @@ Some combinations of parameters leave a response unchanged. The displacement
 from ``y`` alone (frequency or time domain) only ``D``, ``Cm C`` and ``R C`` are determined. The
 admittance ``I/V = s / (s R + 1/(C (1 + g)))`` does not contain ``Cm`` and fixes ``R`` and ``C``
 separately, so the two together determine all four. ``g`` depends on ``h``, ``delta`` and ``D``
-only through ``h/delta`` and ``h^2/D``, so those three are never separable.
+only through ``h/delta`` and ``h^2/D``, so those three are never separable. Below
+``D/delta^2`` (51 kHz for Table 1) the admittance separates ``C`` from ``delta`` only weakly
+(standard errors of thousands of percent over 0.01-100 Hz): a near degeneracy, reported by
+:func:`fit_impedance` from the standard errors (:func:`.impedance.practical_identifiability`).
 
 Such degeneracies are found numerically, not from a list (:mod:`.identifiability`). By default
 (``singular="raise"``) a ``ValueError`` is raised before any fitting, naming the combination;

@@ -32,7 +32,7 @@ Several biases
 common to every bias (what does not change with the redox level: geometry, or an electrolyte
 resistance), and returns the curves over bias as :attr:`BiasFit.table`, the plain record
 ``{"bias": [V], "D": [m^2/s], "R": [ohm], "C": [F], "Cm": [m/C]}`` (one array each, biases
-ascending) that :meth:`polyctl.model.LargeSignalActuator.from_bias_table` takes.
+ascending) that ``polyctl.model.LargeSignalActuator.from_bias_table`` takes.
 """
 
 from __future__ import annotations
@@ -65,13 +65,15 @@ IMPEDANCE_FIT = ("D", "R", "C")
 #: it the data do not determine the parameter to better than this factor and the fit says so
 #: (10%: five times the 2% a fit from a good spectrum reaches).
 MAX_REL_STDERR = 0.1
-#: Keys of :attr:`BiasFit.table`, the record :meth:`polyctl.model.LargeSignalActuator.from_bias_table`
+#: Keys of :attr:`BiasFit.table`, the record ``polyctl.model.LargeSignalActuator.from_bias_table``
 #: takes: DC bias [V] and the parameter at each [field units].
 BIAS_TABLE_KEYS = ("bias", "D", "R", "C", "Cm")
 
-# Largest |phase| of Z [deg] accepted as data in degrees when phase_deg is given; a phase in
-# radians is at most pi, so a phase array within +-pi whose model is far beyond it is radians.
+# Largest |phase| of Z [deg] accepted when phase_deg is given.
 _PHASE_LIMIT_DEG = 180.0
+# A phase_deg within +-pi everywhere while the model's phase reaches beyond this [deg] is most
+# likely in radians (a capacitive cell's impedance is near -90 degrees below its corner).
+_RADIANS_HINT_DEG = 10.0
 # Share of the frequencies at which the phase of Z may have the sign opposite to a capacitive
 # cell's (negative) before the data are refused as exported with the other sign convention.
 _WRONG_SIGN_SHARE = 0.5
@@ -434,8 +436,8 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
         ``ValueError`` naming them.
     check_units : bool
         Refuse, before fitting, a phase of the opposite sign to the model's at most frequencies
-        (an analyser exporting ``-phase``) and a magnitude 100 times from the impedance of
-        ``initial`` (kohm or mohm). Default True.
+        (an analyser exporting ``-phase``), a ``phase_deg`` that looks like radians, and a
+        magnitude 100 times from the impedance of ``initial`` (kohm or mohm). Default True.
 
     Returns
     -------
@@ -478,7 +480,18 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
     w = 2.0 * np.pi * f
     wts = check_weight(1.0 if weights is None else weights, "weights", "1/neper", w.shape)
     if check_bool(check_units, "check_units"):
-        _check_impedance_units(z, 1.0 / admittance_response(initial, 1j * w))
+        z_init = 1.0 / admittance_response(initial, 1j * w)
+        if phase_deg is not None:
+            ph = np.asarray(phase_deg, dtype=float)
+            if (np.max(np.abs(ph)) <= math.pi
+                    and np.max(np.abs(np.degrees(np.angle(z_init)))) > _RADIANS_HINT_DEG):
+                raise ValueError(f"phase_deg stays within +-pi ({np.max(np.abs(ph)):.3g} at most) "
+                                 f"where the impedance of `initial` reaches "
+                                 f"{np.max(np.abs(np.degrees(np.angle(z_init)))):.0f} degrees: "
+                                 f"phase_deg is most likely in radians; give degrees "
+                                 f"(numpy.degrees). Pass check_units=False if the data really are "
+                                 f"so.")
+        _check_impedance_units(z, z_init)
     n_weighted = 2 * int(np.count_nonzero(wts))
     check_count(n_weighted, len(free), f"{w.size} frequencies"
                 + (f" ({2 * w.size - n_weighted} residuals at weight 0)"
@@ -571,7 +584,7 @@ class BiasFit:
         """The curves over bias: ``{"bias": [V], "D": [m^2/s], "R": [ohm], "C": [F], "Cm": [m/C]}``.
 
         One float array of the biases' length each (:data:`BIAS_TABLE_KEYS`), biases ascending:
-        the record :meth:`polyctl.model.LargeSignalActuator.from_bias_table` takes. A field held
+        the record ``polyctl.model.LargeSignalActuator.from_bias_table`` takes. A field held
         is the value of ``initial`` (``Cm`` from impedance data alone, which do not contain it).
         """
         out = {"bias": np.array(self.bias, dtype=float)}
@@ -672,7 +685,7 @@ def fit_bias_curves(bias: ArrayLike, f_hz: ArrayLike, Z: ArrayLike | None = None
     -------
     BiasFit
         ``.table`` (the curves over bias for
-        :meth:`polyctl.model.LargeSignalActuator.from_bias_table`), ``.fits``, ``.shared``,
+        ``polyctl.model.LargeSignalActuator.from_bias_table``), ``.fits``, ``.shared``,
         ``.success``, ``.problems``.
 
     Raises
