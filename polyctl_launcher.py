@@ -23,6 +23,8 @@ COMMANDS = {
     "simulate": "one closed-loop run: figure, metrics (JSON), time series (CSV)",
     "identify": "fit the physical parameters to measured time data: parameters with standard "
                 "errors (JSON), figure",
+    "identify-impedance": "fit the physical parameters to an impedance spectrum: parameters with "
+                          "standard errors (JSON), figure",
     "export-c": "C99 code (one header, one source) of a digital regulator from its settings "
                 "(JSON of polyctl.codegen.save_settings)",
     "params": "print Table 1 parameters and derived quantities",

@@ -1,4 +1,5 @@
-"""Command line: ``polyctl reproduce``, ``bode``, ``simulate``, ``identify`` and ``params``.
+"""Command line: ``polyctl reproduce``, ``bode``, ``simulate``, ``identify``,
+``identify-impedance`` and ``params``.
 
 Each job is a thin layer over library calls: it checks its arguments (argparse errors name the
 argument and exit with status 2), prints a first line before any heavy work, shows progress on
@@ -25,7 +26,7 @@ from tqdm import tqdm
 import polyctl
 
 from . import codegen
-from .identify import fit_step_response
+from .identify import fit_impedance, fit_step_response
 from .model import analysis
 from .model.params import ActuatorParams
 from .model.reduction import REDUCTION_METHODS, error_report, error_table
@@ -495,6 +496,87 @@ def _identify(args, parser) -> int:
     return 0
 
 
+#: Accepted column names of ``polyctl identify-impedance``'s CSV, by role: the frequency [Hz] and
+#: either the real and imaginary parts of Z [ohm] or its magnitude [ohm] and phase [deg].
+IMPEDANCE_COLUMNS = {"f": ("frequency", "f", "freq", "f_hz"), "re": ("z_re", "zre", "re", "z'"),
+                     "im": ("z_im", "zim", "im", "z''"), "mag": ("z_mag", "|z|", "mag", "magnitude"),
+                     "phase": ("phase", "phase_deg", "z_phase")}
+
+
+def _read_impedance(path: str, parser) -> dict:
+    """The columns of an impedance CSV by role (``f`` and ``re``/``im`` or ``mag``/``phase``)."""
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        parser.error(f"argument DATA: cannot read {path!r}: {exc.strerror}")
+    lines = [k + 1 for k, r in enumerate(rows) if r and not r[0].lstrip().startswith("#")]
+    rows = [rows[k - 1] for k in lines]
+    if len(rows) < 2:
+        parser.error(f"argument DATA: {path!r} needs a header line and data rows")
+    head = [h.strip().lower() for h in rows[0]]
+    cols = {}
+    for role, names in IMPEDANCE_COLUMNS.items():
+        idx = [head.index(n) for n in names if n in head]
+        if idx:
+            cols[role] = idx[0]
+    complete = "f" in cols and ({"re", "im"} <= set(cols) or {"mag", "phase"} <= set(cols))
+    if not complete:
+        parser.error(f"argument DATA: {path!r} has not the columns needed (header {rows[0]}); "
+                     f"expected frequency [Hz] and either z_re, z_im [ohm] or z_mag [ohm], "
+                     f"phase [deg]")
+    if {"re", "im"} <= set(cols):
+        cols.pop("mag", None), cols.pop("phase", None)
+    names = {role: rows[0][i].strip() for role, i in cols.items()}
+    data = np.empty((len(rows) - 1, len(cols)))
+    for k, (line, r) in enumerate(zip(lines[1:], rows[1:])):
+        for j, (role, i) in enumerate(cols.items()):
+            cell = r[i].strip() if i < len(r) else None
+            try:
+                data[k, j] = float(cell)
+            except (TypeError, ValueError):
+                got = "nothing" if cell is None else repr(cell)
+                parser.error(f"argument DATA: {path!r} line {line}: column {names[role]!r} is "
+                             f"{got}, not a number")
+            if not math.isfinite(data[k, j]):
+                parser.error(f"argument DATA: {path!r} line {line}: column {names[role]!r} is "
+                             f"{cell!r}, not a finite number")
+    return {role: data[:, k] for k, role in enumerate(cols)}
+
+
+def _identify_impedance(args, parser) -> int:
+    say = _Say(args.quiet)
+    data = _read_impedance(args.data, parser)
+    fields = tuple(args.fit or ("D", "R", "C"))
+    say(f"identifying {', '.join(fields)} from {len(data['f'])} frequencies of {args.data} -> "
+        f"{args.out}")
+    if "re" in data:
+        form = {"Z": data["re"] + 1j * data["im"]}
+    else:
+        form = {"magnitude": data["mag"], "phase_deg": data["phase"]}
+    weights = None if args.sigma is None else 1.0 / args.sigma
+    _use_agg()
+    os.makedirs(args.out, exist_ok=True)
+    try:
+        with _elapsed("fit", args.quiet):
+            fit = fit_impedance(data["f"], **form, initial=ActuatorParams.paper(), fit=fields,
+                                weights=weights, absolute_sigma=args.sigma is not None,
+                                terminal=args.terminal, singular=args.singular,
+                                check_units=not args.no_unit_check)
+    except (TypeError, ValueError) as exc:
+        parser.error(f"arguments DATA/--fit: {cli_words(str(exc))}")
+    say(cli_words(fit.summary()))
+    _save(fit.plot(), os.path.join(args.out, "fit.png"), args.dpi)
+    _write_json(os.path.join(args.out, "fit.json"), {
+        "data": os.path.abspath(args.data), "frequencies": len(data["f"]),
+        "free": list(fit.free), "params": fit.params.as_dict(), "initial": fit.initial.as_dict(),
+        "stderr": fit.stderr, "rel_stderr": fit.rel_stderr, "residual_std": fit.residual_std,
+        "success": fit.success, "problems": [cli_words(t) for t in fit.problems],
+        "message": cli_words(fit.message), "nfev": fit.nfev})
+    say(f"wrote fit.json, fit.png to {args.out}")
+    return 0
+
+
 def _export_c(args, parser) -> int:
     say = _Say(args.quiet)
     try:
@@ -597,6 +679,30 @@ def _parser() -> argparse.ArgumentParser:
                           "in ms)")
     common(ide)
 
+    imp = sub.add_parser("identify-impedance", help="fit the physical parameters to an "
+                                                    "impedance spectrum: parameters with "
+                                                    "standard errors (JSON), figure")
+    imp.add_argument("data", metavar="DATA",
+                     help="CSV with a header: frequency [Hz] and either z_re, z_im [ohm] or "
+                          "z_mag [ohm], phase [deg] of Z = V/I")
+    imp.add_argument("--fit", nargs="+", choices=[k for k in ActuatorParams.__dataclass_fields__
+                                                  if k != "Cm"],
+                     metavar="NAME", help="parameters to fit, of D h R delta C (default D R C; "
+                                          "Cm does not enter the impedance)")
+    imp.add_argument("--sigma", type=_positive("noise level", "1"), default=None,
+                     help="relative noise of Z (0.01 for 1%%): weights the residuals and scales "
+                          "the standard errors by it (default: from the residuals)")
+    imp.add_argument("--terminal", action="store_true",
+                     help="Z is across the trilayer's two double layers in series (halved)")
+    imp.add_argument("--singular", choices=["raise", "fix"], default="raise",
+                     help="when the data cannot determine every parameter of --fit: raise an "
+                          "error naming the combination (default), or fix: fit what they determine "
+                          "and hold the rest at Table 1")
+    imp.add_argument("--no-unit-check", action="store_true",
+                     help="skip the checks that refuse data in likely wrong units or conventions "
+                          "(|Z| more than 100x from Table 1's, kohm; the phase's sign; radians)")
+    common(imp)
+
     exp = sub.add_parser("export-c", help="C99 code (one header, one source) of a digital "
                                           "regulator from its settings (JSON of "
                                           "polyctl.codegen.save_settings)")
@@ -619,7 +725,7 @@ def _parser() -> argparse.ArgumentParser:
 
 
 _JOBS = {"reproduce": _reproduce, "params": _params, "bode": _bode, "simulate": _simulate,
-         "identify": _identify, "export-c": _export_c}
+         "identify": _identify, "identify-impedance": _identify_impedance, "export-c": _export_c}
 
 
 def main(argv=None) -> int:

@@ -2,6 +2,7 @@
 (polyctl.identify.fit_impedance), spectra at several DC biases (fit_bias_curves) and the bench's
 extra dynamics (fit_extra_dynamics), on seeded families of hidden parameter sets."""
 
+import json
 import math
 
 import control as ct
@@ -10,6 +11,7 @@ import pytest
 
 import polyctl as pc
 import polyctl.identify as idf
+from polyctl.cli import main
 from polyctl.identify.dynamics import extra_response
 from polyctl.identify.impedance import BIAS_TABLE_KEYS, impedance_data, practical_identifiability
 
@@ -373,3 +375,45 @@ def test_extra_dynamics_bad_input():
         idf.fit_extra_dynamics(W_BENCH, G, f_mode=-1.0)
     with pytest.raises(ValueError, match="mm/V"):
         idf.fit_extra_dynamics(W_BENCH, 1e3 * G)
+
+
+# --------------------------------------------------------------------------------------------
+# the command line
+# --------------------------------------------------------------------------------------------
+def _write_csv(path, header, columns):
+    np.savetxt(path, np.column_stack(columns), delimiter=",", header=header, comments="")
+
+
+@pytest.mark.parametrize("form", ["re_im", "mag_phase"])
+def test_cli_identify_impedance_writes_the_library_fit(form, tmp_path):
+    true = P0.scaled(D=1.3, R=0.8, C=1.2)
+    Z = _noisy(_impedance(true, F_SPARSE), np.random.default_rng(8))
+    path = tmp_path / "z.csv"
+    if form == "re_im":
+        _write_csv(path, "frequency,z_re,z_im", [F_SPARSE, Z.real, Z.imag])
+    else:
+        _write_csv(path, "freq,|Z|,phase", [F_SPARSE, np.abs(Z), np.degrees(np.angle(Z))])
+    out = tmp_path / "out"
+    assert main(["identify-impedance", str(path), "--out", str(out), "--quiet"]) == 0
+    saved = json.loads((out / "fit.json").read_text())
+    fit = idf.fit_impedance(F_SPARSE, Z)
+    for k in fit.free:
+        # np.savetxt writes 19 significant digits (%.18e), so the command fits the same numbers:
+        # the same optimum to the optimiser's tolerance (1e-12 on the cost)
+        assert saved["params"][k] == pytest.approx(getattr(fit.params, k), rel=1e-6)
+    assert saved["success"] is True and (out / "fit.png").is_file()
+
+
+def test_cli_identify_impedance_refuses_in_its_own_words(tmp_path, capsys):
+    path = tmp_path / "z.csv"
+    Z = _impedance(P0, F_SPARSE)
+    _write_csv(path, "frequency,z_re,z_im", [F_SPARSE, Z.real, -Z.imag])
+    with pytest.raises(SystemExit) as exc:
+        main(["identify-impedance", str(path), "--out", str(tmp_path / "o")])
+    assert exc.value.code == 2
+    err = capsys.readouterr().err
+    assert "-phase" in err and "--no-unit-check" in err and "check_units" not in err
+    _write_csv(path, "frequency,volts", [F_SPARSE, Z.real])
+    with pytest.raises(SystemExit):
+        main(["identify-impedance", str(path), "--out", str(tmp_path / "o")])
+    assert "z_re, z_im" in capsys.readouterr().err
