@@ -663,7 +663,9 @@ def fit_bias_curves(bias: ArrayLike, f_hz: ArrayLike, Z: ArrayLike | None = None
     fit : sequence of str
         Fields fitted at each bias (default ``("D", "R", "C")``).
     shared : sequence of str
-        Fields fitted once, common to every bias; none of ``fit``. Default none.
+        Fields fitted once, common to every bias; none of ``fit``. Default none. The geometry
+        ``h`` is common to every bias, but a spectrum determines it only with ``D`` and
+        ``delta`` (through ``h^2/D`` and ``h/delta``): it is best held, as by default.
     weights : float or array_like of shape (n,), optional
         Inverse noise standard deviation of ``log Z`` (and ``log y``) [1/neper]; default 1.
     terminal : bool
@@ -675,7 +677,7 @@ def fit_bias_curves(bias: ArrayLike, f_hz: ArrayLike, Z: ArrayLike | None = None
     rank_rtol : float
         As :func:`fit_impedance` [1].
     max_rel_stderr : float
-        As :func:`fit_impedance` [1] (impedance data alone).
+        As :func:`fit_impedance` [1]: a fit at a bias with a parameter less certain fails.
     max_nfev : int, optional
         Limit on residual evaluations of each fit.
     check_units : bool
@@ -760,6 +762,10 @@ def fit_bias_curves(bias: ArrayLike, f_hz: ArrayLike, Z: ArrayLike | None = None
                                          absolute_sigma=absolute_sigma, singular=singular,
                                          rank_rtol=rank_rtol, max_nfev=max_nfev,
                                          check_units=False)
+            extra = _poor_problem(res, limit)
+            if extra:
+                res = dataclasses.replace(res, success=False, problems=res.problems + (extra,),
+                                          message=f"{res.message}; {extra}")
         fits.append(res)
         problems += [f"bias {b[i]:g} V: {text}" for text in res.problems]
         if not res.success and not res.problems:
