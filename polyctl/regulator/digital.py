@@ -83,6 +83,10 @@ GATE_STATE_NAMES = ("gate_S", "gate_W", "gate_run")
 #: overflow. Outliers within it are the outlier gate's (``settings.outlier_gate``).
 Y_MAX_SCALED = 1e6
 
+#: Most samples :class:`DigitalPhysical` keeps for the validity test of its ``health`` read-out
+#: (1.5 ``excitation_window`` of them; 20000 are 20 s at 1 ms, 2.7 MB).
+HISTORY_MAX = 20000
+
 #: Largest spectral radius accepted for the dropout predictor over the bounds of ``a1, a2``.
 _PREDICTOR_RADIUS = 1.0 - 1e-9
 
@@ -1068,6 +1072,16 @@ class DigitalPhysical:
         """
         self._x = phys.initial_state(self.settings)
         self._xn = np.empty_like(self._x)  # work vector of the compiled step
+        # the recent history the validity test of `health` reads: the regressor filters and
+        # estimates (adjacent in the layout), the G_m state and the measurement, per sample
+        L = phys.layout(self.settings.n_modes)
+        self._hist_fe = (L["f"].start, L["theta"].stop)
+        n_hist = int(min(max(math.ceil(1.5 * self.settings.excitation_window / self.dt), 8),
+                         HISTORY_MAX))
+        self._hist = np.zeros((n_hist, L["theta"].stop - L["f"].start + 3))
+        self._hist_i = 0
+        self._hist_n = 0
+        self._y_last = math.nan
         self.dropouts = 0
         self.rejected = 0
         self.last_rejected = False
@@ -1118,8 +1132,11 @@ class DigitalPhysical:
             self.rejected += 1
             self.last_rejected = True
             yv = math.nan
+        self._y_last = yv
         if self.backend == "numba":
-            return self._step_compiled(rv, yv)
+            V = self._step_compiled(rv, yv)
+            self._remember(yv)
+            return V
         if self._gated and not math.isnan(yv):
             d = (yv - float(physical_prediction(self._x, rv, self.dt, self.settings))) / self._gc[3]
             if compiled.gate_sample(d, self._gs, self._gc):
@@ -1129,9 +1146,21 @@ class DigitalPhysical:
         x, V = phys.sampled_step(self._x, rv, yv, self.dt, self.settings)
         V = float(V)
         if not (math.isfinite(V) and np.all(np.isfinite(x))):  # keep the last good state
+            self._remember(yv)
             return 0.0
         self._x = x
+        self._remember(yv)
         return V
+
+    def _remember(self, yv: float) -> None:
+        """One row of the history `health`'s validity test reads (two slice copies)."""
+        row = self._hist[self._hist_i]
+        a, b = self._hist_fe
+        row[:b - a] = self._x[a:b]
+        row[b - a:b - a + 2] = self._x[0:2]
+        row[-1] = yv
+        self._hist_i = (self._hist_i + 1) % self._hist.shape[0]
+        self._hist_n = min(self._hist_n + 1, self._hist.shape[0])
 
     def _step_compiled(self, rv: float, yv: float) -> float:
         """:meth:`step` after its checks on the compiled kernel: the gate and the sample in one
@@ -1164,7 +1193,7 @@ class DigitalPhysical:
         self._x = x.copy()
 
     #: Labels of :meth:`record`, with their units (``state`` is the whole state vector).
-    record_units = {"rejected": "1", "state": "mixed"}
+    record_units = {"rejected": "1", "state": "mixed", "y_measured": "m"}
 
     @property
     def reference_model(self) -> ct.TransferFunction:
@@ -1174,15 +1203,17 @@ class DigitalPhysical:
         return ct.tf([w * w], [1.0, 2.0 * z * w, w * w])
 
     def record(self) -> dict:
-        """The labelled values of the last sample: ``rejected`` and the ``state`` vector (from
-        which :meth:`result_fields` derives the health series).
+        """The labelled values of the last sample: ``rejected``, the ``state`` vector and the
+        ``y_measured`` it got (NaN for a dropout), from which :meth:`result_fields` derives the
+        health series.
 
         Returns
         -------
         dict
-            ``{"rejected": bool, "state": numpy.ndarray}``.
+            ``{"rejected": bool, "state": numpy.ndarray, "y_measured": float}``.
         """
-        return {"rejected": self.last_rejected, "state": self._x.copy()}
+        return {"rejected": self.last_rejected, "state": self._x.copy(),
+                "y_measured": self._y_last}
 
     def result_fields(self, records: dict, r: np.ndarray) -> dict:
         """A run's result fields from its stacked records and reference: ``physical``
@@ -1202,17 +1233,67 @@ class DigitalPhysical:
         dict
             The fields.
         """
-        return dict(physical=phys.health_series(records["state"], self.settings),
+        y = records.get("y_measured")
+        return dict(physical=phys.health_series(records["state"], self.settings,
+                                                None if y is None else self.dt, y),
                     rejected=records["rejected"].astype(bool),
                     y_model=phys.reference_response(self.settings, r, self.dt))
 
     @property
     def health(self) -> dict:
-        """Health figures now (floats): ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] with ``h``, ``delta``,
-        ``Cm`` at nominal, their relative standard errors, the excitation and whether the recent
-        data identify the parameters (:func:`~polyctl.regulator.physical.health`)."""
-        return {k: (bool(v) if k == "identifiable" else float(v))
-                for k, v in phys.health(self._x, self.settings).items()}
+        """Health read-out now (floats, and bools for the flags), as
+        :func:`~polyctl.regulator.physical.health_series` at the last sample: the estimated
+        groups ``tau`` [s], ``alpha`` [V s/m], ``beta_over_kappa`` [V/m] ... with their relative
+        standard errors first; ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] converted with the
+        geometry ``h_assumed``, ``delta_assumed``, ``Cm_assumed`` (the settings' nominal
+        values: conditional readings); ``identifiable``; and ``valid``, the model-validity test
+        (:func:`~polyctl.regulator.physical.validity`) over the last ``excitation_window``
+        seconds of samples this regulator has kept (False before any). For another geometry,
+        :meth:`health_with`."""
+        return self.health_with()
+
+    def health_with(self, *, h=None, delta=None, Cm=None) -> dict:
+        """:attr:`health` with the readings converted with a given geometry.
+
+        Parameters
+        ----------
+        h, delta, Cm : float, optional
+            Layer thickness [m], double-layer thickness [m], displacement gain [m/C], each
+            > 0; None keeps the settings' nominal value.
+
+        Returns
+        -------
+        dict
+            As :attr:`health`.
+
+        Raises
+        ------
+        TypeError, ValueError
+            A geometry value that is not a finite number > 0.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> d = pc.regulator.DigitalPhysical(p, dt=0.01)
+        >>> round(d.health_with(h=1.3 * p.h)["D"] / p.D, 4), d.health["valid"]
+        (1.69, False)
+        """
+        n = self._hist_n
+        rows = np.roll(self._hist, -self._hist_i, axis=0)[-n:] if n else self._hist[:0]
+        states = np.zeros((n, self._x.size))
+        a, b = self._hist_fe
+        states[:, a:b] = rows[:, :b - a]
+        states[:, 0:2] = rows[:, b - a:b - a + 2]
+        out = phys.health(self._x, self.settings, h=h, delta=delta, Cm=Cm)
+        out = {k: (bool(v) if k == "identifiable" else float(v)) for k, v in out.items()}
+        if n >= 3:
+            val = phys.validity(states, self.settings, self.dt, rows[:, -1])
+            out.update({k: (bool(v[-1]) if k == "valid" else float(v[-1]))
+                        for k, v in val.items()})
+        else:
+            out.update(valid=False, unmodelled_lag=math.nan, se_unmodelled_lag=math.nan,
+                       residual_ratio=math.nan, residual_fraction=math.nan, noise_std=math.nan)
+        return {k: out[k] for k in phys.HEALTH_FIELDS}
 
     @property
     def estimates(self) -> np.ndarray:

@@ -77,7 +77,8 @@ slice                     size       content [unit]
 Functions: :class:`PhysicalSettings`, :func:`layout`, :func:`state_size`, :func:`initial_state`,
 :func:`control_output`, :func:`derivative` (continuous form), :func:`sampled_step` (sampled form),
 :func:`log_parameters`, :func:`with_parameters`, :func:`estimates`, :func:`standard_errors`,
-:func:`excitation`, :func:`health`. :func:`scalar_constants` gives the constant vector of the same
+:func:`excitation`, :func:`health`, :func:`health_series`, :func:`validity` (the model-validity
+test over a record), :func:`noise_level`. :func:`scalar_constants` gives the constant vector of the same
 sampled step in scalar code (one state vector, explicit loops over the modes:
 ``polyctl.compiled._physical_step``, compiled with numba when it is installed), which
 :class:`~polyctl.regulator.DigitalPhysical` runs.
@@ -92,6 +93,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.linalg
+import scipy.signal
 
 from .. import compiled
 from .._validate import check_bool, check_float, check_int, check_positive_or_inf
@@ -100,7 +102,8 @@ from ..model.params import ActuatorParams, check_params
 __all__ = ["PhysicalSettings", "layout", "state_size", "initial_state", "control_output",
            "derivative", "sampled_step", "log_parameters", "with_parameters", "estimates",
            "standard_errors", "excitation", "health", "N_PAR", "PARAMETER_NAMES", "HEALTH_FIELDS",
-           "health_series", "reference_response", "scalar_constants"]
+           "health_series", "reference_response", "scalar_constants", "validity", "noise_level",
+           "LAG_SIGNIFICANCE"]
 
 #: Number of estimated parameters.
 N_PAR = 4
@@ -187,6 +190,19 @@ class PhysicalSettings:
     excitation_floor : float
         Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2`` below which
         :func:`excitation` reports the data as not identifying all four parameters, >= 0.
+    validity_lag : float
+        Model-validity test (:func:`validity`): an unmodelled lag or delay [s] larger than this,
+        estimated over the last ``excitation_window`` seconds, makes the model invalid; > 0.
+        12 ms: a lag of about 18 ms biases ``alpha`` and ``tau`` by 10% (0.55% a millisecond,
+        measured on Table 1 with sensor lags and delays of 10-30 ms).
+    validity_noise_ratio : float
+        Model-validity test: a prediction error whose RMS is more than this many times what the
+        measurement noise explains (the noise level estimated from the measurement itself)
+        makes the model invalid, > 1 [1].
+    validity_floor : float
+        Model-validity test: prediction errors below this fraction [1] of the RMS of the
+        filtered voltage ``F V`` are never called a mismatch (noise-free data would otherwise
+        flag the truncation and sampling error of the model itself), >= 0.
 
     Attributes
     ----------
@@ -252,21 +268,31 @@ class PhysicalSettings:
     residual_window: float = 2.0
     excitation_window: float = 10.0
     excitation_floor: float = 1e-4
+    validity_lag: float = 0.012
+    validity_noise_ratio: float = 2.0
+    validity_floor: float = 0.01
 
     def __post_init__(self):
         for f, unit in (("alpha0", "V s/m"), ("beta0", "V/m"), ("tau0", "s"), ("kappa0", "1"),
                         ("h", "m"), ("delta", "m"), ("Cm", "m/C"), ("lam", "1/s"),
                         ("omega_m", "rad/s"), ("zeta", "1"), ("filter_pole", "rad/s"),
                         ("p0", "1"), ("p_max", "1"), ("v_scale", "V"),
-                        ("residual_window", "s"), ("excitation_window", "s")):
+                        ("residual_window", "s"), ("excitation_window", "s"),
+                        ("validity_lag", "s")):
             object.__setattr__(self, f, check_float(getattr(self, f), f, unit, positive=True))
         object.__setattr__(self, "n_modes", check_int(self.n_modes, "n_modes", 1, 400))
         object.__setattr__(self, "adapt", check_bool(self.adapt, "adapt"))
         object.__setattr__(self, "estimate_kappa", check_bool(self.estimate_kappa, "estimate_kappa"))
         object.__setattr__(self, "rate_limit", check_positive_or_inf(self.rate_limit,
                                                                      "rate_limit", "1/s"))
-        for f, unit in (("forgetting", "1/s"), ("dead_zone", "V"), ("excitation_floor", "1")):
+        for f, unit in (("forgetting", "1/s"), ("dead_zone", "V"), ("excitation_floor", "1"),
+                        ("validity_floor", "1")):
             object.__setattr__(self, f, check_float(getattr(self, f), f, unit, nonnegative=True))
+        nr = check_float(self.validity_noise_ratio, "validity_noise_ratio", "1", positive=True)
+        if not nr > 1.0:
+            raise ValueError(f"validity_noise_ratio must be > 1 [1], got "
+                             f"{self.validity_noise_ratio!r}")
+        object.__setattr__(self, "validity_noise_ratio", nr)
         bf = check_float(self.bound_factor, "bound_factor", "1", positive=True)
         if not bf > 1.0:
             raise ValueError(f"bound_factor must be > 1 [1], got {self.bound_factor!r}")
@@ -1257,8 +1283,37 @@ def excitation(x, settings: PhysicalSettings):
     return lam, lam > st.excitation_floor
 
 
-def health(x, settings: PhysicalSettings) -> dict:
-    """Physical health figures from the estimates, with ``h``, ``delta`` and ``Cm`` at nominal.
+def _geometry(settings, h, delta, Cm):
+    """The geometry the readings assume: the given values, else the settings' nominal ones."""
+    out = {}
+    for name, value, unit in (("h", h, "m"), ("delta", delta, "m"), ("Cm", Cm, "m/C")):
+        out[name] = (getattr(settings, name) if value is None
+                     else check_float(value, name, unit, positive=True))
+    return out
+
+
+def health(x, settings: PhysicalSettings, *, h=None, delta=None, Cm=None) -> dict:
+    """Health read-out of the state: the estimated groups first, then ``D``, ``R``, ``C``
+    converted with a stated geometry.
+
+    What the data determine are the groups ``tau = h^2/D`` [s], ``alpha = R/Cm`` [V s/m] and,
+    with ``kappa`` held (the default, :class:`PhysicalSettings` ``estimate_kappa``),
+    ``beta/kappa = delta/(h Cm C)`` [V/m]: at every frequency where ``|g| >> 1`` (all of them on
+    Table 1) ``beta`` and ``kappa = h/delta`` enter the model only as their ratio. These come
+    first, with their relative standard errors, and are what ``identifiable`` and the
+    model-validity test (:func:`validity`) speak for.
+
+    ``D = h^2/tau``, ``R = alpha Cm`` and ``C = 1/(Cm kappa (beta/kappa))`` need the geometry,
+    which no displacement record can tell apart from ``D`` and ``C`` (only ``h^2/D``,
+    ``R/Cm`` and ``delta/(h Cm C)`` appear in the plant). They are therefore *conditional*
+    readings: "``D`` assuming ``h = h_assumed``", and so on. The geometry is the settings'
+    nominal ``h``, ``delta``, ``Cm`` unless given here (a measured thickness, say), and is
+    returned beside them (``h_assumed``, ``delta_assumed``, ``Cm_assumed``). With the nominal
+    geometry wrong the conditional readings are wrong by the assumption while the groups stay
+    right: a plant with ``h`` x1.3 reads ``D`` 41% low and ``C`` 23% low, with ``tau``,
+    ``alpha`` and ``beta/kappa`` within their errors. Their standard errors are those of the
+    groups: they hold *given* the geometry, and a relative error ``e_h`` of ``h`` adds
+    ``2 e_h`` to ``D``'s.
 
     Parameters
     ----------
@@ -1266,21 +1321,30 @@ def health(x, settings: PhysicalSettings) -> dict:
         Controller state (module docstring).
     settings : PhysicalSettings
         The controller's settings, with the nominal ``h`` [m], ``delta`` [m] and ``Cm`` [m/C].
+    h, delta, Cm : float, optional
+        The geometry to convert with [m, m, m/C], each > 0; None keeps the settings' nominal
+        value. Giving ``h`` or ``delta`` makes ``C`` use ``kappa = h/delta`` of the geometry
+        instead of the controller's (held or poorly determined) ``kappa``.
 
     Returns
     -------
     dict of ndarray, shape (...)
-        ``D = h^2/tau`` [m^2/s], ``R = alpha Cm`` [ohm], ``C = 1/(beta Cm)`` [F],
-        ``h_over_delta = kappa`` [1], ``se_D``, ``se_R``, ``se_C``, ``se_kappa`` (relative [1]),
-        ``excitation`` [1] and ``identifiable`` (bool). A change of ``Cm`` itself shows as equal
-        relative changes of ``1/R`` and ``C`` (only ``R/Cm`` and ``Cm C`` are identifiable).
+        In this order: the groups ``tau`` [s], ``alpha`` [V s/m], ``beta_over_kappa`` [V/m],
+        ``kappa`` [1] (held at ``kappa0`` unless estimated) and ``beta`` [V/m], their relative
+        standard errors ``se_tau``, ``se_alpha``, ``se_beta_over_kappa``, ``se_kappa``,
+        ``se_beta`` [1] (of the logarithms; 0 for a held parameter); the conditional readings
+        ``D`` [m^2/s], ``R`` [ohm], ``C`` [F], ``h_over_delta`` [1] and ``se_D``, ``se_R``,
+        ``se_C`` [1]; the geometry they assume, ``h_assumed`` [m], ``delta_assumed`` [m],
+        ``Cm_assumed`` [m/C]; ``excitation`` [1] and ``identifiable`` (bool). A change of ``Cm``
+        itself shows as equal relative changes of ``1/R`` and ``C``.
 
     Raises
     ------
     TypeError
-        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array.
+        ``settings`` is not a :class:`PhysicalSettings`, ``x`` not a real array, a geometry
+        value not a number.
     ValueError
-        ``x``'s last axis is not :func:`state_size`.
+        ``x``'s last axis is not :func:`state_size`; a geometry value not finite and > 0.
 
     Examples
     --------
@@ -1289,21 +1353,238 @@ def health(x, settings: PhysicalSettings) -> dict:
     >>> p = pc.ActuatorParams.paper()
     >>> st = PhysicalSettings.from_params(p, n_modes=10)
     >>> h = health(initial_state(st), st)
-    >>> [round(float(h[k] / getattr(p, k)), 6) for k in ("D", "R", "C")], bool(h["identifiable"])
-    ([1.0, 1.0, 1.0], False)
+    >>> list(h)[:3], f"{h['tau']:.3g} s", bool(h["identifiable"])
+    (['tau', 'alpha', 'beta_over_kappa'], '4.5 s', False)
+    >>> [round(float(h[k] / getattr(p, k)), 6) for k in ("D", "R", "C")]
+    [1.0, 1.0, 1.0]
+
+    The same estimates read with a measured ``h`` 30% above the nominal one:
+
+    >>> g = health(initial_state(st), st, h=1.3 * p.h)
+    >>> round(float(g["D"] / p.D), 4), round(float(g["C"] / p.C), 4), float(g["h_assumed"])
+    (1.69, 0.7692, 3.9e-05)
     """
-    a, b, t, k = np.moveaxis(estimates(x, settings), -1, 0)
-    se = np.moveaxis(standard_errors(x, settings), -1, 0)
-    lam, ok = excitation(x, settings)
-    st = settings
-    return {"D": st.h**2 / t, "R": a * st.Cm, "C": 1.0 / (b * st.Cm), "h_over_delta": k,
-            "se_R": se[0], "se_C": se[1], "se_D": se[2], "se_kappa": se[3],
-            "excitation": lam, "identifiable": ok}
+    st = _check_settings(settings)
+    geo = _geometry(st, h, delta, Cm)
+    x = _state(x, st)
+    a, b, t, k = np.moveaxis(estimates(x, st), -1, 0)
+    cov = _log_covariance(x, st)
+    var = np.diagonal(cov, axis1=-2, axis2=-1)
+    se = np.sqrt(np.maximum(var, 0.0))
+    se_bk = np.sqrt(np.maximum(var[..., 1] + var[..., 3] - 2.0 * cov[..., 1, 3], 0.0))
+    lam, ok = excitation(x, st)
+    given = h is not None or delta is not None
+    kap = geo["h"] / geo["delta"] if given else k
+    se_C = se_bk if given or not st.estimate_kappa else se[..., 1]
+    shape = np.shape(t)
+    return {"tau": t, "alpha": a, "beta_over_kappa": b / k, "kappa": k, "beta": b,
+            "se_tau": se[..., 2], "se_alpha": se[..., 0], "se_beta_over_kappa": se_bk,
+            "se_kappa": se[..., 3], "se_beta": se[..., 1],
+            "D": geo["h"] ** 2 / t, "R": a * geo["Cm"], "C": 1.0 / ((b / k) * kap * geo["Cm"]),
+            "h_over_delta": k * np.ones(shape) if not given else np.full(shape, kap),
+            "se_D": se[..., 2], "se_R": se[..., 0], "se_C": se_C,
+            "h_assumed": np.full(shape, geo["h"]), "delta_assumed": np.full(shape, geo["delta"]),
+            "Cm_assumed": np.full(shape, geo["Cm"]), "excitation": lam, "identifiable": ok}
 
 
-#: Entries of ``SimulationResult.physical`` (:func:`health_series`).
-HEALTH_FIELDS = ("D", "R", "C", "h_over_delta", "se_D", "se_R", "se_C", "se_kappa", "alpha",
-                 "beta", "tau", "kappa", "excitation", "identifiable")
+def _log_covariance(x, st):
+    """Covariance [1] of the log-parameters: ``P s2 4/lambda_f`` (as :func:`standard_errors`)."""
+    L = layout(st.n_modes)
+    P = _unpack(x[..., L["P"]])
+    return P * (x[..., L["s2"]] * (4.0 / st.filter_pole))[..., None]
+
+
+#: Entries of ``SimulationResult.physical`` (:func:`health_series`): the estimated groups and
+#: their standard errors first, then the readings that assume a geometry, the geometry, and the
+#: identifiability and validity of the model.
+HEALTH_FIELDS = ("tau", "alpha", "beta_over_kappa", "kappa", "beta", "se_tau", "se_alpha",
+                 "se_beta_over_kappa", "se_kappa", "se_beta", "D", "R", "C", "h_over_delta",
+                 "se_D", "se_R", "se_C", "h_assumed", "delta_assumed", "Cm_assumed",
+                 "excitation", "identifiable", "valid", "unmodelled_lag", "se_unmodelled_lag",
+                 "residual_ratio", "residual_fraction", "noise_std")
+
+#: Significance [standard errors] an unmodelled lag above ``validity_lag`` needs to make the
+#: model invalid. Its standard error assumes the residual is filtered white noise over the whole
+#: window and is conservative (the scatter of the lag on the nominal plant under 1-5% noise was
+#: within half of it), hence 1.5 rather than 2-3; the size threshold ``validity_lag`` is what
+#: keeps noise from raising false alarms.
+LAG_SIGNIFICANCE = 1.5
+
+
+@functools.lru_cache(maxsize=64)
+def _noise_gain(lf, lam, cutoff, dt):
+    """RMS [1/s] of the prediction error per unit ``alpha`` and unit-variance white measurement
+    noise, through the closed loop of an exact model (bilinear discretisation, impulse energy)."""
+    d = -math.expm1(-lam * dt) / dt
+    F = np.array([lf * lf])
+    Fd = np.array([1.0, 2.0 * lf, lf * lf])
+    if math.isfinite(cutoff) and cutoff * dt <= 700.0:
+        # e_noise = -alpha F (s + d) s (s + w)/(s^2 + w s + d w) n, w the law's low-pass cutoff:
+        # the law's feedback through the exact plant returns the low-frequency part of the
+        # noise (checked against runs on the model's own plant: residual_ratio 1.1-1.8 at 1-5%)
+        num = np.polymul(np.polymul(F, [1.0, d]), [1.0, cutoff, 0.0])
+        den = np.polymul(Fd, [1.0, cutoff, d * cutoff])
+    else:  # no low-pass: e_noise = -alpha F s n
+        num, den = np.polymul(F, [1.0, 0.0]), Fd
+    b, a = scipy.signal.bilinear(num, den, fs=1.0 / dt)
+    n = int(min(max(60.0 / (lf * dt), 2000), 400000))
+    imp = np.zeros(n)
+    imp[0] = 1.0
+    return float(np.sqrt(np.sum(scipy.signal.lfilter(b, a, imp) ** 2)))
+
+
+def _window_sum(a, w):
+    c = np.cumsum(a, axis=0)
+    c[w:] = c[w:] - c[:-w]
+    return c
+
+
+def noise_level(y_measured) -> float:
+    """Standard deviation [m] of white measurement noise, estimated from the measurement.
+
+    ``1.4826 MAD(d2 y) / sqrt(6)``: the second difference of a displacement that is smooth on
+    the scale of a sample is the noise's, whose variance is 6 times the noise's; the median
+    absolute deviation ignores the few samples where the motion itself or an outlier shows.
+
+    Parameters
+    ----------
+    y_measured : array_like
+        Measurements [m] at the samples (NaN for dropouts, skipped).
+
+    Returns
+    -------
+    float
+        The estimate [m]; 0 with fewer than 3 finite samples.
+
+    Examples
+    --------
+    >>> rng = np.random.default_rng(0)
+    >>> y = 1e-5 * np.sin(np.arange(3000) * 0.01) + 1e-6 * rng.standard_normal(3000)
+    >>> round(noise_level(y) * 1e6, 1)
+    1.0
+    """
+    y = np.asarray(y_measured, dtype=float).ravel()
+    d2 = np.diff(y, 2)
+    d2 = d2[np.isfinite(d2)]
+    if d2.size == 0:
+        return 0.0
+    return float(1.4826 * np.median(np.abs(d2 - np.median(d2))) / math.sqrt(6.0))
+
+
+def validity(states, settings: PhysicalSettings, dt: float, y_measured) -> dict:
+    """Model-validity test over the controller's recorded states: does the physical model
+    explain the data of the last ``excitation_window`` seconds?
+
+    From the estimator's own prediction error of the filtered voltage,
+    ``e = F V - alpha sFy - beta F w`` (what it minimises), two tests over a sliding window of
+    ``excitation_window`` seconds; the model is ``valid`` where neither fires:
+
+    - *Prediction error against the noise level.* The RMS of ``e`` against what white
+      measurement noise of the level :func:`noise_level` finds in ``y_measured`` gives through
+      the closed loop of an exact model (``residual_ratio``, about 1 on the model's own plant);
+      above ``validity_noise_ratio``, and above ``validity_floor`` of the RMS of ``F V``
+      (``residual_fraction``), the model leaves out something the data show.
+    - *Unmodelled lag.* The coefficient ``c`` [s] of ``e`` on ``s F V`` (the signature of
+      a delay, a sensor lag or a mechanical mode, all ``V(t - c)`` to first order), fitted
+      jointly with the estimator's gradient; the regressor ``s F V`` carries the measurement
+      noise through the law, so ``c`` is estimated with a noise-free instrument
+      (``s F dy_d/dt`` of the reference model, instrumental variables; Ljung, *System
+      Identification*, 2nd ed., 1999, sec. 7.6) and is unbiased by noise. Larger than
+      ``validity_lag`` and :data:`LAG_SIGNIFICANCE` of its standard errors, the model is
+      structurally wrong: the groups are biased (about 0.55% a millisecond of lag).
+
+    Whiteness of ``e`` itself is not the test: the equation error of a differentiating
+    inverse is never white (it carries ``alpha s n``), and ``F`` colours it over ``4/lambda_f``.
+
+    Parameters
+    ----------
+    states : array_like, shape (N, state_size)
+        The controller's state at each sample, with at least ``"ym"``, ``"f"`` and ``"theta"``
+        filled (module docstring).
+    settings : PhysicalSettings
+        The controller's settings.
+    dt : float
+        Sample time [s], > 0.
+    y_measured : array_like, shape (N,)
+        The measurement the controller got [m] (NaN for dropouts), for the noise level.
+
+    Returns
+    -------
+    dict of numpy.ndarray, shape (N,)
+        ``valid`` (bool), ``unmodelled_lag`` ``c`` [s], ``se_unmodelled_lag`` [s],
+        ``residual_ratio`` [1], ``residual_fraction`` [1] and ``noise_std`` [m] (one value,
+        repeated).
+
+    Raises
+    ------
+    TypeError
+        ``settings`` is not a :class:`PhysicalSettings`, ``dt`` not a number.
+    ValueError
+        ``dt`` not finite and > 0, ``states`` not ``(N, state_size)``, ``y_measured`` not of
+        length ``N``.
+
+    Examples
+    --------
+    On the model's own plant the model is valid:
+
+    >>> sc = pc.Scenario(params=pc.ActuatorParams.paper(), t_end=20.0, noise_std=1e-6)
+    >>> res = pc.simulate(sc, controller="physical", engine="digital")
+    >>> bool(res.physical["valid"][-1]), bool(res.physical["identifiable"][-1])
+    (True, True)
+    """
+    st = _check_settings(settings)
+    dt = check_float(dt, "dt", "s", positive=True)
+    S = _state(states, st)
+    if S.ndim != 2:
+        raise ValueError(f"states must have shape (N, {state_size(st)}), got {S.shape}")
+    n = S.shape[0]
+    y = np.asarray(y_measured, dtype=float).ravel()
+    if y.size != n:
+        raise ValueError(f"y_measured must have length {n} (one per state) [m], got {y.size}")
+    L = layout(st.n_modes)
+    th, f = S[:, L["theta"]], S[:, L["f"]]
+    lf = st.filter_pole
+    psi, e = _regression(f, _model(th, st), lf)
+    phi = lf * (f[:, 0] - f[:, 1])                        # s F V [V/s]
+    bi, ai = scipy.signal.bilinear([lf * lf, 0.0], [1.0, 2.0 * lf, lf * lf], fs=1.0 / dt)
+    zeta = scipy.signal.lfilter(bi, ai, S[:, L["ym"].start + 1]) * np.exp(th[:, 0])
+    cols = np.flatnonzero(st.mask)
+    X = np.concatenate([psi[:, cols], phi[:, None]], axis=1)
+    Z = np.concatenate([psi[:, cols], zeta[:, None]], axis=1)
+    finite = np.all(np.isfinite(X), axis=1) & np.all(np.isfinite(Z), axis=1) & np.isfinite(e)
+    X, Z, e = (np.where(finite[:, None], X, 0.0), np.where(finite[:, None], Z, 0.0),
+               np.where(finite, e, 0.0))
+    sx = np.sqrt(np.mean(X * X, axis=0)) + 1e-300
+    sz = np.sqrt(np.mean(Z * Z, axis=0)) + 1e-300
+    Xs, Zs = X / sx, Z / sz
+    w = max(int(round(st.excitation_window / dt)), 1)
+    m = Xs.shape[1]
+    A = _window_sum(Zs[:, :, None] * Xs[:, None, :], w)
+    zb = _window_sum(Zs * e[:, None], w)
+    ZZ = _window_sum(Zs[:, :, None] * Zs[:, None, :], w)
+    E = np.maximum(_window_sum(e * e, w), 0.0)
+    cnt = np.minimum(np.arange(1, n + 1), w).astype(float)
+    eye = np.eye(m)
+    ridge = (1e-9 * np.abs(np.trace(A, axis1=1, axis2=2)) + 1e-300)[:, None, None] * eye
+    Ai = np.linalg.inv(A + ridge)
+    coef = (Ai @ zb[:, :, None])[:, :, 0]
+    cov = (E / cnt)[:, None, None] * (Ai @ ZZ @ np.swapaxes(Ai, 1, 2)) * ((4.0 / lf) / dt)
+    c = coef[:, -1] / sx[-1]
+    se_c = np.sqrt(np.maximum(cov[:, -1, -1], 0.0)) / sx[-1]
+    sigma = noise_level(y)
+    g = _noise_gain(lf, st.lam, st.lowpass_cutoff, dt)
+    a2 = _window_sum(np.exp(2.0 * th[:, 0]), w)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        ratio = np.sqrt(E / (sigma * sigma * g * g * a2))
+        frac = np.sqrt(E / _window_sum(f[:, 1] * f[:, 1], w))
+    ratio = np.where(E > 0.0, ratio, 0.0)
+    frac = np.where(E > 0.0, frac, 0.0)
+    size_bad = (ratio > st.validity_noise_ratio) & (frac > st.validity_floor)
+    lag_bad = (np.abs(c) > st.validity_lag) & (np.abs(c) > LAG_SIGNIFICANCE * se_c)
+    bad_data = _window_sum((~finite).astype(float), w) > 0.0
+    return {"valid": ~(size_bad | lag_bad | bad_data), "unmodelled_lag": c,
+            "se_unmodelled_lag": se_c, "residual_ratio": ratio, "residual_fraction": frac,
+            "noise_std": np.full(n, sigma)}
 
 
 def reference_response(pst: PhysicalSettings, r: np.ndarray, dt: float) -> np.ndarray:
@@ -1343,38 +1624,56 @@ def reference_response(pst: PhysicalSettings, r: np.ndarray, dt: float) -> np.nd
     return out
 
 
-def health_series(states: np.ndarray, settings: PhysicalSettings) -> dict:
-    """Health estimates over time from the controller's states, ``(N, state_size)``.
+def health_series(states: np.ndarray, settings: PhysicalSettings, dt: float | None = None,
+                  y_measured=None, *, h=None, delta=None, Cm=None) -> dict:
+    """Health read-out over time from the controller's states, ``(N, state_size)``: the groups
+    with their standard errors first, the conditional ``D``, ``R``, ``C``, and the
+    identifiability and validity of the model.
 
     Parameters
     ----------
     states : numpy.ndarray
         The physical controller's state at each sample (at least the estimates, covariance,
-        residual variance and information matrix filled).
+        residual variance and information matrix filled; for the validity test also the
+        regressor filters ``"f"`` and the reference model ``"ym"``).
     settings : PhysicalSettings
-        Its settings (``h``, ``delta``, ``Cm`` held at their nominal values).
+        Its settings (the nominal ``h``, ``delta``, ``Cm`` unless given).
+    dt : float, optional
+        Sample time [s] of the states; with ``y_measured``, runs :func:`validity`. Without
+        them the model is not tested and ``valid`` is False throughout (not shown valid), the
+        other validity entries NaN.
+    y_measured : array_like, shape (N,), optional
+        The measurement the controller got [m] (the noise level of the validity test).
+    h, delta, Cm : float, optional
+        Geometry for the conditional readings, as :func:`health`.
 
     Returns
     -------
     dict of numpy.ndarray
-        :data:`HEALTH_FIELDS`: ``D`` [m^2/s], ``R`` [ohm], ``C`` [F], ``h_over_delta`` [1], their
-        relative standard errors ``se_*`` [1], the identifiable combinations ``alpha = R/Cm``
-        [V s/m], ``beta = 1/(Cm C)`` [V/m], ``tau = h^2/D`` [s], ``kappa = h/delta`` [1], the
-        excitation [1] and ``identifiable`` (bool), each of shape ``(N,)``.
+        :data:`HEALTH_FIELDS`, each of shape ``(N,)``: :func:`health`'s entries and
+        :func:`validity`'s.
+
+    Raises
+    ------
+    TypeError, ValueError
+        As :func:`health` and :func:`validity`.
 
     Examples
     --------
-    >>> from polyctl.regulator import physical as phys
     >>> from polyctl.regulator.physical import health_series
     >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper())
     >>> h = health_series(initial_state(st, (3,)), st)
-    >>> f"{h['D'][0]:.3g}", f"{h['C'][0]:.3g}"
-    ('2e-10', '5.33e-05')
+    >>> list(h)[:3], f"{h['D'][0]:.3g}", f"{h['C'][0]:.3g}", bool(h["valid"][0])
+    (['tau', 'alpha', 'beta_over_kappa'], '2e-10', '5.33e-05', False)
     """
-    h = health(states, settings)
-    est = estimates(states, settings)
-    out = {k: np.asarray(h[k]) for k in ("D", "R", "C", "h_over_delta", "se_D", "se_R", "se_C",
-                                         "se_kappa", "excitation", "identifiable")}
-    for i, name in enumerate(PARAMETER_NAMES):
-        out[name] = est[..., i]
-    return out
+    st = _check_settings(settings)
+    states = np.asarray(states)
+    out = {k: np.asarray(v) for k, v in health(states, st, h=h, delta=delta, Cm=Cm).items()}
+    if dt is not None and y_measured is not None:
+        out.update(validity(states, st, dt, y_measured))
+    else:
+        n = states.shape[:-1]
+        out.update(valid=np.zeros(n, bool), **{k: np.full(n, np.nan) for k in (
+            "unmodelled_lag", "se_unmodelled_lag", "residual_ratio", "residual_fraction",
+            "noise_std")})
+    return {k: out[k] for k in HEALTH_FIELDS}

@@ -427,7 +427,9 @@ def interconnect_fields(controller: str, sc: Scenario, loop, resp, out: dict, t,
             sl = phys.layout(pst.n_modes)["theta"]
             states[:, sl] = np.array([out[n] for n in ("ln_alpha", "ln_beta", "ln_tau",
                                                        "ln_kappa")]).T
-        fields["physical"] = phys.health_series(states, pst)
+        ym = out.get("y_measured", out.get("y"))  # the noise level of the validity test
+        dt = float(t[1] - t[0]) if t.size > 1 else None
+        fields["physical"] = phys.health_series(states, pst, dt, ym)
     elif controller == "str":
         fields.update(theta=np.vstack([out[n] for n in THETA_NAMES]), e=out["e"],
                       P_trace=_P_trace(resp, list(loop.state_labels), x0, st))

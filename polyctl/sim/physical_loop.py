@@ -125,8 +125,10 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
         theta_true[b] = v
     s = np.zeros((B, nl + 2))
     s[:, nl + 1] = noise[0]
-    keep = np.r_[np.arange(L["theta"].start, L["theta"].stop), np.arange(L["P"].start, L["P"].stop),
-                 np.arange(L["s2"].start, L["s2"].stop), np.arange(L["ex"].start, L["ex"].stop)]
+    # recorded: what the health read-out needs (estimates, covariance, residual variance,
+    # information), and the regressor filters and G_m state of its validity test
+    keep = np.r_[tuple(np.arange(L[k].start, L[k].stop)
+                       for k in ("theta", "P", "s2", "ex", "f", "ym"))]
     rec_y = np.empty((N, B))
     rec_m = np.empty((N, B))
     rec_V = np.empty((N, B))
@@ -235,7 +237,7 @@ def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, r
                         V=np.ascontiguousarray(rec_V[:, b]), V_cmd=np.ascontiguousarray(rec_V[:, b]),
                         y_measured=np.ascontiguousarray(rec_m[:, b]),
                         theta=None, e=None,
-                        P_trace=None, physical=health_series(full, pst),
+                        P_trace=None, physical=health_series(full, pst, dt, rec_m[:, b]),
                         rejected=np.ascontiguousarray(rec_rej[:, b])))
     return out
 
