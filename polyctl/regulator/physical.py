@@ -1310,7 +1310,7 @@ def health(x, settings: PhysicalSettings, *, h=None, delta=None, Cm=None) -> dic
     nominal ``h``, ``delta``, ``Cm`` unless given here (a measured thickness, say), and is
     returned beside them (``h_assumed``, ``delta_assumed``, ``Cm_assumed``). With the nominal
     geometry wrong the conditional readings are wrong by the assumption while the groups stay
-    right: a plant with ``h`` x1.3 reads ``D`` 41% low and ``C`` 23% low, with ``tau``,
+    right: a plant with ``h`` x1.3 reads ``D`` 41% low and ``C`` 30% high, with ``tau``,
     ``alpha`` and ``beta/kappa`` within their errors. Their standard errors are those of the
     groups: they hold *given* the geometry, and a relative error ``e_h`` of ``h`` adds
     ``2 e_h`` to ``D``'s.

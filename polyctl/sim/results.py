@@ -114,11 +114,14 @@ class SimulationResult(ct.TimeResponseData):
         (:attr:`STRSettings.outlier_gate <polyctl.STRSettings>`); None where the engine has no
         gate (the continuous-time one).
     physical : dict of ndarray or None
-        Health estimates of the physical-model controllers (``"physical"`` ...) at each sample:
-        ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] with ``h``, ``delta`` and ``Cm`` held at their
-        nominal values, the identifiable combinations ``alpha``, ``beta``, ``tau``, ``kappa``,
-        relative standard errors ``se_*``, ``excitation`` and ``identifiable``
-        (:func:`polyctl.sim.physical_loop.health_series`); None for the other controllers.
+        Health read-out of the physical-model controllers (``"physical"`` ...) at each sample
+        (:func:`polyctl.regulator.physical.health_series`): first the estimated groups
+        ``tau`` [s], ``alpha`` [V s/m], ``beta_over_kappa`` [V/m] (``kappa``, ``beta``) with
+        their relative standard errors ``se_*``; then ``D`` [m^2/s], ``R`` [ohm], ``C`` [F]
+        converted with the nominal geometry ``h_assumed``, ``delta_assumed``, ``Cm_assumed``
+        (conditional readings); ``excitation``, ``identifiable``, and ``valid`` with the
+        figures of the model-validity test (``unmodelled_lag`` [s], ``residual_ratio`` ...,
+        :func:`polyctl.regulator.physical.validity`). None for the other controllers.
     plant_params : dict of ndarray
         ``D``, ``R``, ``C``, ``Cm`` the engine's plant had on each sample interval (SI).
     reference_model : control.TransferFunction
@@ -527,6 +530,7 @@ def check_and_measure(sc: Scenario, controller: str, engine: str, data: dict) ->
             t_from = m["t_after_start"] if np.isfinite(m["t_after_start"]) else 0.0
             m.update(health_errors(physical, plant, t, t_from))
         m["identifiable_fraction"] = float(np.mean(physical["identifiable"]))
+        m["valid_fraction"] = float(np.mean(physical["valid"]))
     return m
 
 
