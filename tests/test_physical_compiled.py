@@ -219,6 +219,10 @@ def loop_family():
     ]
 
 
+VALIDITY_FIGURES = ("unmodelled_lag", "se_unmodelled_lag", "residual_ratio", "residual_fraction",
+                    "noise_std")
+
+
 def assert_same_run(a, b, where):
     for key in ("y", "V", "V_cmd", "y_measured", "y_model"):
         x, y = np.asarray(a[key]), np.asarray(b[key])
@@ -228,8 +232,15 @@ def assert_same_run(a, b, where):
     for key, v in b["physical"].items():
         if v.dtype == bool:
             np.testing.assert_array_equal(a["physical"][key], v, err_msg=f"{where} {key}")
-        else:
-            assert np.max(np.abs(a["physical"][key] - v)) <= RTOL * np.max(np.abs(v)), (where, key)
+        else:  # NaN where the validity test has no verdict yet, in both
+            np.testing.assert_array_equal(np.isnan(a["physical"][key]), np.isnan(v))
+            # the validity figures come from the states (equal to RTOL) through window sums
+            # over the run and a 4x4 instrumental-variable solve, which amplify the round-off
+            # by the solve's condition number, up to 1e5 in the first seconds of a run where the
+            # window holds little excitation (1e-9 relative measured on the lag): 1e-6
+            tol = 1e-6 if key in VALIDITY_FIGURES else RTOL
+            assert (np.nanmax(np.abs(a["physical"][key] - v), initial=0.0)
+                    <= tol * np.nanmax(np.abs(v), initial=0.0)), (where, key)
 
 
 @needs_numba

@@ -1493,6 +1493,9 @@ def validity(states, settings: PhysicalSettings, dt: float, y_measured) -> dict:
       ``validity_lag`` and :data:`LAG_SIGNIFICANCE` of its standard errors, the model is
       structurally wrong: the groups are biased (about 0.55% a millisecond of lag).
 
+    Before the window holds one correlation time of ``e`` (``4/lambda_f``) there is no verdict
+    and ``valid`` is False (not shown valid), as it is where the data were not finite.
+
     Whiteness of ``e`` itself is not the test: the equation error of a differentiating
     inverse is never white (it carries ``alpha s n``), and ``F`` colours it over ``4/lambda_f``.
 
@@ -1512,8 +1515,8 @@ def validity(states, settings: PhysicalSettings, dt: float, y_measured) -> dict:
     -------
     dict of numpy.ndarray, shape (N,)
         ``valid`` (bool), ``unmodelled_lag`` ``c`` [s], ``se_unmodelled_lag`` [s],
-        ``residual_ratio`` [1], ``residual_fraction`` [1] and ``noise_std`` [m] (one value,
-        repeated).
+        ``residual_ratio`` [1], ``residual_fraction`` [1] (NaN before a verdict) and
+        ``noise_std`` [m] (one value, repeated).
 
     Raises
     ------
@@ -1582,7 +1585,10 @@ def validity(states, settings: PhysicalSettings, dt: float, y_measured) -> dict:
     size_bad = (ratio > st.validity_noise_ratio) & (frac > st.validity_floor)
     lag_bad = (np.abs(c) > st.validity_lag) & (np.abs(c) > LAG_SIGNIFICANCE * se_c)
     bad_data = _window_sum((~finite).astype(float), w) > 0.0
-    return {"valid": ~(size_bad | lag_bad | bad_data), "unmodelled_lag": c,
+    # a verdict needs at least one correlation time of the filtered residual (4/lambda_f)
+    enough = cnt * dt >= 4.0 / lf
+    c, se_c, ratio, frac = (np.where(enough, v, np.nan) for v in (c, se_c, ratio, frac))
+    return {"valid": enough & ~(size_bad | lag_bad | bad_data), "unmodelled_lag": c,
             "se_unmodelled_lag": se_c, "residual_ratio": ratio, "residual_fraction": frac,
             "noise_std": np.full(n, sigma)}
 
