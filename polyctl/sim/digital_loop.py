@@ -364,8 +364,8 @@ def run_digital_physical(scenario: Scenario, controller: str = "physical",
     --------
     >>> from polyctl.sim.digital_loop import run_digital_physical
     >>> d = run_digital_physical(pc.scenarios.paper(t_end=1.0))
-    >>> d["y"].shape, sorted(d["physical"])[:2]
-    ((101,), ['C', 'D'])
+    >>> d["y"].shape, list(d["physical"])[:2]
+    ((101,), ['tau', 'alpha'])
     """
     sc = check_scenario(scenario)
     if controller not in ("physical", "physical_fixed"):

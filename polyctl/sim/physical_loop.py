@@ -72,8 +72,8 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     --------
     >>> from polyctl.sim.physical_loop import simulate_physical_batch
     >>> data, = simulate_physical_batch([pc.scenarios.paper(t_end=1.0)], "physical_fixed")
-    >>> data["y"].shape, sorted(data["physical"])[:3]
-    ((101,), ['C', 'D', 'R'])
+    >>> data["y"].shape, list(data["physical"])[:3]
+    ((101,), ['tau', 'alpha', 'beta_over_kappa'])
     """
     scs = list(scenarios)
     backend = compiled.resolve_backend(backend)
