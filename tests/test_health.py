@@ -197,3 +197,13 @@ def test_noise_level_estimate():
     # 5%: the MAD of 3000 Gaussian samples scatters by about 1/sqrt(3000) x 1.4 = 2.5%
     assert abs(phys.noise_level(y) / 2e-6 - 1.0) < 0.05
     assert phys.noise_level([1.0, np.nan]) == 0.0
+
+
+def test_digital_physical_without_history_reports_not_tested():
+    d = pc.regulator.DigitalPhysical(P, dt=0.01, history=False)
+    for _ in range(200):
+        d.step(0.0, 1e-5)
+    h = d.health
+    assert h["valid"] is False and np.isnan(h["unmodelled_lag"])
+    with pytest.raises(TypeError, match="history"):
+        pc.regulator.DigitalPhysical(P, dt=0.01, history="yes")

@@ -84,8 +84,9 @@ GATE_STATE_NAMES = ("gate_S", "gate_W", "gate_run")
 Y_MAX_SCALED = 1e6
 
 #: Most samples :class:`DigitalPhysical` keeps for the validity test of its ``health`` read-out
-#: (1.5 ``excitation_window`` of them; 20000 are 20 s at 1 ms, 2.7 MB).
-HISTORY_MAX = 20000
+#: (1.5 ``excitation_window`` of them: 15 s, 1500 states at 10 ms, 1.2 MB at 20 modes; 15000 at
+#: 1 ms and below, 12.5 MB).
+HISTORY_MAX = 15000
 
 #: Largest spectral radius accepted for the dropout predictor over the bounds of ``a1, a2``.
 _PREDICTOR_RADIUS = 1.0 - 1e-9
@@ -977,6 +978,11 @@ class DigitalPhysical:
     warm_up : bool
         Compile (or load from numba's cache) the compiled step now, so that no call of
         :meth:`step` pays for it (:meth:`warm_up`); with the NumPy backend, nothing.
+    history : bool
+        Keep the last ``1.5 excitation_window`` seconds of states for the model-validity test of
+        :attr:`health` (a copy of the state a sample, about 1 us; at most
+        ``HISTORY_MAX`` samples). False saves that, and :attr:`health` then reports
+        ``valid`` False (not tested).
 
     Attributes
     ----------
@@ -1010,8 +1016,10 @@ class DigitalPhysical:
                  settings: phys.PhysicalSettings | None = None, *, adapt: bool | None = None,
                  outlier_gate: float = 5.0, outlier_window: float = 2.0,
                  outlier_hold: float = 0.2, y_scale: float | None = None,
-                 noise_std: float = 0.0, backend: str | None = None, warm_up: bool = True):
+                 noise_std: float = 0.0, backend: str | None = None, warm_up: bool = True,
+                 history: bool = True):
         self.params = check_params(params, "params")
+        self._keep = check_bool(history, "history")
         self.dt = check_float(dt, "dt", "s", positive=True, span=True)
         self.backend = compiled.resolve_backend(backend)
         warm_up = check_bool(warm_up, "warm_up")
@@ -1072,15 +1080,14 @@ class DigitalPhysical:
         """
         self._x = phys.initial_state(self.settings)
         self._xn = np.empty_like(self._x)  # work vector of the compiled step
-        # the recent history the validity test of `health` reads: the regressor filters and
-        # estimates (adjacent in the layout), the G_m state and the measurement, per sample
-        L = phys.layout(self.settings.n_modes)
-        self._hist_fe = (L["f"].start, L["theta"].stop)
+        # the recent history the validity test of `health` reads: the state and the measurement
+        # at each sample (a whole row is one copy, 0.7 us; the columns the test reads, three)
         n_hist = int(min(max(math.ceil(1.5 * self.settings.excitation_window / self.dt), 8),
-                         HISTORY_MAX))
-        self._hist = np.zeros((n_hist, L["theta"].stop - L["f"].start + 3))
+                         HISTORY_MAX)) if self._keep else 1
+        self._hist = np.zeros((n_hist, self._x.size))
+        self._hist_y = np.full(n_hist, math.nan)
         self._hist_i = 0
-        self._hist_n = 0
+        self._hist_count = 0
         self._y_last = math.nan
         self.dropouts = 0
         self.rejected = 0
@@ -1135,7 +1142,8 @@ class DigitalPhysical:
         self._y_last = yv
         if self.backend == "numba":
             V = self._step_compiled(rv, yv)
-            self._remember(yv)
+            if self._keep:
+                self._remember(yv)
             return V
         if self._gated and not math.isnan(yv):
             d = (yv - float(physical_prediction(self._x, rv, self.dt, self.settings))) / self._gc[3]
@@ -1146,21 +1154,21 @@ class DigitalPhysical:
         x, V = phys.sampled_step(self._x, rv, yv, self.dt, self.settings)
         V = float(V)
         if not (math.isfinite(V) and np.all(np.isfinite(x))):  # keep the last good state
+            V = 0.0
+        else:
+            self._x = x
+        if self._keep:
             self._remember(yv)
-            return 0.0
-        self._x = x
-        self._remember(yv)
         return V
 
     def _remember(self, yv: float) -> None:
-        """One row of the history `health`'s validity test reads (two slice copies)."""
-        row = self._hist[self._hist_i]
-        a, b = self._hist_fe
-        row[:b - a] = self._x[a:b]
-        row[b - a:b - a + 2] = self._x[0:2]
-        row[-1] = yv
-        self._hist_i = (self._hist_i + 1) % self._hist.shape[0]
-        self._hist_n = min(self._hist_n + 1, self._hist.shape[0])
+        """One row of the history `health`'s validity test reads."""
+        i = self._hist_i
+        self._hist[i] = self._x
+        self._hist_y[i] = yv
+        i += 1
+        self._hist_i = 0 if i == self._hist_y.size else i
+        self._hist_count += 1
 
     def _step_compiled(self, rv: float, yv: float) -> float:
         """:meth:`step` after its checks on the compiled kernel: the gate and the sample in one
@@ -1278,16 +1286,12 @@ class DigitalPhysical:
         >>> round(d.health_with(h=1.3 * p.h)["D"] / p.D, 4), d.health["valid"]
         (1.69, False)
         """
-        n = self._hist_n
-        rows = np.roll(self._hist, -self._hist_i, axis=0)[-n:] if n else self._hist[:0]
-        states = np.zeros((n, self._x.size))
-        a, b = self._hist_fe
-        states[:, a:b] = rows[:, :b - a]
-        states[:, 0:2] = rows[:, b - a:b - a + 2]
+        n = min(self._hist_count, self._hist_y.size)
+        order = np.roll(np.arange(self._hist_y.size), -self._hist_i)[self._hist_y.size - n:]
         out = phys.health(self._x, self.settings, h=h, delta=delta, Cm=Cm)
         out = {k: (bool(v) if k == "identifiable" else float(v)) for k, v in out.items()}
         if n >= 3:
-            val = phys.validity(states, self.settings, self.dt, rows[:, -1])
+            val = phys.validity(self._hist[order], self.settings, self.dt, self._hist_y[order])
             out.update({k: (bool(v[-1]) if k == "valid" else float(v[-1]))
                         for k, v in val.items()})
         else:
