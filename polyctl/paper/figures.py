@@ -188,7 +188,8 @@ def _running_rms(x: np.ndarray, n: int) -> np.ndarray:
 
 def physical_plot(runs: dict, ax=None, title=None):
     """Tracking error of every run on the changed case, and the health estimates of ``D`` and
-    ``C`` of the adaptive physical controller against the truth.
+    ``C`` of the adaptive physical controller against the truth (readings that assume the
+    nominal ``h``, ``delta``, ``Cm``: :func:`polyctl.regulator.physical.health`).
 
     The errors span five decades (the STR's 1%, the physical oracle's 1e-4 %), so the top axes
     draws their running RMS over :data:`PHYSICAL_RMS_WINDOW` on a log scale; every controller
@@ -263,7 +264,8 @@ def physical_plot(runs: dict, ax=None, title=None):
         colour = controller_style("physical")["color"]  # the estimates of that controller
         for f, ls in (("D", "-"), ("C", "--")):
             (ln,) = axes[1].plot(res.time, res.physical[f] / res.plant_params[f], color=colour,
-                                 linestyle=ls, label=f"{f} estimate / true")
+                                 linestyle=ls,
+                                 label=f"{f} estimate / true\n(nominal h, delta, Cm)")
             health.append(ln)
         axes[1].axhline(1.0, color="k", lw=0.5)
         axes[1].legend(loc="upper left", bbox_to_anchor=(1.01, 1.0), fontsize="small",
@@ -506,8 +508,10 @@ def reproduce(out_dir: str = "out", t_end: float = 30.0, engine: str | None = No
             comparison["str_over_fixed_rms_after"], comparison["str_over_oracle_rms_after"],
             comparison["str_over_fixed_rms_before"]))
     say("physical / STR, RMS error from 15 s: {:.3f}; health estimates from 15 s within "
-        "{:.1%} (D) and {:.1%} (C) of the truth".format(
-            comparison["physical_over_str_rms_after"], ph["health_D_err"], ph["health_C_err"]))
+        "{:.1%} (D) and {:.1%} (C) of the truth, assuming the nominal h, delta, Cm; model "
+        "identifiable {:.0%} and valid {:.0%} of the run".format(
+            comparison["physical_over_str_rms_after"], ph["health_D_err"], ph["health_C_err"],
+            ph["identifiable_fraction"], ph["valid_fraction"]))
     out = {
         "params": p.as_dict(),
         "reduction_errors": red,
