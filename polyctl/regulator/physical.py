@@ -1493,6 +1493,9 @@ def validity(states, settings: PhysicalSettings, dt: float, y_measured) -> dict:
       ``validity_lag`` and :data:`LAG_SIGNIFICANCE` of its standard errors, the model is
       structurally wrong: the groups are biased (about 0.55% a millisecond of lag).
 
+    An abrupt change of the plant fails the first test while the estimator adapts, until the
+    transient has left the window: the window's data were not made by one model.
+
     Before the window holds one correlation time of ``e`` (``4/lambda_f``) there is no verdict
     and ``valid`` is False (not shown valid), as it is where the data were not finite.
 
