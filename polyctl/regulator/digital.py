@@ -83,6 +83,11 @@ GATE_STATE_NAMES = ("gate_S", "gate_W", "gate_run")
 #: overflow. Outliers within it are the outlier gate's (``settings.outlier_gate``).
 Y_MAX_SCALED = 1e6
 
+#: Most samples :class:`DigitalPhysical` keeps for the validity test of its ``health`` read-out
+#: (1.5 ``excitation_window`` of them: 15 s, 1500 states at 10 ms, 1.2 MB at 20 modes; 15000 at
+#: 1 ms and below, 12.5 MB).
+HISTORY_MAX = 15000
+
 #: Largest spectral radius accepted for the dropout predictor over the bounds of ``a1, a2``.
 _PREDICTOR_RADIUS = 1.0 - 1e-9
 
@@ -972,6 +977,11 @@ class DigitalPhysical:
     warm_up : bool
         Compile (or load from numba's cache) the compiled step now, so that no call of
         :meth:`step` pays for it (:meth:`warm_up`); with the NumPy backend, nothing.
+    history : bool
+        Keep the last ``1.5 excitation_window`` seconds of states for the model-validity test of
+        :attr:`health` (a copy of the state a sample, about 1 us; at most
+        ``HISTORY_MAX`` samples). False saves that, and :attr:`health` then reports
+        ``valid`` False (not tested).
 
     Attributes
     ----------
@@ -1005,8 +1015,10 @@ class DigitalPhysical:
                  settings: phys.PhysicalSettings | None = None, *, adapt: bool | None = None,
                  outlier_gate: float = 5.0, outlier_window: float = 2.0,
                  outlier_hold: float = 0.2, y_scale: float | None = None,
-                 noise_std: float = 0.0, backend: str | None = None, warm_up: bool = True):
+                 noise_std: float = 0.0, backend: str | None = None, warm_up: bool = True,
+                 history: bool = True):
         self.params = check_params(params, "params")
+        self._keep = check_bool(history, "history")
         self.dt = check_float(dt, "dt", "s", positive=True, span=True)
         self.backend = compiled.resolve_backend(backend)
         warm_up = check_bool(warm_up, "warm_up")
@@ -1067,6 +1079,15 @@ class DigitalPhysical:
         """
         self._x = phys.initial_state(self.settings)
         self._xn = np.empty_like(self._x)  # work vector of the compiled step
+        # the recent history the validity test of `health` reads: the state and the measurement
+        # at each sample (a whole row is one copy, 0.7 us; the columns the test reads, three)
+        n_hist = int(min(max(math.ceil(1.5 * self.settings.excitation_window / self.dt), 8),
+                         HISTORY_MAX)) if self._keep else 1
+        self._hist = np.zeros((n_hist, self._x.size))
+        self._hist_y = np.full(n_hist, math.nan)
+        self._hist_i = 0
+        self._hist_count = 0
+        self._y_last = math.nan
         self.dropouts = 0
         self.rejected = 0
         self.last_rejected = False
@@ -1117,7 +1138,20 @@ class DigitalPhysical:
             self.rejected += 1
             self.last_rejected = True
             yv = math.nan
-        return self._step_kernel(rv, yv)
+        self._y_last = yv
+        V = self._step_kernel(rv, yv)
+        if self._keep:
+            self._remember(yv)
+        return V
+
+    def _remember(self, yv: float) -> None:
+        """One row of the history `health`'s validity test reads."""
+        i = self._hist_i
+        self._hist[i] = self._x
+        self._hist_y[i] = yv
+        i += 1
+        self._hist_i = 0 if i == self._hist_y.size else i
+        self._hist_count += 1
 
     def _step_kernel(self, rv: float, yv: float) -> float:
         """:meth:`step` after its checks: the gate and the sample in one call of the one source
@@ -1152,7 +1186,7 @@ class DigitalPhysical:
         self._x = x.copy()
 
     #: Labels of :meth:`record`, with their units (``state`` is the whole state vector).
-    record_units = {"rejected": "1", "state": "mixed"}
+    record_units = {"rejected": "1", "state": "mixed", "y_measured": "m"}
 
     @property
     def reference_model(self) -> ct.TransferFunction:
@@ -1162,15 +1196,17 @@ class DigitalPhysical:
         return ct.tf([w * w], [1.0, 2.0 * z * w, w * w])
 
     def record(self) -> dict:
-        """The labelled values of the last sample: ``rejected`` and the ``state`` vector (from
-        which :meth:`result_fields` derives the health series).
+        """The labelled values of the last sample: ``rejected``, the ``state`` vector and the
+        ``y_measured`` it got (NaN for a dropout), from which :meth:`result_fields` derives the
+        health series.
 
         Returns
         -------
         dict
-            ``{"rejected": bool, "state": numpy.ndarray}``.
+            ``{"rejected": bool, "state": numpy.ndarray, "y_measured": float}``.
         """
-        return {"rejected": self.last_rejected, "state": self._x.copy()}
+        return {"rejected": self.last_rejected, "state": self._x.copy(),
+                "y_measured": self._y_last}
 
     def result_fields(self, records: dict, r: np.ndarray) -> dict:
         """A run's result fields from its stacked records and reference: ``physical``
@@ -1190,17 +1226,63 @@ class DigitalPhysical:
         dict
             The fields.
         """
-        return dict(physical=phys.health_series(records["state"], self.settings),
+        y = records.get("y_measured")
+        return dict(physical=phys.health_series(records["state"], self.settings,
+                                                None if y is None else self.dt, y),
                     rejected=records["rejected"].astype(bool),
                     y_model=phys.reference_response(self.settings, r, self.dt))
 
     @property
     def health(self) -> dict:
-        """Health figures now (floats): ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] with ``h``, ``delta``,
-        ``Cm`` at nominal, their relative standard errors, the excitation and whether the recent
-        data identify the parameters (:func:`~polyctl.regulator.physical.health`)."""
-        return {k: (bool(v) if k == "identifiable" else float(v))
-                for k, v in phys.health(self._x, self.settings).items()}
+        """Health read-out now (floats, and bools for the flags), as
+        :func:`~polyctl.regulator.physical.health_series` at the last sample: the estimated
+        groups ``tau`` [s], ``alpha`` [V s/m], ``beta_over_kappa`` [V/m] ... with their relative
+        standard errors first; ``D`` [m^2/s], ``R`` [ohm], ``C`` [F] converted with the
+        geometry ``h_assumed``, ``delta_assumed``, ``Cm_assumed`` (the settings' nominal
+        values: conditional readings); ``identifiable``; and ``valid``, the model-validity test
+        (:func:`~polyctl.regulator.physical.validity`) over the last ``excitation_window``
+        seconds of samples this regulator has kept (False before any). For another geometry,
+        :meth:`health_with`."""
+        return self.health_with()
+
+    def health_with(self, *, h=None, delta=None, Cm=None) -> dict:
+        """:attr:`health` with the readings converted with a given geometry.
+
+        Parameters
+        ----------
+        h, delta, Cm : float, optional
+            Layer thickness [m], double-layer thickness [m], displacement gain [m/C], each
+            > 0; None keeps the settings' nominal value.
+
+        Returns
+        -------
+        dict
+            As :attr:`health`.
+
+        Raises
+        ------
+        TypeError, ValueError
+            A geometry value that is not a finite number > 0.
+
+        Examples
+        --------
+        >>> p = pc.ActuatorParams.paper()
+        >>> d = pc.regulator.DigitalPhysical(p, dt=0.01)
+        >>> round(d.health_with(h=1.3 * p.h)["D"] / p.D, 4), d.health["valid"]
+        (1.69, False)
+        """
+        n = min(self._hist_count, self._hist_y.size)
+        order = np.roll(np.arange(self._hist_y.size), -self._hist_i)[self._hist_y.size - n:]
+        out = phys.health(self._x, self.settings, h=h, delta=delta, Cm=Cm)
+        out = {k: (bool(v) if k == "identifiable" else float(v)) for k, v in out.items()}
+        if n >= 3:
+            val = phys.validity(self._hist[order], self.settings, self.dt, self._hist_y[order])
+            out.update({k: (bool(v[-1]) if k == "valid" else float(v[-1]))
+                        for k, v in val.items()})
+        else:
+            out.update(valid=False, unmodelled_lag=math.nan, se_unmodelled_lag=math.nan,
+                       residual_ratio=math.nan, residual_fraction=math.nan, noise_std=math.nan)
+        return {k: out[k] for k in phys.HEALTH_FIELDS}
 
     @property
     def estimates(self) -> np.ndarray:

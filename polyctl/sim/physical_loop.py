@@ -72,8 +72,8 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     --------
     >>> from polyctl.sim.physical_loop import simulate_physical_batch
     >>> data, = simulate_physical_batch([pc.scenarios.paper(t_end=1.0)], "physical_fixed")
-    >>> data["y"].shape, sorted(data["physical"])[:3]
-    ((101,), ['C', 'D', 'R'])
+    >>> data["y"].shape, list(data["physical"])[:3]
+    ((101,), ['tau', 'alpha', 'beta_over_kappa'])
     """
     scs = list(scenarios)
     backend = compiled.resolve_backend(backend)
@@ -123,8 +123,10 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
     theta_true = x[:, L["theta"]].copy()
     for b, v in truth.pop(0, ()):
         theta_true[b] = v
-    keep = np.r_[np.arange(L["theta"].start, L["theta"].stop), np.arange(L["P"].start, L["P"].stop),
-                 np.arange(L["s2"].start, L["s2"].stop), np.arange(L["ex"].start, L["ex"].stop)]
+    # recorded: what the health read-out needs (estimates, covariance, residual variance,
+    # information), and the regressor filters and G_m state of its validity test
+    keep = np.r_[tuple(np.arange(L[k].start, L[k].stop)
+                       for k in ("theta", "P", "s2", "ex", "f", "ym"))]
     # the outlier gate of the scenarios' settings, on the innovation against y_d + LP(e)
     gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
                                      st.y_scale) for st in sts])
@@ -134,7 +136,7 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
         B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
         theta_true, gcs, g_state, keep, progress, backend)
     return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x,
-                    rec_yd)
+                    rec_yd, dt)
 
 
 def _loop(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
@@ -177,7 +179,7 @@ def _loop(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, 
                                                  rec_yd))
 
 
-def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd):
+def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd, dt):
     """One dict of result fields per scenario from the records ``(N, B, ...)``."""
     out = []
     for b in range(len(scs)):
@@ -191,7 +193,7 @@ def _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, r
                         V=np.ascontiguousarray(rec_V[:, b]), V_cmd=np.ascontiguousarray(rec_V[:, b]),
                         y_measured=np.ascontiguousarray(rec_m[:, b]),
                         theta=None, e=None,
-                        P_trace=None, physical=health_series(full, pst),
+                        P_trace=None, physical=health_series(full, pst, dt, rec_m[:, b]),
                         rejected=np.ascontiguousarray(rec_rej[:, b])))
     return out
 
