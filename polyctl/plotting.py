@@ -10,7 +10,9 @@ made and given a title; with ``ax`` the figure is left as it is unless ``title``
 - :func:`step_comparison_plot`: :func:`polyctl.model.analysis.step_comparison_response` through
   :func:`control.time_response_plot`;
 - :func:`controllers_plot`: closed-loop results of one or several controllers on one or several
-  scenarios (output, tracking error, voltage, estimates).
+  scenarios (output, tracking error, voltage, estimates);
+- :func:`margins_plot`: the margins of the frozen loop over a run
+  (:func:`polyctl.sim.margins.margins`).
 
 Titles and legends come from the data: models by their ``sysname``, scenarios by their ``name``
 and their schedule's ``describe()`` (:func:`scenario_title`), controllers by their name
@@ -32,11 +34,13 @@ from matplotlib.ticker import FuncFormatter
 
 from ._validate import check_str
 from .model.params import ActuatorParams
+from .sim.margins import MarginSeries
 from .sim.montecarlo import MonteCarloResult
 from .sim.results import SimulationResult
 from .sim.scenario import Scenario
 
 __all__ = ["bode_comparison_plot", "step_comparison_plot", "controllers_plot", "monte_carlo_plot",
+           "margins_plot",
            "SIGNALS", "describe_schedule", "scenario_title", "controller_label", "controller_style"]
 
 #: Rows :func:`controllers_plot` can draw, in this order.
@@ -852,4 +856,80 @@ def monte_carlo_plot(result: MonteCarloResult, metric: str = "rms_err_after_rel"
         a.set_title(f"{challenger} better in {100 * wins:.0f}% of runs")
     else:
         a.set_axis_off()
+    return ct.ControlPlot(lines, axs, fig, legend=legend)
+
+
+#: Rows of :func:`margins_plot`: key of the series, axis label with its unit.
+MARGIN_ROWS = (("gm_db", "gain margin [dB]"), ("pm_deg", "phase margin [deg]"),
+               ("disk_margin", "disk margin [1]"))
+
+
+def margins_plot(series: MarginSeries | Mapping[str, MarginSeries],
+                 ax: Sequence[Axes] | np.ndarray | None = None,
+                 title: str | bool | None = None) -> ct.ControlPlot:
+    """The margins of the frozen loop over a run: gain [dB], phase [deg] and disk margin [1].
+
+    One line per series (a mapping's keys label them, e.g. controller names); a margin below
+    zero (the frozen loop unstable at that instant, the sign convention of
+    :func:`polyctl.sim.margins.loop_margins`) is drawn against a dashed zero line, and an
+    infinite margin (no crossover) is left out. Instants come from the series' ``time`` [s].
+
+    Parameters
+    ----------
+    series : MarginSeries or mapping of str to MarginSeries
+        :func:`polyctl.sim.margins.margins` of one run, or of several by label.
+    ax : array of three matplotlib Axes, optional
+        The rows (gain, phase, disk margin); default a new figure.
+    title : str or bool, optional
+        Figure title; None gives one on a new figure, False none.
+
+    Returns
+    -------
+    control.ControlPlot
+        ``axes`` (3, 1); ``lines`` (3, 1): lists of the lines drawn; ``legend`` at [0, 0].
+
+    Raises
+    ------
+    TypeError
+        ``series`` is not a MarginSeries or a mapping of them, or a bad ``ax``.
+
+    Examples
+    --------
+    >>> from polyctl.sim.margins import MarginSeries
+    >>> s = MarginSeries(time=np.array([0.0, 1.0]), gm_db=np.array([10.0, 8.0]),
+    ...                  pm_deg=np.array([60.0, np.inf]), disk_margin=np.array([0.9, 0.8]))
+    >>> cplt = margins_plot({"fixed": s})
+    >>> [a.get_ylabel() for a in cplt.axes[:, 0]]
+    ['gain margin [dB]', 'phase margin [deg]', 'disk margin [1]']
+    >>> plt.close(cplt.figure)
+    """
+    if isinstance(series, MarginSeries):
+        series = {"": series}
+    if not isinstance(series, Mapping) or not all(isinstance(v, MarginSeries)
+                                                   for v in series.values()):
+        raise TypeError(f"series must be a MarginSeries or a mapping of them, got "
+                        f"{type(series).__name__}")
+    fig, axs, created = _axes_array(ax, (3, 1), "gain, phase and disk margin", (8.0, 6.5))
+    lines = np.empty((3, 1), dtype=object)
+    for i in range(3):
+        lines[i, 0] = []
+    for label, s in series.items():
+        t = np.asarray(s["time"], float)
+        style = controller_style(label) if label else {"label": None}
+        for i, (key, _) in enumerate(MARGIN_ROWS):
+            if key not in s:
+                continue
+            v = np.asarray(s[key], float)
+            v = np.where(np.isfinite(v), v, np.nan)
+            lines[i, 0] += axs[i, 0].plot(t, v, marker=".", **style)
+    for i, (_, ylabel) in enumerate(MARGIN_ROWS):
+        a = axs[i, 0]
+        a.axhline(0.0, color="k", lw=0.8, ls="--")
+        a.set_ylabel(ylabel)
+        a.grid(True, alpha=0.3)
+    axs[-1, 0].set_xlabel("time of the frozen estimates [s]")
+    legend = np.full((3, 1), None, dtype=object)
+    if any(series):
+        legend[0, 0] = axs[0, 0].legend(fontsize="small")
+    _set_title(fig, title, created, "margins of the frozen loop (broken at the plant input)")
     return ct.ControlPlot(lines, axs, fig, legend=legend)

@@ -80,6 +80,7 @@ MODULES = [
     "polyctl.sim.plants",
     "polyctl.sim.controllers",
     "polyctl.sim.studies",
+    "polyctl.sim.margins",
     "polyctl.cli",
 ]
 

@@ -4,7 +4,8 @@
 (one experiment) -> :mod:`.controllers` (what a ``controller=`` is) -> :mod:`.loops`
 (python-control loops) and :mod:`.engines` (how a loop is run: :mod:`.sampled`,
 :mod:`.digital_loop`, interconnect) -> :mod:`.simulation` (:func:`simulate`) -> :mod:`.results`
--> :mod:`.sweeps` and :mod:`.montecarlo` -> :mod:`.studies`.
+-> :mod:`.sweeps` and :mod:`.montecarlo` -> :mod:`.studies` -> :mod:`.margins` (the frozen loop
+of a run and its stability margins).
 """
 
 from . import (
@@ -12,6 +13,7 @@ from . import (
     digital_loop,
     engines,
     loops,
+    margins,
     metrics,
     montecarlo,
     physical_loop,
@@ -43,5 +45,5 @@ __all__ = [
     "Scenario", "closed_loop", "simulate", "simulate_digital", "digital_closed_loop",
     "discrete_plant", "CONTROLLERS", "ENGINES", "Engine", "get_engine", "SimulationResult",
     "tracking_metrics", "sweep", "SweepResults", "SweepFailure", "metrics_only", "metrics_frame",
-    "monte_carlo", "physical_loop", "physical_settings",
+    "monte_carlo", "physical_loop", "physical_settings", "margins",
 ]
