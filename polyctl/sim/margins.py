@@ -491,8 +491,8 @@ def frozen_closed_loop(result, t: float) -> ct.StateSpace:
     >>> import control as ct
     >>> res = pc.simulate(pc.scenarios.paper(t_end=1.0), controller="fixed")
     >>> T = frozen_closed_loop(res, 0.5)
-    >>> T.output_labels, round(float(ct.dcgain(T)[0]), 6)
-    (['y', 'V'], 1.0)
+    >>> T.output_labels, round(float(np.ravel(ct.dcgain(T))[0]), 3)  # the fixed law's offset
+    (['y', 'V'], 1.069)
     """
     Kc = frozen_controller(result, t)
     P = frozen_plant(result.scenario, t, _time_base(result))
@@ -731,13 +731,25 @@ class MarginsTable(list):
         """
         return list(dict.fromkeys(r["scenario"] for r in self))
 
-    def row(self, scenario: str, controller: str) -> dict:
-        """The row of one scenario and controller.
+    def times(self) -> list[float]:
+        """The instants [s] of the margins, in the order of the rows.
+
+        Returns
+        -------
+        list of float
+            Times [s].
+        """
+        return list(dict.fromkeys(r.get("t", math.nan) for r in self))
+
+    def row(self, scenario: str, controller: str, t: float | None = None) -> dict:
+        """The row of one scenario and controller (at the instant ``t`` [s]; None: the first).
 
         Parameters
         ----------
         scenario, controller : str
             Their names.
+        t : float, optional
+            The instant of the margins [s], for a table of several.
 
         Returns
         -------
@@ -750,9 +762,11 @@ class MarginsTable(list):
             No such row.
         """
         for r in self:
-            if r["scenario"] == scenario and r["controller"] == controller:
+            if (r["scenario"] == scenario and r["controller"] == controller
+                    and (t is None or r.get("t") == t)):
                 return r
-        raise KeyError(f"no row for scenario {scenario!r} and controller {controller!r}")
+        raise KeyError(f"no row for scenario {scenario!r} and controller {controller!r}"
+                       + ("" if t is None else f" at t={t!r} s"))
 
     @staticmethod
     def cell(row: dict) -> str:
@@ -782,9 +796,11 @@ class MarginsTable(list):
                 f"{row['disk_margin']:.2f}{mark}")
 
     def _grid(self):
-        ctrls = self.controllers()
-        head = ["effect"] + ctrls
-        body = [[s] + [self.cell(self.row(s, c)) for c in ctrls] for s in self.scenarios()]
+        ctrls, times = self.controllers(), self.times()
+        cols = [(c, t) for t in times for c in ctrls]
+        head = ["effect"] + [c if len(times) == 1 else f"{c} at {t:g} s" for c, t in cols]
+        body = [[s] + [self.cell(self.row(s, c, None if len(times) == 1 else t))
+                       for c, t in cols] for s in self.scenarios()]
         return head, body
 
     def __str__(self) -> str:
@@ -806,7 +822,8 @@ class MarginsTable(list):
         return "\n".join(lines + ["| " + " | ".join(r) + " |" for r in body])
 
 
-def margins_table(controllers: Sequence[str] = TABLE_CONTROLLERS, t: float = 15.0,
+def margins_table(controllers: Sequence[str] = TABLE_CONTROLLERS,
+                  t: float | Sequence[float] = 15.0,
                   names: Sequence[str] | None = None, t_end: float = 30.0,
                   **kw) -> MarginsTable:
     """The margins of each controller's frozen loop on each lab effect, with what the run did.
@@ -821,8 +838,9 @@ def margins_table(controllers: Sequence[str] = TABLE_CONTROLLERS, t: float = 15.
     ----------
     controllers : sequence of str
         From :data:`MARGIN_CONTROLLERS`.
-    t : float
-        Instant [s] of the margins, within the run.
+    t : float or sequence of float
+        Instant(s) [s] of the margins, within the run: several give one row per instant from
+        the same run (0 is the design point, the initial estimates).
     names : sequence of str, optional
         Effects (:data:`~polyctl.sim.studies.LAB_EFFECT_NAMES`); None for all.
     t_end : float
@@ -833,7 +851,7 @@ def margins_table(controllers: Sequence[str] = TABLE_CONTROLLERS, t: float = 15.
     Returns
     -------
     MarginsTable
-        One row per (scenario, controller).
+        One row per (scenario, controller, instant).
 
     Raises
     ------
@@ -852,24 +870,25 @@ def margins_table(controllers: Sequence[str] = TABLE_CONTROLLERS, t: float = 15.
     bad = [c for c in controllers if c not in MARGIN_CONTROLLERS]
     if bad:
         raise ValueError(f"unknown controllers {bad}; valid: {list(MARGIN_CONTROLLERS)}")
-    t = check_float(t, "t", "s", nonnegative=True)
-    if t > t_end:
-        raise ValueError(f"t={t!r} s is after t_end={t_end!r} s")
+    times = [check_float(v, "t", "s", nonnegative=True)
+             for v in (t if isinstance(t, Sequence) else [t])]
+    if not times or max(times) > t_end:
+        raise ValueError(f"t={t!r} s must hold instants up to t_end={t_end!r} s")
     effects = lab_effects(t_end=t_end, names=names if names is not None else LAB_EFFECT_NAMES,
                           **kw)
     table = MarginsTable()
     nan = dict.fromkeys(Margins._fields, math.nan)
     for e in effects:
         for c in controllers:
-            row = {"scenario": e.name, "controller": c, "t": t}
             try:
                 res = simulate(e.scenario, controller=c, engine="digital", supervisor=False)
             except FloatingPointError as err:
-                table.append({**row, **nan, "stable": False, "run_diverged": True,
-                              "failure": str(err)})
+                table += [{"scenario": e.name, "controller": c, "t": ti, **nan, "stable": False,
+                           "run_diverged": True, "failure": str(err)} for ti in times]
                 continue
-            m = loop_margins(frozen_loop(res, t))
-            table.append({**row, **m._asdict(),
-                          "run_diverged": bool(res.metrics.get("diverged", 0.0)),
-                          "failure": ""})
+            for ti in times:
+                m = loop_margins(frozen_loop(res, ti))
+                table.append({"scenario": e.name, "controller": c, "t": ti, **m._asdict(),
+                              "run_diverged": bool(res.metrics.get("diverged", 0.0)),
+                              "failure": ""})
     return table
