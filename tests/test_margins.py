@@ -90,8 +90,8 @@ def test_unstable_where_the_simulation_diverges_stable_where_it_tracks():
 
 def test_the_gain_margin_is_where_stability_changes():
     # scaling L by the gain margin puts the loop on the boundary: 2% inside stays stable, 2%
-    # beyond is unstable (the margin comes from a 200-per-decade grid interpolated by
-    # stability_margins, accurate to far better than 2%)
+    # beyond is unstable (the margin comes from a 100-per-decade grid interpolated by
+    # stability_margins: within 0.02 dB = 0.2% of a 400-per-decade grid, far inside 2%)
     res = pc.simulate(pc.scenarios.paper_nominal(t_end=2.0, delay=0.1), controller="fixed",
                       engine="digital", supervisor=False)
     L = M.frozen_loop(res, 1.0)

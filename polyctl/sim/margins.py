@@ -93,8 +93,11 @@ TABLE_CONTROLLERS = ("str", "fixed", "physical")
 
 _STR_LAWS = ("str", "fixed")
 _SAMPLED_ENGINES = ("sampled", "digital")
-#: Frequencies per decade of the grids of the margins.
-_PER_DECADE = 200
+#: Frequencies per decade of the grids of the margins: against 400 per decade, the margins of
+#: every controller on every lab effect agree to 0.02 dB, 0.3 deg and 0.002 of the disk margin
+#: (the largest: the phase margin where a 2 Hz mode's peak crosses 0 dB), at a quarter of the
+#: cost.
+_PER_DECADE = 100
 #: Lowest frequency [rad/s] of the grids: far below the reference model's 1.5 rad/s and the
 #: plant's dominant pole (0.38 rad/s for Table 1).
 _W_MIN = 1e-3
@@ -541,7 +544,7 @@ def _response(L, w: np.ndarray) -> np.ndarray:
 def loop_margins(L) -> Margins:
     """Gain, phase, delay and disk margins of a SISO loop transfer function ``L``.
 
-    ``L`` is evaluated on a grid (200 points per decade from 1e-3 rad/s to 1e5 rad/s, or to
+    ``L`` is evaluated on a grid (100 points per decade from 1e-3 rad/s to 1e5 rad/s, or to
     0.999 of the Nyquist frequency ``pi/dt`` for a discrete-time ``L``); the crossings come from
     :func:`control.stability_margins` on that frequency response (``returnall=True``: a
     high-order modal plant is better conditioned as a frequency response than as polynomials).
