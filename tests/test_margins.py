@@ -155,3 +155,14 @@ def test_the_table_and_bad_input():
         M.loop_margins("L")
     with pytest.raises(ValueError, match="frozen_controller builds"):
         M.frozen_controller(pc.simulate(pc.scenarios.paper(t_end=1.0), controller="oracle"), 0.5)
+
+
+def test_a_supervised_run_that_fell_back_is_named():
+    # the supervisor replaced the physical law by its fixed fallback after a limit cycle: the
+    # frozen loop of the law's own estimates is not what ran, and says so
+    sc = studies.lab_effects(t_end=16.0, names=["mode 2 Hz"])[0].scenario
+    res = pc.simulate(sc, controller="physical", engine="digital")
+    fell = [e[0] for e in res.events if e[1] == "fallback"]
+    assert fell
+    with pytest.warns(UserWarning, match="fallback law ran from"):
+        M.frozen_loop(res, fell[0] + 1.0)

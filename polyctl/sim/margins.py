@@ -13,7 +13,7 @@ controller measures; the closed loop's characteristic equation is ``1 + L = 0`` 
 feedback, the convention of :func:`control.stability_margins`). :func:`loop_margins` gives its
 gain, phase, delay and disk margins (:func:`control.stability_margins`,
 :func:`control.disk_margins`), :func:`margins` those at a grid of instants of a run,
-:func:`polyctl.plotting.plot_margins` plots them, and :func:`margins_table` tabulates them for each
+:func:`polyctl.plotting.margins_plot` plots them, and :func:`margins_table` tabulates them for each
 controller on each lab effect of :func:`polyctl.sim.studies.lab_effects`.
 
 Time base. A run of a sampled engine (``"sampled"``, ``"digital"``) gives a discrete-time loop
@@ -44,10 +44,10 @@ the outlier gate and dropouts are outside a linear analysis):
   rounding: :func:`frozen_controller` checks the map is linear).
 
 The feedback part of the physical law is ``K_y = -(alpha lam - beta W(s)) LP(s)``: the
-``beta W`` term is positive feedback that cancels the plant's own ``beta/(1 + g)``; an exact model
-leaves ``1 + L = (s + lam)/(s + beta W/alpha)``-like, but extra dynamics the model lacks (a bender
-mode, a delay) meet a loop whose gain is ``alpha lam`` [V/m] at every frequency above
-``lam``: this is why it breaks first.
+``beta W`` term is positive feedback that cancels the plant's own ``beta/(1 + g)``. On an exact
+model (and without the low-pass) ``1 + L = alpha (s + lam) / (alpha s + beta W(s))``; but extra
+dynamics the model lacks (a bender mode, a delay) meet a loop gain of ``alpha lam`` [V/m] at every
+frequency above ``lam``: this is why it breaks first.
 
 Examples
 --------
@@ -111,12 +111,12 @@ class Margins(NamedTuple):
     Parameters
     ----------
     gm_db : float
-        Gain margin [dB] (``20 log10`` of :func:`control.stability_margins`' ``gm``): the
-        smallest factor at a phase crossover that makes the loop unstable; negative when the
-        loop is already unstable there; ``inf`` without a phase crossover.
+        Gain margin [dB]: the smallest gain change ``|20 log10 |L||`` at a phase crossover
+        (:func:`control.stability_margins`), positive for a stable closed loop and negative for
+        an unstable one; ``inf`` without a phase crossover.
     pm_deg : float
-        Phase margin [deg] at the gain crossover; negative for an unstable crossing; ``inf``
-        without a gain crossover.
+        Phase margin [deg]: the smallest ``|180 + arg L|`` at a gain crossover, with the same
+        sign; ``inf`` without a gain crossover.
     delay_margin : float
         Extra delay [s] at the plant input that the loop takes before it is unstable:
         ``pm / w_gc`` (``pm`` in rad); 0 for an unstable loop, ``inf`` without a gain
@@ -381,7 +381,9 @@ def frozen_controller(result, t: float) -> ct.StateSpace:
     (``result.theta`` for ``"str"``/``"fixed"``, ``result.physical`` for the physical
     controllers); the settings are the scenario's (:attr:`Scenario.str_settings
     <polyctl.Scenario.str_settings>`, :func:`~polyctl.sim.scenario.physical_settings`). The law
-    is the unsaturated one (module docstring).
+    is the unsaturated one (module docstring). A ``UserWarning`` says so when the run's
+    supervisor had switched to its fallback law by ``t`` (``result.events``): what ran then is
+    not this law.
 
     Parameters
     ----------
@@ -418,6 +420,12 @@ def frozen_controller(result, t: float) -> ct.StateSpace:
         raise ValueError("the result carries no scenario (result.scenario)")
     k = _sample(result, t)
     dt = _time_base(result)
+    took = [e[0] for e in getattr(result, "events", ()) if e[1] == "fallback" and e[0] <= t]
+    if took:
+        warnings.warn(f"the supervisor's fallback law ran from {took[0]:.3g} s of this run; the "
+                      f"frozen loop at t={t!r} s is the controller's own law at its estimates "
+                      f"(run with supervisor=False to analyse the law as it ran)",
+                      UserWarning, stacklevel=2)
     if controller in _STR_LAWS:
         if result.theta is None:
             raise ValueError(f"the run of {controller!r} recorded no estimates (result.theta)")
@@ -628,7 +636,7 @@ def loop_margins(L) -> Margins:
 
 class MarginSeries(dict):
     """Margins of a run at a grid of instants: one array per field of :class:`Margins`, and
-    ``time`` [s]; what :func:`polyctl.plotting.plot_margins` plots.
+    ``time`` [s]; what :func:`polyctl.plotting.margins_plot` plots.
 
     Examples
     --------
@@ -874,7 +882,7 @@ def margins_table(controllers: Sequence[str] = TABLE_CONTROLLERS,
     if bad:
         raise ValueError(f"unknown controllers {bad}; valid: {list(MARGIN_CONTROLLERS)}")
     times = [check_float(v, "t", "s", nonnegative=True)
-             for v in (t if isinstance(t, Sequence) else [t])]
+             for v in (list(t) if isinstance(t, (Sequence, np.ndarray)) else [t])]
     if not times or max(times) > t_end:
         raise ValueError(f"t={t!r} s must hold instants up to t_end={t_end!r} s")
     effects = lab_effects(t_end=t_end, names=names if names is not None else LAB_EFFECT_NAMES,
