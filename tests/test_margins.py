@@ -166,3 +166,39 @@ def test_a_supervised_run_that_fell_back_is_named():
     assert fell
     with pytest.warns(UserWarning, match="fallback law ran from"):
         M.frozen_loop(res, fell[0] + 1.0)
+
+
+@pytest.mark.parametrize("controller", ["fixed", "physical_fixed"])
+def test_the_continuous_and_the_sampled_loops_agree_below_the_sample_rate(controller):
+    # the same law and plant at the same estimates, continuous (interconnect) and sampled at
+    # 10 ms (digital). The sampled plant is the continuous one behind a zero-order hold (a lag
+    # of dt/2, magnitude sinc(w dt/2) = 1 - 4e-4 at 10 rad/s); the sampled law holds its
+    # inputs over a sample, an O(w dt) departure from the continuous law (measured: 1.6% in
+    # magnitude at 10 rad/s, and a phase lag of 26 ms at low frequency for the STR law).
+    # So below 10 rad/s the magnitudes agree to the top of the band's w dt / 2 = 5% (measured
+    # 1.7% at most, near 2 rad/s and above), and the gain margins (phase
+    # crossovers near 2 and 15 rad/s) to well under 1 dB (measured 0.15 and 0.3 dB)
+    sc = pc.scenarios.paper_nominal(t_end=1.0, delay=0.05)
+    Lc = M.frozen_loop(pc.simulate(sc, controller=controller, engine="interconnect"), 0.0)
+    Ld = M.frozen_loop(pc.simulate(sc, controller=controller, engine="digital",
+                                   supervisor=False), 0.0)
+    w = np.logspace(-2, 1, 31)
+    Hc, Hd = M._response(Lc, w), M._response(Ld, w)
+    gain = 1.0
+    if controller == "physical_fixed":
+        # the sampled physical law decays the error by (1 - e^{-lam dt})/dt instead of lam
+        # (it matches the integral of the plant equation over a sample): its feedback
+        # beta W(0) - alpha lam at DC, W(0) = 1/(1 + kappa), changes by that factor
+        st = pc.sim.physical_settings(sc, controller)
+        d = -np.expm1(-st.lam * 0.01) / 0.01
+        bw = st.beta0 / (1.0 + st.kappa0)
+        gain = (bw - st.alpha0 * d) / (bw - st.alpha0 * st.lam)
+        # at 0.01 rad/s the O(w dt) departures are ~1e-5 (measured 4e-6 for the STR law)
+        assert abs(Hd[0] / Hc[0]) == pytest.approx(abs(gain), rel=1e-4)
+    assert np.all(np.abs(np.abs(Hd / gain) / np.abs(Hc) - 1.0) <= 10.0 * 0.01 / 2)
+    # the response itself against python-control's own evaluation (rounding of a balanced
+    # Schur form against LU solves: ~1e-13 measured)
+    assert np.allclose(Hc, np.ravel(Lc(1j * w)), rtol=1e-8)
+    assert np.allclose(Hd, np.ravel(Ld(np.exp(1j * w * 0.01))), rtol=1e-6)
+    mc, md = M.loop_margins(Lc), M.loop_margins(Ld)
+    assert mc.stable and md.stable and abs(mc.gm_db - md.gm_db) < 1.0

@@ -532,16 +532,19 @@ def _closed_loop_stable(L) -> bool:
 
 
 def _response(L, w: np.ndarray) -> np.ndarray:
-    """``L`` at ``s = j w`` (or ``z = exp(j w dt)``): ``A`` brought to its complex Schur form
-    ``T`` once, then a back substitution of ``(s I - T) x = b`` vectorised over the grid."""
+    """``L`` at ``s = j w`` (or ``z = exp(j w dt)``): ``A`` balanced (an exact diagonal
+    similarity: the modal plant in SI units has entries from 1e-3 to 1e14, and the Schur form of
+    the unbalanced matrix loses every digit), brought to its complex Schur form ``T`` once, then
+    a back substitution of ``(s I - T) x = b`` vectorised over the grid."""
     S = ct.ss(L)
     A, B, C, D = (np.asarray(M, float) for M in (S.A, S.B, S.C, S.D))
     s = np.exp(1j * w * S.dt) if S.isdtime(strict=True) else 1j * w
     if not A.size:
         return np.full(w.shape, D[0, 0], complex)
-    T, Z = scipy.linalg.schur(A, output="complex")
-    b = Z.conj().T @ B[:, 0]
-    c = C[0] @ Z
+    Ab, Tb = scipy.linalg.matrix_balance(A)
+    T, Z = scipy.linalg.schur(Ab, output="complex")
+    b = Z.conj().T @ np.linalg.solve(Tb, B[:, 0])
+    c = (C[0] @ Tb) @ Z
     n = A.shape[0]
     x = np.empty((n, s.size), complex)
     for i in range(n - 1, -1, -1):
