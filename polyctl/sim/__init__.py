@@ -31,6 +31,7 @@ from . import (
 from .digital_loop import digital_closed_loop, discrete_plant
 from .engines import ENGINES, Engine, get_engine
 from .loops import CONTROLLERS, closed_loop
+from .margins import frozen_loop, loop_margins
 from .metrics import tracking_metrics
 from .montecarlo import monte_carlo
 from .results import SimulationResult
@@ -45,5 +46,5 @@ __all__ = [
     "Scenario", "closed_loop", "simulate", "simulate_digital", "digital_closed_loop",
     "discrete_plant", "CONTROLLERS", "ENGINES", "Engine", "get_engine", "SimulationResult",
     "tracking_metrics", "sweep", "SweepResults", "SweepFailure", "metrics_only", "metrics_frame",
-    "monte_carlo", "physical_loop", "physical_settings", "margins",
+    "monte_carlo", "physical_loop", "physical_settings", "margins", "frozen_loop", "loop_margins",
 ]
