@@ -83,6 +83,7 @@ MODULES = [
     "polyctl.sim.plants",
     "polyctl.sim.controllers",
     "polyctl.sim.studies",
+    "polyctl.sim.margins",
     "polyctl.cli",
 ]
 
