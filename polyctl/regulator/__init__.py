@@ -35,13 +35,24 @@ from .estimators import RecursiveEstimator
 from .physical import PhysicalSettings
 from .pole_placement import PolePlacementSTR
 from .protocol import Controller, DiscreteSystemController
-from .settings import STRSettings, output_filter, projection_bounds, reference_model, regressor_filter
+from .settings import (
+    GateSettings,
+    GradientSettings,
+    KalmanSettings,
+    RLSSettings,
+    STRSettings,
+    output_filter,
+    projection_bounds,
+    reference_model,
+    regressor_filter,
+)
 from .supervisor import V_LIMIT_DEFAULT, Supervisor
 
 __all__ = [
     "blocks", "digital", "estimators", "kernels", "physical", "pole_placement", "protocol",
     "settings", "PolePlacementSTR", "Controller", "DiscreteSystemController",
-    "STRSettings", "reference_model", "regressor_filter", "output_filter", "projection_bounds",
+    "STRSettings", "RLSSettings", "KalmanSettings", "GradientSettings", "GateSettings",
+    "reference_model", "regressor_filter", "output_filter", "projection_bounds",
     "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
     "DigitalSTR", "RecursiveEstimator", "DigitalPhysical", "PhysicalSettings", "supervisor",
     "Supervisor", "V_LIMIT_DEFAULT",

@@ -53,7 +53,7 @@ from . import physical as phys
 from .estimators import AUX_NAMES, N_AUX, SampledEstimator
 from .estimators import excitation_every as _excitation_every
 from .pole_placement import PolePlacementSTR, relative_degree
-from .settings import STRSettings, check_siso_lti
+from .settings import STRSettings, check_siso_lti, outlier_gate_settings
 
 __all__ = ["DigitalSTR", "DigitalPhysical", "physical_prediction", "DROPOUT_MODES",
            "ANTI_WINDUP_MODES", "STATE_NAMES", "AUX_STATE_NAMES"]
@@ -186,8 +186,9 @@ class DigitalSTR:
         Whether the last sample was rejected.
     saturated : bool
         Whether the last output was limited.
-    enable : bool
+    enabled : bool
         Whether the estimator adapts now (:meth:`freeze`, :meth:`unfreeze`); the law keeps running.
+        (``enable``, the earlier name, still works with a DeprecationWarning.)
     excitation : float
         The estimator's excitation monitor [1] (see the property).
 
@@ -310,7 +311,7 @@ class DigitalSTR:
         self._w = np.zeros(4)  # regressor filter states, passed to the kernels
         self._x_every = _excitation_every(dt)  # samples between two excitation records
         self.backend = compiled.resolve_backend(backend)
-        self._enable = True
+        self._enabled = True
         self._cvec = np.array(
             [v for row in self._Fm for v in row] + list(self._Gp) + list(self._Gn)
             + [l1, l2, float(self._lowpass), dt, self._beta, self._p_max, *self._lo, *self._up,
@@ -410,20 +411,20 @@ class DigitalSTR:
         :class:`~polyctl.regulator.RecursiveEstimator` uses too): False holds the estimates and
         the covariance while the law and the excitation monitor keep running. Unlike ``adapt``
         (the fixed controller) it may change at any sample; :meth:`reset` leaves it as it is."""
-        return self._enable
+        return self._enabled
 
     @enabled.setter
     def enabled(self, value) -> None:
         if not isinstance(value, (bool, np.bool_)):
             raise TypeError(f"enabled must be a bool, got {type(value).__name__} {value!r}")
-        self._enable = bool(value)
+        self._enabled = bool(value)
 
     @property
     def enable(self) -> bool:
         """Deprecated name of :attr:`enabled`."""
         warnings.warn("DigitalSTR.enable is deprecated; use DigitalSTR.enabled (the name "
                       "RecursiveEstimator uses)", DeprecationWarning, stacklevel=2)
-        return self._enable
+        return self._enabled
 
     @enable.setter
     def enable(self, value) -> None:
@@ -433,11 +434,11 @@ class DigitalSTR:
 
     def freeze(self) -> None:
         """Hold the estimates and the covariance (``enabled = False``)."""
-        self._enable = False
+        self._enabled = False
 
     def unfreeze(self) -> None:
         """Adapt again (``enabled = True``)."""
-        self._enable = True
+        self._enabled = True
 
     @property
     def excitation(self) -> float:
@@ -613,7 +614,7 @@ class DigitalSTR:
             phi, z = K.regressor(w, yf, self._l1, self._l2)
             a = self._aux
             old = (a[0], a[2:].reshape(K.N_THETA, K.N_THETA), a[1])
-            if self._enable:
+            if self._enabled:
                 th_new, P_new, e, aux = self._est.step(th, P_new, old, phi, z)
             else:  # frozen: the monitor only
                 aux = self._est.monitor_step(old, phi)
@@ -644,7 +645,7 @@ class DigitalSTR:
         recovering = self._recovery_left > 0
         m0, m1, m2 = self._m
         wv0, wv1 = self._wv
-        mode = (2 if self._enable else 1) if self.adapt and not recovering else 0
+        mode = (2 if self._enabled else 1) if self.adapt and not recovering else 0
         auxn = self._auxn
         auxn[:] = self._aux
         n0, n1, n2, e, V, Va, xc, v0, v1, rejected = compiled.digital_measured(
@@ -954,11 +955,14 @@ class DigitalPhysical:
     adapt : bool, optional
         False freezes the estimates (the ``"physical_fixed"`` baseline); None keeps
         ``settings.adapt``.
-    outlier_gate, outlier_window, outlier_hold : float
-        The outlier gate, as :class:`~polyctl.regulator.settings.STRSettings`' fields of these
-        names [1, s, s]: a measurement more than ``outlier_gate`` running scales from
+    outlier_gate, outlier_window, outlier_hold : float, optional
+        The outlier gate where ``settings.gate`` is None: ``threshold`` [1], ``window`` [s] and
+        ``hold`` [s] of :class:`~polyctl.regulator.settings.GateSettings` (None: its defaults,
+        5, 2 s, 0.2 s). A measurement more than the threshold's running scales from
         :func:`physical_prediction` is a dropout for the controller (counted in ``rejected``);
-        ``outlier_gate=0`` turns it off.
+        ``outlier_gate=0`` turns it off. Prefer ``settings.gate``
+        (``PhysicalSettings.from_params(p, gate=GateSettings(...))``); both at once are a
+        TypeError.
     y_scale : float, optional
         Output scale [m] of the gate's floor and coarse range; None is the displacement at
         0.3 V DC, as :meth:`STRSettings.default <polyctl.regulator.settings.STRSettings.default>`.
@@ -1004,8 +1008,8 @@ class DigitalPhysical:
 
     def __init__(self, params: ActuatorParams, dt: float,
                  settings: phys.PhysicalSettings | None = None, *, adapt: bool | None = None,
-                 outlier_gate: float = 5.0, outlier_window: float = 2.0,
-                 outlier_hold: float = 0.2, y_scale: float | None = None,
+                 outlier_gate: float | None = None, outlier_window: float | None = None,
+                 outlier_hold: float | None = None, y_scale: float | None = None,
                  noise_std: float = 0.0, backend: str | None = None, warm_up: bool = True):
         self.params = check_params(params, "params")
         self.dt = check_float(dt, "dt", "s", positive=True, span=True)
@@ -1021,12 +1025,19 @@ class DigitalPhysical:
                                 f"{adapt!r}")
             if settings.adapt != bool(adapt):
                 settings = settings.replace(adapt=bool(adapt))
+        flat = {k: v for k, v in (("outlier_gate", outlier_gate),
+                                  ("outlier_window", outlier_window),
+                                  ("outlier_hold", outlier_hold)) if v is not None}
+        if settings.gate is not None and flat:
+            raise TypeError(f"{sorted(flat)} given with settings.gate={settings.gate!r}: give the "
+                            f"gate's settings in one place")
+        self.gate = gate = (settings.gate if settings.gate is not None else
+                            outlier_gate_settings(**flat))
         self.settings = settings
-        gate, window, hold = K.check_gate(outlier_gate, outlier_window, outlier_hold)
         ys = (0.3 * self.params.dc_gain if y_scale is None
               else check_float(y_scale, "y_scale", "m", positive=True, span=True))
-        self._gated = gate > 0
-        self._gc = K.gate_constants(gate, window, hold, self.dt, ys)
+        self._gated = gate.enabled
+        self._gc = gate.constants(self.dt, ys)
         self.noise_std = check_float(noise_std, "noise_std", "m", nonnegative=True)
         self._gate_prior = float(K.gate_prior(self.noise_std, ys))
         self._r_max = Y_MAX_SCALED * ys

@@ -96,6 +96,7 @@ import scipy.linalg
 from .. import compiled
 from .._validate import check_bool, check_float, check_int, check_positive_or_inf
 from ..model.params import ActuatorParams, check_params
+from .settings import GateSettings, check_gate_settings
 
 __all__ = ["PhysicalSettings", "layout", "state_size", "initial_state", "control_output",
            "derivative", "sampled_step", "log_parameters", "with_parameters", "estimates",
@@ -187,6 +188,13 @@ class PhysicalSettings:
     excitation_floor : float
         Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2`` below which
         :func:`excitation` reports the data as not identifying all four parameters, >= 0.
+    gate : GateSettings or None
+        The outlier gate (:class:`~polyctl.regulator.settings.GateSettings`, the STR's class),
+        judged against :func:`~polyctl.regulator.digital.physical_prediction`. None: on the
+        simulation engines the gate of the scenario's
+        :class:`~polyctl.regulator.settings.STRSettings`, in
+        :class:`~polyctl.regulator.DigitalPhysical` its ``outlier_*`` arguments (default
+        ``GateSettings()``).
 
     Attributes
     ----------
@@ -220,6 +228,8 @@ class PhysicalSettings:
     '2795 V s/m, 3.496e+06 V/m, 4.5 s, 1200'
     >>> st.n_modes, st.mask
     (20, array([1., 1., 1., 0.]))
+    >>> st.replace(gate=pc.regulator.GateSettings.off()).gate.enabled
+    False
     >>> PhysicalSettings(1.0, 1.0, 1.0, 1.0, bound_factor=1.0)
     Traceback (most recent call last):
         ...
@@ -252,8 +262,11 @@ class PhysicalSettings:
     residual_window: float = 2.0
     excitation_window: float = 10.0
     excitation_floor: float = 1e-4
+    gate: GateSettings | None = None
 
     def __post_init__(self):
+        if self.gate is not None:
+            check_gate_settings(self.gate, "gate")
         for f, unit in (("alpha0", "V s/m"), ("beta0", "V/m"), ("tau0", "s"), ("kappa0", "1"),
                         ("h", "m"), ("delta", "m"), ("Cm", "m/C"), ("lam", "1/s"),
                         ("omega_m", "rad/s"), ("zeta", "1"), ("filter_pole", "rad/s"),

@@ -50,7 +50,7 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 
 import control as ct
 import numpy as np
@@ -67,8 +67,10 @@ from ..model.reduction import (
 from . import kernels as K
 
 __all__ = ["reference_model", "regressor_filter", "output_filter", "STRSettings",
-           "projection_bounds", "check_siso_lti", "plant_coefficients", "plant_bounds",
-           "ESTIMATORS", "FORGETTING"]
+           "RLSSettings", "KalmanSettings", "GradientSettings", "GateSettings",
+           "check_gate_settings", "outlier_gate_settings", "ESTIMATOR_SETTINGS", "FLAT_ESTIMATOR_FIELDS",
+           "FLAT_GATE_FIELDS", "projection_bounds", "check_siso_lti", "plant_coefficients",
+           "plant_bounds", "ESTIMATORS", "FORGETTING"]
 
 #: Estimators of :class:`STRSettings` (``estimator``), see :mod:`polyctl.regulator.estimators`.
 ESTIMATORS = ("rls", "kalman", "gradient")
@@ -453,7 +455,478 @@ def _coeff_array(value, name: str) -> np.ndarray:
     return arr
 
 
-@dataclass(frozen=True, eq=False)  # array fields: compare by identity, hashable
+# -- the settings of one estimator family, and of the outlier gate -----------------------------------
+
+def _check_forgetting(value, name):
+    return check_choice(value, name, FORGETTING)
+
+
+def _check_beta(value, name):
+    return check_float(value, name, "1/s", nonnegative=True, span=True)
+
+
+def _check_forgetting_factor(value, name):
+    if value is None:
+        return None
+    lam = check_float(value, name, "1 per sample", positive=True, span=True)
+    if lam > 1.0:
+        raise ValueError(f"{name} must be in (0, 1] [1 per sample], got {value!r}")
+    return lam
+
+
+def _check_process_noise(value, name):
+    return check_float(value, name, "1/s", nonnegative=True, span=True)
+
+
+def _check_gain(value, name):
+    return check_float(value, name, "1/s", positive=True, span=True)
+
+
+class _Family:
+    """What the settings of one estimator family share: validation on creation and ``replace``."""
+
+    #: the value of ``STRSettings.estimator`` these settings belong to
+    name = ""
+    _checks: dict = {}
+
+    def __post_init__(self):
+        for f, check in self._checks.items():
+            object.__setattr__(self, f, check(getattr(self, f), f))
+
+    def replace(self, **changes):
+        """A new validated instance with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            New values of fields, by name.
+
+        Returns
+        -------
+        object
+            A copy of the same class with the changes, validated.
+
+        Raises
+        ------
+        TypeError
+            An unknown field.
+        ValueError
+            An invalid value.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.settings import KalmanSettings
+        >>> KalmanSettings().replace(process_noise=10.0)
+        KalmanSettings(process_noise=10.0)
+        """
+        _check_names(type(self), changes)
+        return dataclasses.replace(self, **changes)
+
+
+def _check_names(cls, changes: dict) -> None:
+    valid = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(changes) - set(valid))
+    if unknown:
+        raise TypeError(f"unknown {cls.__name__} field(s) {unknown}; valid: {valid}")
+
+
+@dataclass(frozen=True)
+class RLSSettings(_Family):
+    """Settings of ``estimator="rls"``, least squares (:mod:`polyctl.regulator.estimators`).
+
+    Attributes
+    ----------
+    forgetting : {"bounded_trace", "exponential", "directional"}
+        How old data are forgotten (:data:`FORGETTING`): at the rate ``beta`` until ``tr P``
+        reaches ``p_max`` (the default), the textbook exponential forgetting, or forgetting only
+        along the regressor.
+    beta : float
+        Forgetting rate [1/s], >= 0 (a memory of ``1/beta`` seconds).
+    forgetting_factor : float or None
+        Forgetting factor per sample [1], in ``(0, 1]``; None is ``exp(-beta dt)`` at each sample
+        time ``dt``. The continuous-time blocks refuse a factor per sample.
+
+    Raises
+    ------
+    TypeError, ValueError
+        A field of the wrong type or out of its range, naming it, its unit and the value.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import RLSSettings
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(),
+    ...                             estimator=RLSSettings(forgetting="exponential", beta=0.2))
+    >>> st.estimator, st.rls.forgetting, st.beta
+    ('rls', 'exponential', 0.2)
+    """
+
+    forgetting: str = "bounded_trace"
+    beta: float = 0.5
+    forgetting_factor: float | None = None
+
+    name = "rls"
+    _checks = {"forgetting": _check_forgetting, "beta": _check_beta,
+               "forgetting_factor": _check_forgetting_factor}
+
+
+@dataclass(frozen=True)
+class KalmanSettings(_Family):
+    """Settings of ``estimator="kalman"``, random-walk parameters
+    (:func:`~polyctl.regulator.kernels.kalman_step`).
+
+    Attributes
+    ----------
+    process_noise : float
+        Random walk of the parameters relative to ``theta0^2`` [1/s], >= 0
+        (:attr:`STRSettings.process_noise_matrix`).
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``process_noise`` not a finite number >= 0.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import KalmanSettings
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(),
+    ...                             estimator=KalmanSettings(process_noise=10.0))
+    >>> st.estimator, st.kalman.process_noise, st.rls is None
+    ('kalman', 10.0, True)
+    """
+
+    process_noise: float = 3.0
+
+    name = "kalman"
+    _checks = {"process_noise": _check_process_noise}
+
+
+@dataclass(frozen=True)
+class GradientSettings(_Family):
+    """Settings of ``estimator="gradient"``, the normalised gradient
+    (:func:`~polyctl.regulator.kernels.gradient_step`).
+
+    Attributes
+    ----------
+    gain : float
+        Adaptation gain [1/s], > 0; the sampled step needs ``gain dt < 2``.
+
+    Raises
+    ------
+    TypeError, ValueError
+        ``gain`` not a finite number > 0.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import GradientSettings
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(),
+    ...                             estimator=GradientSettings(gain=50.0))
+    >>> st.estimator, st.gradient.gain, st.gradient_gain
+    ('gradient', 50.0, 50.0)
+    """
+
+    gain: float = 30.0
+
+    name = "gradient"
+    _checks = {"gain": _check_gain}
+
+
+#: The settings class of each estimator family (``STRSettings.estimator`` -> class).
+ESTIMATOR_SETTINGS = {"rls": RLSSettings, "kalman": KalmanSettings, "gradient": GradientSettings}
+
+#: Old flat keyword arguments of :class:`STRSettings` -> ``(estimator, field)`` of the family
+#: settings they now live in.
+FLAT_ESTIMATOR_FIELDS = {"forgetting": ("rls", "forgetting"), "beta": ("rls", "beta"),
+                         "forgetting_factor": ("rls", "forgetting_factor"),
+                         "process_noise": ("kalman", "process_noise"),
+                         "gradient_gain": ("gradient", "gain")}
+
+#: Old flat keyword arguments of :class:`STRSettings` -> field of :class:`GateSettings`.
+FLAT_GATE_FIELDS = {"outlier_gate": "threshold", "outlier_window": "window",
+                    "outlier_hold": "hold"}
+
+
+def _check_threshold(value, name):
+    g = check_float(value, name, "1", nonnegative=True)
+    if 0 < g <= K.HUBER:
+        raise ValueError(f"{name} must be 0 (off) or > {K.HUBER} [1] (running scales of the "
+                         f"innovation; at or below the scale's clip it would reject ordinary "
+                         f"noise), got {value!r}")
+    return g
+
+
+@dataclass(frozen=True)
+class GateSettings:
+    """The outlier gate of every controller that has one: :class:`STRSettings` (``gate=``), and
+    :class:`~polyctl.regulator.physical.PhysicalSettings` (``gate=``) for the physical
+    controllers.
+
+    A measurement more than ``threshold`` running scales from the model's one-step prediction is
+    replaced by the prediction (a dropout for the controller) before it reaches the filters, the
+    law or the estimator (:func:`~polyctl.regulator.kernels.gate_step`). The scale is a
+    Huber-clipped mean square of the innovation over ``window``, so outliers barely move it; a
+    change that persists beyond ``hold`` is accepted as real and the scale restarts.
+
+    Attributes
+    ----------
+    threshold : float
+        Running scales [1] beyond which a measurement is rejected: 0 turns the gate off, else
+        above :data:`~polyctl.regulator.kernels.HUBER`. 5 scales: a false alarm on Gaussian noise
+        once in 1.7 million samples.
+    window : float
+        Memory of the running scale of the innovation [s], > 0.
+    hold : float
+        Rejections in a row [s] after which a change is accepted, > 0.
+
+    Raises
+    ------
+    TypeError, ValueError
+        A field of the wrong type or out of its range, naming it, its unit and the value.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import GateSettings
+    >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), gate=GateSettings(hold=0.1))
+    >>> st.gate.threshold, st.gate.hold, st.gate.enabled, GateSettings.off().enabled
+    (5.0, 0.1, True, False)
+    """
+
+    threshold: float = 5.0
+    window: float = 2.0
+    hold: float = 0.2
+
+    def __post_init__(self):
+        object.__setattr__(self, "threshold", _check_threshold(self.threshold, "threshold"))
+        object.__setattr__(self, "window", check_float(self.window, "window", "s", positive=True,
+                                                       span=True))
+        object.__setattr__(self, "hold", check_float(self.hold, "hold", "s", positive=True,
+                                                     span=True))
+
+    @classmethod
+    def off(cls) -> GateSettings:
+        """The gate turned off (``threshold = 0``).
+
+        Returns
+        -------
+        GateSettings
+            Every measurement passes.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.settings import GateSettings
+        >>> GateSettings.off()
+        GateSettings(threshold=0.0, window=2.0, hold=0.2)
+        """
+        return cls(threshold=0.0)
+
+    @property
+    def enabled(self) -> bool:
+        """Whether the gate rejects anything (``threshold > 0``)."""
+        return self.threshold > 0
+
+    def replace(self, **changes) -> GateSettings:
+        """A new validated instance with some fields changed.
+
+        Parameters
+        ----------
+        **changes
+            New values of ``threshold``, ``window``, ``hold``.
+
+        Returns
+        -------
+        GateSettings
+            The copy, validated.
+
+        Raises
+        ------
+        TypeError
+            An unknown field.
+        ValueError
+            An invalid value.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.settings import GateSettings
+        >>> GateSettings().replace(window=1.0).window
+        1.0
+        """
+        _check_names(GateSettings, changes)
+        return dataclasses.replace(self, **changes)
+
+    def constants(self, dt: float, y_scale: float) -> np.ndarray:
+        """The row of constants the kernels' gate takes at sample time ``dt``
+        (:func:`~polyctl.regulator.kernels.gate_constants`).
+
+        Parameters
+        ----------
+        dt : float
+            Sample time [s], > 0.
+        y_scale : float
+            Output scale [m] the innovations are divided by, > 0.
+
+        Returns
+        -------
+        numpy.ndarray, shape (9,)
+            The row.
+
+        Raises
+        ------
+        TypeError, ValueError
+            ``dt`` or ``y_scale`` not a finite number > 0.
+
+        Examples
+        --------
+        >>> from polyctl.regulator.settings import GateSettings
+        >>> float(GateSettings().constants(0.01, 1e-4)[2])   # hold: 20 samples
+        20.0
+        """
+        dt = check_float(dt, "dt", "s", positive=True)
+        y_scale = check_float(y_scale, "y_scale", "m", positive=True)
+        return K.gate_constants(self.threshold, self.window, self.hold, dt, y_scale)
+
+
+def check_gate_settings(gate: object, name: str = "gate") -> GateSettings:
+    """``gate`` if it is a :class:`GateSettings`, else TypeError.
+
+    Parameters
+    ----------
+    gate : object
+        The argument.
+    name : str
+        Its name in the message.
+
+    Returns
+    -------
+    GateSettings
+        ``gate`` itself.
+
+    Raises
+    ------
+    TypeError
+        Not a GateSettings.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import GateSettings, check_gate_settings
+    >>> check_gate_settings(GateSettings()).threshold
+    5.0
+    """
+    if not isinstance(gate, GateSettings):
+        raise TypeError(f"{name} must be a GateSettings, got {type(gate).__name__} {gate!r}")
+    return gate
+
+
+def outlier_gate_settings(outlier_gate: float | None = None, outlier_window: float | None = None,
+                          outlier_hold: float | None = None) -> GateSettings:
+    """The :class:`GateSettings` of the flat spellings ``outlier_gate``, ``outlier_window``,
+    ``outlier_hold`` (each None: the default), checked under those names.
+
+    Parameters
+    ----------
+    outlier_gate : float, optional
+        ``threshold`` [1]: 0 (off) or above :data:`~polyctl.regulator.kernels.HUBER`.
+    outlier_window : float, optional
+        ``window`` [s], > 0.
+    outlier_hold : float, optional
+        ``hold`` [s], > 0.
+
+    Returns
+    -------
+    GateSettings
+        The gate.
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid value, naming its flat name and unit.
+
+    Examples
+    --------
+    >>> from polyctl.regulator.settings import outlier_gate_settings
+    >>> outlier_gate_settings(outlier_gate=0.0)
+    GateSettings(threshold=0.0, window=2.0, hold=0.2)
+    """
+    flat = {k: v for k, v in (("outlier_gate", outlier_gate), ("outlier_window", outlier_window),
+                              ("outlier_hold", outlier_hold)) if v is not None}
+    return _merge_gate(GateSettings(), flat)
+
+
+_UNSET = object()  # a flat keyword argument not given (None is a value of forgetting_factor)
+
+
+def _estimator_name(estimator) -> str:
+    """The name of ``estimator``: a name of :data:`ESTIMATORS` or a family's settings object."""
+    if isinstance(estimator, tuple(ESTIMATOR_SETTINGS.values())):
+        return estimator.name
+    if not isinstance(estimator, str):
+        raise TypeError(f"estimator must be one of {sorted(ESTIMATORS)} or an RLSSettings, "
+                        f"KalmanSettings or GradientSettings, got {type(estimator).__name__} "
+                        f"{estimator!r}")
+    return check_choice(estimator, "estimator", ESTIMATORS)
+
+
+def _resolve_estimator(estimator, slots: dict, flat: dict) -> tuple[str, dict]:
+    """``(name, {family: settings or None})`` from the arguments of :class:`STRSettings`.
+
+    The flat values are checked first (each naming itself), then that every given setting is
+    the chosen estimator's; the estimator's settings object is filled with the defaults."""
+    checked = {}
+    for key, value in flat.items():
+        family, fld = FLAT_ESTIMATOR_FIELDS[key]
+        checked[key] = ESTIMATOR_SETTINGS[family]._checks[fld](value, key)
+    name = _estimator_name(estimator)
+    for family, value in slots.items():
+        cls = ESTIMATOR_SETTINGS[family]
+        if value is not None and not isinstance(value, cls):
+            raise TypeError(f"{family} must be a {cls.__name__} or None, got "
+                            f"{type(value).__name__} {value!r}")
+    if not isinstance(estimator, str):
+        if slots[name] is not None and slots[name] != estimator:
+            raise TypeError(f"the settings of estimator {name!r} given twice: "
+                            f"estimator={estimator!r} and {name}={slots[name]!r}")
+        slots = dict(slots, **{name: estimator})
+    cls = ESTIMATOR_SETTINGS[name]
+    for family, value in slots.items():
+        if family != name and value is not None:
+            raise ValueError(f"{family}={value!r} are the settings of estimator={family!r}, but "
+                             f"the estimator is {name!r}: give estimator={family!r} (or "
+                             f"estimator={type(value).__name__}(...)), or leave {family} out")
+    for key in checked:
+        family, fld = FLAT_ESTIMATOR_FIELDS[key]
+        if family != name:
+            other = ESTIMATOR_SETTINGS[family].__name__
+            raise ValueError(f"{key} is a setting of estimator={family!r} ({other}), but the "
+                             f"estimator is {name!r}: give estimator={family!r} (or "
+                             f"estimator={other}(...)) too")
+        if slots[name] is not None:
+            raise TypeError(f"{key} given twice: as {key}= and in the {cls.__name__} "
+                            f"{slots[name]!r}; give it in one place")
+    own = slots[name] if slots[name] is not None else cls()
+    if checked:
+        own = dataclasses.replace(own, **{FLAT_ESTIMATOR_FIELDS[k][1]: v
+                                          for k, v in checked.items()})
+    return name, {family: (own if family == name else None) for family in ESTIMATOR_SETTINGS}
+
+
+def _resolve_gate(gate, flat: dict) -> GateSettings:
+    """The :class:`GateSettings` of ``gate=`` (None: the defaults) and the flat ``outlier_*``."""
+    if gate is not None:
+        check_gate_settings(gate)
+        if flat:
+            raise TypeError(f"{sorted(flat)} given with gate={gate!r}: give the gate's settings "
+                            f"in one place")
+        return gate
+    return _merge_gate(GateSettings(), flat) if flat else GateSettings()
+
+
+def _merge_gate(base: GateSettings, flat: dict) -> GateSettings:
+    """``base`` with the flat ``outlier_*`` values, checked under their flat names."""
+    merged = {k: flat.get(k, getattr(base, f)) for k, f in FLAT_GATE_FIELDS.items()}
+    g, w, h = K.check_gate(merged["outlier_gate"], merged["outlier_window"],
+                           merged["outlier_hold"])
+    return GateSettings(threshold=g, window=w, hold=h)
+
+
+@dataclass(frozen=True, eq=False, init=False)  # array fields: compare by identity, hashable
 class STRSettings:
     """Every setting of the estimator and the model-following law.
 
@@ -468,6 +941,17 @@ class STRSettings:
     stable). ``reference_model`` is a stable ``G_m`` of order 1 or 2 with relative degree >= 1
     and any DC gain (see :attr:`model_coefficients`).
 
+    The settings that apply to one estimator only live in that estimator's settings object,
+    :class:`RLSSettings`, :class:`KalmanSettings` or :class:`GradientSettings`: give it as
+    ``estimator=`` (``estimator=KalmanSettings(process_noise=10.0)``), or name the estimator and
+    give its settings under its name (``estimator="kalman", kalman=KalmanSettings(...)``). Only
+    the chosen estimator's settings are kept (:attr:`rls`, :attr:`kalman`, :attr:`gradient`: the
+    others are None); settings of another estimator are a ValueError. The outlier gate is a
+    :class:`GateSettings` (``gate=``), the same object as the physical controllers'. The flat
+    keyword arguments of earlier versions (``beta=``, ``forgetting=``, ``process_noise=``,
+    ``outlier_gate=``, ...) still work, here, in :meth:`default`, :meth:`for_plant` and
+    :meth:`replace`, and read back as attributes of the same names.
+
     Attributes
     ----------
     theta0 : ndarray, shape (4,)
@@ -477,13 +961,11 @@ class STRSettings:
     upper : ndarray, shape (4,)
         Upper projection bounds, above ``lower``.
     reference_model : control.TransferFunction
-        ``G_m`` (default :func:`reference_model`: 1.5 rad/s, critically damped).
+        ``G_m`` (default, or None: :func:`reference_model`, 1.5 rad/s, critically damped).
     filter_pole : float
         ``Lambda = (s + filter_pole)^2`` of the regressor filter [rad/s].
     lowpass_cutoff : float
         Corner of Fig. 4's output filter [rad/s]; ``inf`` disables it.
-    beta : float
-        Forgetting rate [1/s].
     p0 : float
         Initial covariance ``P0 = p0 I`` (scaled units).
     p_max : float
@@ -499,15 +981,16 @@ class STRSettings:
     anti_windup : {"clamp", "applied"}
         Conditioning of the law's state at the limit, or the observer form only.
     estimator : {"rls", "kalman", "gradient"}
-        The estimator (:data:`ESTIMATORS`).
-    forgetting : {"bounded_trace", "exponential", "directional"}
-        Forgetting of ``"rls"`` (:data:`FORGETTING`).
-    forgetting_factor : float or None
-        Forgetting factor per sample [1]; None is ``exp(-beta dt)`` at each sample time.
-    process_noise : float
-        ``"kalman"``: random walk of the parameters relative to ``theta0^2`` [1/s].
-    gradient_gain : float
-        ``"gradient"``: adaptation gain [1/s] (sampled: ``dt < 2/gradient_gain``).
+        The estimator (:data:`ESTIMATORS`); given as a name or as the settings object of one
+        (:class:`RLSSettings`, :class:`KalmanSettings`, :class:`GradientSettings`), it reads back
+        as the name.
+    rls : RLSSettings or None
+        The settings of ``"rls"`` (``forgetting``, ``beta``, ``forgetting_factor``) when it is
+        the estimator, else None; None given is the defaults.
+    kalman : KalmanSettings or None
+        The settings of ``"kalman"`` (``process_noise``) when it is the estimator, else None.
+    gradient : GradientSettings or None
+        The settings of ``"gradient"`` (``gain``) when it is the estimator, else None.
     reset_threshold : float
         ``|e|`` above it for ``reset_time`` resets ``P`` to ``P0`` [m]; 0 = off.
     reset_time : float
@@ -518,18 +1001,30 @@ class STRSettings:
         Freeze the estimator below this excitation [1], ``< 1``; 0 = off.
     excitation_window : float
         Memory of the excitation monitor [s].
-    outlier_gate : float
-        Reject measurements this many running scales off the prediction [1]; 0 = off, else
-        above :data:`~polyctl.regulator.kernels.HUBER`.
-    outlier_window : float
-        Memory of the running scale of the innovation [s].
-    outlier_hold : float
-        Rejections in a row after which a change is accepted [s].
+    gate : GateSettings
+        The outlier gate (default :class:`GateSettings`: 5 running scales, 2 s, 0.2 s;
+        ``GateSettings.off()`` turns it off).
+
+    Other Parameters
+    ----------------
+    beta, forgetting, forgetting_factor : float, str, float or None
+        Flat spellings of the fields of :class:`RLSSettings` (with ``estimator="rls"``); also
+        attributes, read from :attr:`rls` (its defaults under another estimator).
+    process_noise : float
+        Flat spelling of :attr:`KalmanSettings.process_noise` (with ``estimator="kalman"``); also
+        an attribute.
+    gradient_gain : float
+        Flat spelling of :attr:`GradientSettings.gain` (with ``estimator="gradient"``); also an
+        attribute.
+    outlier_gate, outlier_window, outlier_hold : float
+        Flat spellings of :class:`GateSettings`' ``threshold`` [1], ``window`` [s] and ``hold``
+        [s]; also attributes.
 
     Raises
     ------
     TypeError, ValueError
-        An invalid field (see above for the rules of the coefficient arrays).
+        An invalid field (see above for the rules of the coefficient arrays), settings of an
+        estimator other than ``estimator``, or a setting given twice (flat and nested).
 
     Examples
     --------
@@ -538,15 +1033,21 @@ class STRSettings:
     (array([4.219, 1.46 , 1.601, 4.382]), '0.000103')
     >>> st.replace(beta=0.2).beta, st.model_coefficients
     (0.2, ((3.0, 2.25), (0.0, 2.25)))
+    >>> kf = st.replace(estimator=pc.regulator.KalmanSettings(process_noise=10.0))
+    >>> kf.estimator, kf.kalman, kf.rls
+    ('kalman', KalmanSettings(process_noise=10.0), None)
+    >>> st.replace(process_noise=10.0)
+    Traceback (most recent call last):
+        ...
+    ValueError: process_noise is a setting of estimator='kalman' (KalmanSettings), but ...
     """
 
     theta0: np.ndarray
     lower: np.ndarray
     upper: np.ndarray
-    reference_model: ct.TransferFunction = field(default_factory=reference_model)
+    reference_model: ct.TransferFunction = None  # None: reference_model() (1.5 rad/s)
     filter_pole: float = 3.0          # [rad/s], Lambda = (s + filter_pole)^2
     lowpass_cutoff: float = 20.0      # [rad/s], Fig. 4 output filter; inf disables
-    beta: float = 0.5                 # [1/s] forgetting
     p0: float = 1000.0                # initial covariance (scaled units), P0 = p0 I
     p_max: float = 1e4                # bound on tr P (scaled units)
     y_scale: float = 1e-4             # [m] output scale of the estimator
@@ -555,18 +1056,47 @@ class STRSettings:
     dead_zone: float = 0.0            # [m] prediction errors this small leave the estimator as is
     anti_windup: str = "clamp"        # "clamp" (conditioning) or "applied" (observer form only)
     estimator: str = "rls"            # "rls" | "kalman" | "gradient" (ESTIMATORS)
-    forgetting: str = "bounded_trace"  # of "rls": "bounded_trace" | "exponential" | "directional"
-    forgetting_factor: float | None = None  # [1] per sample; None: exp(-beta dt) at each dt
-    process_noise: float = 3.0        # [1/s] "kalman": random walk, relative to theta0^2
-    gradient_gain: float = 30.0       # [1/s] "gradient": adaptation gain (dt < 2/gain)
+    rls: RLSSettings | None = None    # the settings of the estimator in use; the others None
+    kalman: KalmanSettings | None = None
+    gradient: GradientSettings | None = None
     reset_threshold: float = 0.0      # [m] |e| above it for reset_time: P back to P0; 0 = off
     reset_time: float = 0.5           # [s]
     leakage: float = 0.0              # [1/s] sigma-modification towards theta0; 0 = off
     excitation_floor: float = 0.0     # [1] freeze the estimator below this excitation; 0 = off
     excitation_window: float = 10.0   # [s] memory of the excitation monitor
-    outlier_gate: float = 5.0         # [1] reject measurements this many running scales off; 0 = off
-    outlier_window: float = 2.0       # [s] memory of the running scale of the innovation
-    outlier_hold: float = 0.2         # [s] rejections in a row after which a change is accepted
+    gate: GateSettings | None = None  # the outlier gate; None: GateSettings()
+
+    def __init__(self, theta0, lower, upper, reference_model=None, filter_pole=3.0,
+                 lowpass_cutoff=20.0, *, p0=1000.0, p_max=1e4, y_scale=1e-4, v_limit=None,
+                 normalize=True, dead_zone=0.0, anti_windup="clamp", estimator="rls", rls=None,
+                 kalman=None, gradient=None, reset_threshold=0.0, reset_time=0.5, leakage=0.0,
+                 excitation_floor=0.0, excitation_window=10.0, gate=None,
+                 beta=_UNSET, forgetting=_UNSET, forgetting_factor=_UNSET,
+                 process_noise=_UNSET, gradient_gain=_UNSET, outlier_gate=_UNSET,
+                 outlier_window=_UNSET, outlier_hold=_UNSET):
+        given = dict(theta0=theta0, lower=lower, upper=upper, reference_model=reference_model,
+                     filter_pole=filter_pole, lowpass_cutoff=lowpass_cutoff, p0=p0, p_max=p_max,
+                     y_scale=y_scale, v_limit=v_limit, normalize=normalize, dead_zone=dead_zone,
+                     anti_windup=anti_windup, reset_threshold=reset_threshold,
+                     reset_time=reset_time, leakage=leakage, excitation_floor=excitation_floor,
+                     excitation_window=excitation_window)
+        for name, value in given.items():
+            object.__setattr__(self, name, value)
+        flat = {k: v for k, v in (("beta", beta), ("forgetting", forgetting),
+                                  ("forgetting_factor", forgetting_factor),
+                                  ("process_noise", process_noise),
+                                  ("gradient_gain", gradient_gain)) if v is not _UNSET}
+        flat_gate = {k: v for k, v in (("outlier_gate", outlier_gate),
+                                       ("outlier_window", outlier_window),
+                                       ("outlier_hold", outlier_hold)) if v is not _UNSET}
+        name, slots = _resolve_estimator(estimator, {"rls": rls, "kalman": kalman,
+                                                     "gradient": gradient}, flat)
+        object.__setattr__(self, "estimator", name)
+        for family, value in slots.items():
+            object.__setattr__(self, family, value)
+        object.__setattr__(self, "gate", _resolve_gate(gate, flat_gate))
+        self.__post_init__()
+
 
     def __post_init__(self):
         th = _coeff_array(self.theta0, "theta0")
@@ -591,6 +1121,8 @@ class STRSettings:
         object.__setattr__(self, "theta0", th)
         object.__setattr__(self, "lower", lo)
         object.__setattr__(self, "upper", up)
+        if self.reference_model is None:
+            object.__setattr__(self, "reference_model", reference_model())
         _reference_coeffs(self.reference_model)
 
         def store(name, value):  # the converted value, not the one given (np.array(3.0), Fraction)
@@ -603,7 +1135,6 @@ class STRSettings:
                                          span=True))
         store("lowpass_cutoff", check_positive_or_inf(self.lowpass_cutoff, "lowpass_cutoff",
                                                       "rad/s"))
-        store("beta", check_float(self.beta, "beta", "1/s", nonnegative=True, span=True))
         store("p0", check_float(self.p0, "p0", "1", positive=True, span=True))
         store("p_max", check_float(self.p_max, "p_max", "1", positive=True, span=True))
         if self.p_max < N_P0 * self.p0:
@@ -616,19 +1147,6 @@ class STRSettings:
                                        span=True))
         if not isinstance(self.anti_windup, str) or self.anti_windup not in ("clamp", "applied"):
             raise ValueError(f"unknown anti_windup {self.anti_windup!r}; valid: ['applied', 'clamp']")
-        check_choice(self.estimator, "estimator", ESTIMATORS)
-        check_choice(self.forgetting, "forgetting", FORGETTING)
-        if self.forgetting_factor is not None:
-            lam = store("forgetting_factor", check_float(
-                self.forgetting_factor, "forgetting_factor", "1 per sample", positive=True,
-                span=True))
-            if lam > 1.0:
-                raise ValueError(f"forgetting_factor must be in (0, 1] [1 per sample], got "
-                                 f"{self.forgetting_factor!r}")
-        store("process_noise", check_float(self.process_noise, "process_noise", "1/s",
-                                           nonnegative=True, span=True))
-        store("gradient_gain", check_float(self.gradient_gain, "gradient_gain", "1/s",
-                                           positive=True, span=True))
         store("reset_threshold", check_float(self.reset_threshold, "reset_threshold", "m",
                                              nonnegative=True, span=True))
         store("reset_time", check_float(self.reset_time, "reset_time", "s", positive=True,
@@ -641,11 +1159,6 @@ class STRSettings:
                              f"regressor is below 1), got {self.excitation_floor!r}")
         store("excitation_window", check_float(self.excitation_window, "excitation_window", "s",
                                                positive=True, span=True))
-        gate, window, hold = K.check_gate(self.outlier_gate, self.outlier_window,
-                                          self.outlier_hold)
-        store("outlier_gate", gate)
-        store("outlier_window", check_float(window, "outlier_window", "s", span=True))
-        store("outlier_hold", check_float(hold, "outlier_hold", "s", span=True))
 
     @classmethod
     def default(cls, p: ActuatorParams, method: str = "paper", **changes) -> STRSettings:
@@ -792,10 +1305,16 @@ class STRSettings:
     def replace(self, **changes) -> STRSettings:
         """A new validated instance with some fields changed.
 
+        A flat setting of the estimator (``beta=``, ``process_noise=``, ...) or of the gate
+        (``outlier_gate=``, ...) changes that field of :attr:`rls` / :attr:`kalman` /
+        :attr:`gradient` or :attr:`gate` and keeps the others. A new ``estimator`` drops the
+        settings of the old one (they apply to it only): its own start from their defaults, or
+        from the settings object given.
+
         Parameters
         ----------
         **changes
-            New values of fields, by name.
+            New values of fields, by name, or of the flat spellings (see the class).
 
         Returns
         -------
@@ -805,18 +1324,99 @@ class STRSettings:
         Raises
         ------
         TypeError
-            An unknown field.
+            An unknown field, or a setting given twice.
         ValueError
-            An invalid value.
+            An invalid value, or a setting of an estimator other than the one in use.
 
         Examples
         --------
         >>> st = pc.STRSettings.default(pc.ActuatorParams.paper())
         >>> st.replace(v_limit=1.0).v_limit, st.v_limit
         (1.0, None)
+        >>> ex = st.replace(forgetting="exponential").replace(beta=0.2)
+        >>> ex.rls, ex.replace(estimator="gradient").gradient
+        (RLSSettings(forgetting='exponential', beta=0.2, forgetting_factor=None), GradientSettings(gain=30.0))
         """
         _check_field_names(changes)
-        return dataclasses.replace(self, **changes)
+        fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        estimator = changes.pop("estimator", self.estimator)
+        name = _estimator_name(estimator)
+        for family in ESTIMATOR_SETTINGS:  # the old estimator's settings go with it
+            fields[family] = None if (family != name or not isinstance(estimator, str)) \
+                else fields[family]
+        nested_given = not isinstance(estimator, str) or name in changes
+        for family in ESTIMATOR_SETTINGS:
+            if family in changes:
+                fields[family] = changes.pop(family)
+        own = {k: changes.pop(k) for k in list(changes)
+               if k in FLAT_ESTIMATOR_FIELDS and FLAT_ESTIMATOR_FIELDS[k][0] == name}
+        if own and nested_given:  # the TypeError of __init__: the same setting given twice
+            fields.update(own)
+        elif own:  # into the estimator's settings object, each value checked under its flat name
+            cls = ESTIMATOR_SETTINGS[name]
+            base = fields[name] or cls()
+            fields[name] = None
+            estimator = dataclasses.replace(base, **{
+                FLAT_ESTIMATOR_FIELDS[k][1]: cls._checks[FLAT_ESTIMATOR_FIELDS[k][1]](v, k)
+                for k, v in own.items()})
+        gate_flat = {k: changes.pop(k) for k in list(changes) if k in FLAT_GATE_FIELDS}
+        if "gate" in changes:  # with flat ones too: the TypeError of a setting given twice
+            fields["gate"] = _resolve_gate(changes.pop("gate"), gate_flat)
+        elif gate_flat:
+            fields["gate"] = _merge_gate(self.gate, gate_flat)
+        fields.update(changes)  # the other fields, and flat settings of another estimator
+        fields["estimator"] = estimator
+        return type(self)(**fields)
+
+    @property
+    def estimator_settings(self) -> RLSSettings | KalmanSettings | GradientSettings:
+        """The settings object of the estimator in use (:attr:`rls`, :attr:`kalman` or
+        :attr:`gradient`)."""
+        return getattr(self, self.estimator)
+
+    def _family_value(self, family: str, name: str):
+        own = getattr(self, family)
+        return getattr(own if own is not None else _FAMILY_DEFAULTS[family], name)
+
+    @property
+    def forgetting(self) -> str:
+        """``rls.forgetting`` (``"bounded_trace"`` under another estimator)."""
+        return self._family_value("rls", "forgetting")
+
+    @property
+    def beta(self) -> float:
+        """``rls.beta`` [1/s] (its default 0.5 under another estimator)."""
+        return self._family_value("rls", "beta")
+
+    @property
+    def forgetting_factor(self) -> float | None:
+        """``rls.forgetting_factor`` [1 per sample] (None under another estimator)."""
+        return self._family_value("rls", "forgetting_factor")
+
+    @property
+    def process_noise(self) -> float:
+        """``kalman.process_noise`` [1/s] (its default 3 under another estimator)."""
+        return self._family_value("kalman", "process_noise")
+
+    @property
+    def gradient_gain(self) -> float:
+        """``gradient.gain`` [1/s] (its default 30 under another estimator)."""
+        return self._family_value("gradient", "gain")
+
+    @property
+    def outlier_gate(self) -> float:
+        """``gate.threshold`` [1]."""
+        return self.gate.threshold
+
+    @property
+    def outlier_window(self) -> float:
+        """``gate.window`` [s]."""
+        return self.gate.window
+
+    @property
+    def outlier_hold(self) -> float:
+        """``gate.hold`` [s]."""
+        return self.gate.hold
 
     # -- derived ------------------------------------------------------------------------------
     @property
@@ -965,10 +1565,12 @@ class STRSettings:
 
 N_P0 = 4
 _FIELD_DEFAULTS = {f.name: f.default for f in dataclasses.fields(STRSettings)}
+_FAMILY_DEFAULTS = {name: cls() for name, cls in ESTIMATOR_SETTINGS.items()}
 
 
 def _check_field_names(changes: dict) -> None:
-    valid = [f.name for f in dataclasses.fields(STRSettings)]
+    valid = ([f.name for f in dataclasses.fields(STRSettings)] + list(FLAT_ESTIMATOR_FIELDS)
+             + list(FLAT_GATE_FIELDS))
     unknown = sorted(set(changes) - set(valid))
     if unknown:
         raise TypeError(f"unknown STRSettings field(s) {unknown}; valid: {valid}")

@@ -64,10 +64,9 @@ def _physical(sc: Scenario, dt: float, name: str,
     pst = physical_settings(sc, name)
     if pst.v_limit is None and v_limit is not None:
         pst = pst.replace(v_limit=v_limit)
-    st = sc.str_settings
-    return DigitalPhysical(sc.params, dt, pst, outlier_gate=st.outlier_gate,
-                           outlier_window=st.outlier_window, outlier_hold=st.outlier_hold,
-                           y_scale=st.y_scale, noise_std=sc.noise_std)
+    # pst.gate: its own, else the gate of the scenario's STR settings (physical_settings)
+    return DigitalPhysical(sc.params, dt, pst, y_scale=sc.str_settings.y_scale,
+                           noise_std=sc.noise_std)
 
 
 #: The named controllers the digital engine builds: ``name -> (scenario, dt, v_limit=None) ->

@@ -6,10 +6,11 @@ parameters and ``"physical_oracle"`` the same law with the true plant's paramete
 The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
 (zero-order hold) once per parameter level, batched over scenarios, and one
 :func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement ``y + noise``,
-behind the same outlier gate as the STR's (the settings' ``outlier_gate``; a rejected sample is
-a dropout for the controller), judged against :func:`physical_prediction`. With numba the whole
-loop runs compiled (:func:`polyctl.compiled.physical_advance`: the scalar form of
-``sampled_step``, one scenario per thread), to the same numbers to 1e-12 relative.
+behind the same outlier gate as the STR's (``PhysicalSettings.gate``, by default the STR
+settings' ``gate``; a rejected sample is a dropout for the controller), judged against
+:func:`physical_prediction`. With numba the whole loop runs compiled
+(:func:`polyctl.compiled.physical_advance`: the scalar form of ``sampled_step``, one scenario
+per thread), to the same numbers to 1e-12 relative.
 """
 
 from __future__ import annotations
@@ -132,9 +133,9 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
     rec_V = np.empty((N, B))
     rec_x = np.empty((N, B, keep.size))
     rec_rej = np.zeros((N, B), bool)
-    # the outlier gate of the scenarios' settings, on the innovation against y_d + LP(e)
-    gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
-                                     st.y_scale) for st in sts])
+    # the physical settings' outlier gate (the STR settings' unless their own,
+    # physical_settings), on the innovation against y_d + LP(e)
+    gcs = np.array([pst.gate.constants(dt, st.y_scale) for st in sts])
     gate, g_retain, g_hold, ys = gcs[:, :4].T
     # judging from the first sample: the prior scale, or the scenario's noise where larger
     g_state = tuple(K.gate_initial([K.gate_prior(sc.noise_std, st.y_scale)

@@ -1006,7 +1006,8 @@ def physical_settings(scenario: Scenario, controller: str = "physical") -> Physi
     parameters with ``G_m``, the output low-pass and the voltage limit of the scenario's
     :class:`~polyctl.regulator.settings.STRSettings` (so the physical controllers follow the same
     reference model as the STR); ``adapt=False`` for ``"physical_fixed"`` and
-    ``"physical_oracle"``.
+    ``"physical_oracle"``. Its ``gate`` is never None: the given settings' own, else the STR
+    settings' ``gate``.
 
     Parameters
     ----------
@@ -1036,14 +1037,14 @@ def physical_settings(scenario: Scenario, controller: str = "physical") -> Physi
         raise ValueError(f"unknown physical controller {controller!r}; valid: "
                          f"{list(PHYSICAL_CONTROLLERS)}")
     given = getattr(scenario, "physical", None)
+    st = scenario.str_settings
     if given is not None:
-        base = given
+        base = given if given.gate is not None else given.replace(gate=st.gate)
     else:
-        st = scenario.str_settings
         w, z = _reference_model(st)
         base = phys.PhysicalSettings.from_params(
             scenario.params, omega_m=w, zeta=z, lowpass_cutoff=float(st.lowpass_cutoff),
-            v_limit=st.v_limit)
+            v_limit=st.v_limit, gate=st.gate)
     adapt = controller == "physical"
     return base if base.adapt == adapt else base.replace(adapt=adapt)
 
