@@ -27,17 +27,23 @@ Defaults, and why:
   resetting, leakage and the excitation floor are off by default, so the default estimator is
   bit for bit today's; ``excitation_floor=3e-7`` is recommended (no cost on any tracking case of
   the study, and noise without excitation no longer walks the estimates).
-- Outlier gate (``outlier_gate = 5``): a measurement more than five running scales from the
-  model's one-step prediction is replaced by the prediction before it reaches the filters, the law
-  or the estimator (:func:`~polyctl.regulator.kernels.gate_step`; the scale is a Huber-clipped
-  mean square of the innovation over ``outlier_window = 2`` s, so outliers barely move it). A
-  change that persists beyond ``outlier_hold = 0.2`` s is accepted as real and the scale restarts.
-  Gaussian noise passes (5 scales: a false alarm per 1.7 million samples); ``outlier_gate=0``
-  turns it off. The continuous-time blocks have no gate (the sampled engine and
-  :class:`~polyctl.regulator.DigitalSTR` do).
+- Outlier gate (:class:`GateSettings`, ``threshold = 5``): a measurement more than five running
+  scales from the model's one-step prediction is replaced by the prediction before it reaches the
+  filters, the law or the estimator (:func:`~polyctl.regulator.kernels.gate_step`; the scale is a
+  Huber-clipped mean square of the innovation over ``window = 2`` s, so outliers barely move it).
+  A change that persists beyond ``hold = 0.2`` s is accepted as real and the scale restarts.
+  Gaussian noise passes (5 scales: a false alarm per 1.7 million samples);
+  ``GateSettings.off()`` turns it off. The continuous-time blocks have no gate (the sampled engine
+  and :class:`~polyctl.regulator.DigitalSTR` do). The physical controllers take the same class.
 - Initial estimates: the nominal ``"paper"`` reduction. Projection bounds: each coefficient between
   the extremes it takes when D, R, C and Cm each range over 0.4x..2x (corners of that box), widened
   by a factor 2 each way.
+
+The settings of one estimator only are an object of that estimator's (:class:`RLSSettings`,
+:class:`KalmanSettings`, :class:`GradientSettings`), given as ``STRSettings(estimator=...)``; the
+flat keyword arguments of earlier versions (``beta=``, ``process_noise=``, ``outlier_gate=``, ...)
+are still accepted and read back as attributes (:data:`FLAT_ESTIMATOR_FIELDS`,
+:data:`FLAT_GATE_FIELDS`).
 
 Any other SISO plant: :meth:`STRSettings.for_plant` derives the initial estimates, the bounds and
 the output scale from a python-control model of order 1 or 2 (see there for the rules), and the
@@ -1172,7 +1178,8 @@ class STRSettings:
         method : str
             Reduction, one of :data:`polyctl.model.reduction.REDUCTION_METHODS`.
         **changes
-            Any other field.
+            Any other field, or a flat spelling (``beta=``, ``outlier_gate=``, ...; see the
+            class).
 
         Returns
         -------
@@ -1188,7 +1195,8 @@ class STRSettings:
 
         Examples
         --------
-        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), beta=0.2)
+        >>> rls = pc.regulator.RLSSettings(beta=0.2)
+        >>> st = pc.STRSettings.default(pc.ActuatorParams.paper(), estimator=rls)
         >>> st.beta, st.estimator
         (0.2, 'rls')
         """

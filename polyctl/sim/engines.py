@@ -641,8 +641,8 @@ class InterconnectEngine(Engine):
                              f"(outlier_fraction={scenario.outlier_fraction!r}) and the settings "
                              f"an outlier gate (outlier_gate={st.outlier_gate!r})"
                              f", which the continuous-time blocks do not have: use the sampled or "
-                             f"digital engine, or settings with outlier_gate=0 to simulate the "
-                             f"ungated continuous law")
+                             f"digital engine, or settings with gate=GateSettings.off() "
+                             f"(outlier_gate=0) to simulate the ungated continuous law")
 
     def run(self, scenarios: list[Scenario], controller: str, options: dict) -> list[dict]:
         """Each scenario's :func:`~polyctl.sim.loops.closed_loop` integrated, after
