@@ -179,6 +179,22 @@ def test_the_nested_settings_name_the_field_unit_and_value(make, match):
         make()
 
 
+def test_a_flat_default_of_another_estimator_changes_nothing_and_passes():
+    """Code of earlier versions passed every flat field, each estimator's defaults included."""
+    st = pc.STRSettings.default(P, process_noise=3.0, gradient_gain=30.0, forgetting_factor=0.99)
+    assert st.estimator == "rls" and st.kalman is None and st.gradient is None
+    assert st.rls == RLSSettings(forgetting_factor=0.99)
+    kf = pc.STRSettings.default(P, estimator="kalman", beta=0.5, forgetting="bounded_trace",
+                                forgetting_factor=None)
+    assert kf.rls is None and kf.kalman == KalmanSettings()
+    with pytest.raises(ValueError, match="forgetting_factor is a setting of estimator='rls'"):
+        pc.STRSettings.default(P, estimator="kalman", forgetting_factor=0.99)
+    # nested settings of another estimator are refused even at their defaults: they say which
+    # estimator was meant
+    with pytest.raises(ValueError, match="are the settings of estimator='kalman'"):
+        pc.STRSettings.default(P, kalman=KalmanSettings())
+
+
 def test_the_flat_spellings_keep_their_names_in_errors():
     with pytest.raises(ValueError, match=r"gradient_gain must be > 0 \[1/s\], got 0.0"):
         pc.STRSettings.default(P, estimator="gradient", gradient_gain=0.0)

@@ -90,6 +90,10 @@ def _settings_text(st) -> dict:
     out = {}
     for f in st.__dataclass_fields__:
         v = getattr(st, f)
+        if f in ("rls", "kalman", "gradient", "gate"):  # nested settings: one line per field
+            for g in (v.__dataclass_fields__ if v is not None else ()):
+                out[f"{f}.{g}"] = str(getattr(v, g))
+            continue
         if f == "reference_model":
             v = f"num={np.ravel(v.num[0][0]).tolist()} den={np.ravel(v.den[0][0]).tolist()}"
         elif isinstance(v, np.ndarray):

@@ -874,7 +874,9 @@ def _resolve_estimator(estimator, slots: dict, flat: dict) -> tuple[str, dict]:
     """``(name, {family: settings or None})`` from the arguments of :class:`STRSettings`.
 
     The flat values are checked first (each naming itself), then that every given setting is
-    the chosen estimator's; the estimator's settings object is filled with the defaults."""
+    the chosen estimator's; the estimator's settings object is filled with the defaults. A flat
+    value of another estimator equal to its default is dropped: it changes nothing, and code
+    that passes every field of earlier versions (all flat) keeps working."""
     checked = {}
     for key, value in flat.items():
         family, fld = FLAT_ESTIMATOR_FIELDS[key]
@@ -896,8 +898,11 @@ def _resolve_estimator(estimator, slots: dict, flat: dict) -> tuple[str, dict]:
             raise ValueError(f"{family}={value!r} are the settings of estimator={family!r}, but "
                              f"the estimator is {name!r}: give estimator={family!r} (or "
                              f"estimator={type(value).__name__}(...)), or leave {family} out")
-    for key in checked:
+    for key in list(checked):
         family, fld = FLAT_ESTIMATOR_FIELDS[key]
+        if family != name and checked[key] == getattr(_FAMILY_DEFAULTS[family], fld):
+            del checked[key]  # another estimator's default: changes nothing (the earlier fields)
+            continue
         if family != name:
             other = ESTIMATOR_SETTINGS[family].__name__
             raise ValueError(f"{key} is a setting of estimator={family!r} ({other}), but the "
@@ -952,7 +957,8 @@ class STRSettings:
     ``estimator=`` (``estimator=KalmanSettings(process_noise=10.0)``), or name the estimator and
     give its settings under its name (``estimator="kalman", kalman=KalmanSettings(...)``). Only
     the chosen estimator's settings are kept (:attr:`rls`, :attr:`kalman`, :attr:`gradient`: the
-    others are None); settings of another estimator are a ValueError. The outlier gate is a
+    others are None); settings of another estimator are a ValueError (a flat one only where it
+    differs from that estimator's default, which changes nothing). The outlier gate is a
     :class:`GateSettings` (``gate=``), the same object as the physical controllers'. The flat
     keyword arguments of earlier versions (``beta=``, ``forgetting=``, ``process_noise=``,
     ``outlier_gate=``, ...) still work, here, in :meth:`default`, :meth:`for_plant` and
