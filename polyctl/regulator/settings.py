@@ -1355,9 +1355,12 @@ class STRSettings:
         fields = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
         estimator = changes.pop("estimator", self.estimator)
         name = _estimator_name(estimator)
-        for family in ESTIMATOR_SETTINGS:  # the old estimator's settings go with it
-            fields[family] = None if (family != name or not isinstance(estimator, str)) \
-                else fields[family]
+        # the settings of the estimator kept by name stay; an old estimator's go with it, and a
+        # settings object given as the estimator replaces them
+        keep = name if isinstance(estimator, str) else None
+        for family in ESTIMATOR_SETTINGS:
+            if family != keep:
+                fields[family] = None
         nested_given = not isinstance(estimator, str) or name in changes
         for family in ESTIMATOR_SETTINGS:
             if family in changes:
