@@ -6,8 +6,9 @@ parameters and ``"physical_oracle"`` the same law with the true plant's paramete
 The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
 (zero-order hold) once per parameter level, batched over scenarios, and the controller's sample
 (:func:`~polyctl.regulator.physical.sampled_step`) on the measurement ``y + noise``, behind the
-same outlier gate as the STR's (the settings' ``outlier_gate``; a rejected sample is a dropout
-for the controller), judged against :func:`physical_prediction`. The loop is one scalar source,
+same outlier gate as the STR's (``PhysicalSettings.gate``, by default the STR settings'
+``gate``; a rejected sample is a dropout for the controller), judged against
+:func:`physical_prediction`. The loop is one scalar source,
 :func:`polyctl.compiled.physical_advance`: compiled with numba (one scenario per thread) or run
 as plain Python (the NumPy backend), to the same numbers.
 """
@@ -127,9 +128,9 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
     # information), and the regressor filters and G_m state of its validity test
     keep = np.r_[tuple(np.arange(L[k].start, L[k].stop)
                        for k in ("theta", "P", "s2", "ex", "f", "ym"))]
-    # the outlier gate of the scenarios' settings, on the innovation against y_d + LP(e)
-    gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
-                                     st.y_scale) for st in sts])
+    # the physical settings' outlier gate (the STR settings' unless their own,
+    # physical_settings), on the innovation against y_d + LP(e)
+    gcs = np.array([pst.gate.constants(dt, st.y_scale) for st in sts])
     # judging from the first sample: the prior scale, or the scenario's noise where larger
     g_state = K.gate_initial([K.gate_prior(sc.noise_std, st.y_scale) for sc, st in zip(scs, sts)])
     rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd = _loop(
