@@ -2,10 +2,12 @@
 series and reductions, and the modal time-domain plant.
 
 Data flow: :mod:`.params` -> :mod:`.exact` -> :mod:`.symbolic` -> :mod:`.reduction` ->
-:mod:`.plant`; :mod:`.analysis` compares the rational models against the exact one.
+:mod:`.plant`; :mod:`.analysis` compares the rational models against the exact one;
+:mod:`.large_signal` (parameters following the redox level) and :mod:`.hysteresis` (a Duhem
+element) describe the actuator beyond the small-signal model.
 """
 
-from . import analysis, exact, params, plant, reduction, symbolic
+from . import analysis, exact, hysteresis, large_signal, params, plant, reduction, symbolic
 from .analysis import bode_comparison_response, default_models, step_comparison_response
 from .exact import (
     admittance_frd,
@@ -15,6 +17,8 @@ from .exact import (
     displacement_response,
     full_model_frd,
 )
+from .hysteresis import Hysteresis
+from .large_signal import LargeSignalActuator
 from .params import FIELDS, UNITS, ActuatorParams, Geometry
 from .plant import modal_matrices, modal_plant, mode_count_for_accuracy, scheduled_plant
 from .reduction import (
@@ -36,4 +40,5 @@ __all__ = [
     "error_table", "reduced_coefficients_numeric",
     "modal_matrices", "modal_plant", "mode_count_for_accuracy", "scheduled_plant",
     "bode_comparison_response", "step_comparison_response", "default_models",
+    "large_signal", "LargeSignalActuator", "hysteresis", "Hysteresis",
 ]

@@ -9,11 +9,13 @@ voltage out); :mod:`.physical` (adaptive control on the physical model: settings
 its sampled form :class:`DigitalPhysical`; :mod:`.protocol` (what any controller of the engines
 has: ``dt``, ``step``, ``reset``) and :mod:`.pole_placement` (the self-tuning regulator for
 plants of relative degree two); :mod:`.supervisor` (:class:`Supervisor`: a voltage limit,
-failure detection and a safe fallback around any of them).
+failure detection and a safe fallback around any of them); :mod:`.compensation`
+(:class:`HysteresisCompensator`: the inverse of a hysteresis element around any of them).
 """
 
 from . import (
     blocks,
+    compensation,
     digital,
     estimators,
     kernels,
@@ -30,6 +32,7 @@ from .blocks import (
     reference_block,
     sensor_block,
 )
+from .compensation import HysteresisCompensator
 from .digital import DigitalPhysical, DigitalSTR
 from .estimators import RecursiveEstimator
 from .physical import PhysicalSettings
@@ -44,5 +47,5 @@ __all__ = [
     "STRSettings", "reference_model", "regressor_filter", "output_filter", "projection_bounds",
     "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
     "DigitalSTR", "RecursiveEstimator", "DigitalPhysical", "PhysicalSettings", "supervisor",
-    "Supervisor", "V_LIMIT_DEFAULT",
+    "Supervisor", "V_LIMIT_DEFAULT", "compensation", "HysteresisCompensator",
 ]

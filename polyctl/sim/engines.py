@@ -550,6 +550,13 @@ class SampledEngine(Engine):
         ValueError
             A run too large, a ``dt`` that does not divide ``t_end``, or too coarse a sampling.
         """
+        if scenario.large_signal is not None or scenario.hysteresis is not None:
+            what = ("a large-signal actuator" if scenario.large_signal is not None
+                    else "a hysteresis element")
+            raise ValueError(f"scenario {scenario.name or 'scenario'!r} has {what}, which the "
+                             f"batched sampled engine (linear modal plants) does not run: run "
+                             f"engine='digital' (the sampled-data loop, the full model "
+                             f"integrated over each sample) or engine='interconnect'")
         if scenario.has_extra_dynamics:
             raise ValueError(f"scenario {scenario.name or 'scenario'!r} adds mechanics, a sensor "
                              f"or a delay to its plant, which the batched sampled engine does "

@@ -12,7 +12,7 @@ import control as ct
 import numpy as np
 
 from .._validate import check_str
-from ..model.plant import scheduled_plant
+from ..model.plant import modal_plant, scheduled_plant
 from ..regulator import blocks
 from ..regulator.oracle import OracleTheta
 from ..regulator.physical import log_parameters
@@ -143,13 +143,18 @@ def _plant_block(sc: Scenario, pade_order: int = PADE_ORDER):
     ``y`` (what the sensor reads; the actuator's displacement without extra dynamics) and, with
     the scenario's mechanics, sensor or delay, ``y_true`` (after the mechanics). Returns the
     block, the outputs to ignore and the name of the true displacement."""
-    if sc.plant is None:
+    if sc.large_signal is not None:
+        block = sc.large_signal.io_system(sc.plant_modes, name="plant")
+        ignore = ["I"]
+    elif sc.plant is None:
         block = scheduled_plant(sc.params, sc.plant_schedule, sc.plant_modes, name="plant")
         ignore = ["I"]
     else:
         G = ct.ss(check_siso_lti(sc.plant, "plant"))
         block = ct.ss(G.A, G.B, G.C, G.D, inputs=["V"], outputs=["y"], name="plant")
         ignore = []
+    if sc.hysteresis is not None:
+        block, ignore = _with_hysteresis(sc, block), []
     if not sc.has_extra_dynamics:
         return block, [f"plant.{n}" for n in ignore], "plant.y"
     parts = [block.copy(name="actuator")]
@@ -176,6 +181,36 @@ def _plant_block(sc: Scenario, pade_order: int = PADE_ORDER):
                             inputs=["V"], outlist=[meas, true], outputs=["y", "y_true"],
                             ignore_outputs=[f"actuator.{n}" for n in ignore], name="plant")
     return chain, [], "plant.y_true"
+
+
+def _with_hysteresis(sc: Scenario, block):
+    """The plant block followed by the scenario's hysteresis element, driven by the
+    hysteresis-free displacement ``u`` and its rate ``du``: ``C A x + C B V`` of an LTI plant,
+    ``Cm(q) I`` of the large-signal actuator."""
+    H = sc.hysteresis.io_system(name="hysteresis")
+    if sc.large_signal is not None:
+        big = sc.large_signal
+        qs = big.state_scale()
+        rhs, output, current = big.functions(sc.plant_modes)
+
+        def out(t, x, u, p):  # du/dt = Cm(q) dq/dt = Cm(q) I
+            return np.array([output(x), float(big.parameters_at(qs * x[0])["Cm"]) *
+                             current(x, u[0])])
+
+        act = ct.nlsys(lambda t, x, u, p: rhs(x, u[0]), out, inputs=["V"],
+                       outputs=["u", "du"], states=block.nstates, name="act")
+    else:
+        if sc.plant_schedule is not None:
+            raise ValueError(f"scenario {sc.name or 'scenario'!r}: a hysteresis element on the "
+                             f"interconnect engine needs a plant without schedule; run "
+                             f"engine='digital'")
+        G = ct.ss(block) if sc.plant is not None else ct.ss(modal_plant(sc.params,
+                                                                        sc.plant_modes))
+        A, B, C = (np.asarray(M, float) for M in (G.A, G.B, G.C))
+        act = ct.ss(A, B, np.vstack([C[:1], C[:1] @ A]), np.array([[0.0], [(C[:1] @ B)[0, 0]]]),
+                    inputs=["V"], outputs=["u", "du"], name="act")
+    return ct.interconnect([act, H], inplist=["act.V"], inputs=["V"],
+                           outlist=["hysteresis.y"], outputs=["y"], name="plant")
 
 
 def _renamed(K, mode: str, name: str = "controller"):

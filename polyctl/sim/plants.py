@@ -26,7 +26,11 @@ of whole samples on the voltage):
 - :class:`LTIPlant`: any SISO python-control LTI plant, continuous (sampled exactly with a
   zero-order hold) or discrete-time at the loop's sample time;
 - :class:`NonlinearPlant`: a continuous-time SISO :class:`control.NonlinearIOSystem`,
-  integrated over each sample interval by :func:`scipy.integrate.solve_ivp`.
+  integrated over each sample interval by :func:`scipy.integrate.solve_ivp`;
+- :class:`LargeSignalPlant`: the :class:`~polyctl.model.large_signal.LargeSignalActuator`
+  integrated over each sample interval (a transport delay of whole samples as above);
+- :class:`HysteresisPlant`: any of them followed by a
+  :class:`~polyctl.model.hysteresis.Hysteresis` element on its output.
 
 :meth:`polyctl.Scenario.sampled_plant` gives the plant of a scenario. The generic loop of
 :func:`polyctl.sim.digital_loop.run_loop` runs any controller against any of them; neither knows
@@ -44,11 +48,13 @@ from scipy.integrate import solve_ivp
 
 from .._validate import check_float, check_int
 from ..discretize import zoh
+from ..model.hysteresis import Hysteresis
+from ..model.large_signal import LargeSignalActuator
 from ..model.params import ActuatorParams
 from ..model.plant import modal_matrices
 
 __all__ = ["SampledPlant", "ModalActuatorPlant", "LTIPlant", "NonlinearPlant", "ZOHCache",
-           "ExtraDynamics",
+           "ExtraDynamics", "LargeSignalPlant", "HysteresisPlant", "LARGE_SIGNAL_RTOL",
            "check_user_plant", "sampled_user_plant", "parameter_series"]
 
 
@@ -685,3 +691,220 @@ def sampled_user_plant(plant, dt: float, extra: ExtraDynamics | None = None):
         raise ValueError("mechanics, sensor and delay run with an LTI plant; put them into "
                          "your NonlinearIOSystem")
     return NonlinearPlant(plant, dt)
+
+
+#: Relative tolerance of :class:`LargeSignalPlant`'s integration (LSODA); measured against an
+#: integration at 1e-12 in ``tests/test_large_signal.py``: the displacement within 1e-6 of the
+#: stroke over a large-stroke run.
+LARGE_SIGNAL_RTOL = 1e-9
+
+
+class LargeSignalPlant:
+    """The large-signal actuator integrated over each sample with the voltage held.
+
+    :func:`scipy.integrate.solve_ivp` (LSODA, relative tolerance :data:`LARGE_SIGNAL_RTOL`,
+    absolute 1e-9 state units, that is 1e-9 of ``C`` times 1 V) over each interval of the full
+    model of :meth:`~polyctl.model.large_signal.LargeSignalActuator.functions`.
+
+    Parameters
+    ----------
+    model : LargeSignalActuator
+        The actuator.
+    dt : float
+        Sample time [s].
+    n_modes : int, optional
+        Diffusion modes; None is the model's.
+    delay_samples : int
+        Transport delay of the voltage [samples].
+    rtol : float
+        Relative tolerance [1].
+
+    Examples
+    --------
+    >>> from polyctl.sim.plants import LargeSignalPlant
+    >>> big = pc.model.LargeSignalActuator.illustrative(pc.ActuatorParams.paper())
+    >>> G = LargeSignalPlant(big, 0.1, n_modes=3)
+    >>> x = G.start()
+    >>> for k in range(5):
+    ...     x = G.advance(x, 0.5, k)
+    >>> G.output(x, 5) > 0
+    True
+    """
+
+    def __init__(self, model: LargeSignalActuator, dt: float, n_modes: int | None = None,
+                 delay_samples: int = 0, rtol: float = LARGE_SIGNAL_RTOL):
+        if not isinstance(model, LargeSignalActuator):
+            raise TypeError(f"model must be a LargeSignalActuator, got {type(model).__name__}")
+        self.model = model
+        self.dt = check_float(dt, "dt", "s", positive=True)
+        self.n_modes = model.n_modes if n_modes is None else check_int(n_modes, "n_modes", 1)
+        self.rtol = check_float(rtol, "rtol", "1", positive=True)
+        self._rhs, self._out, _ = model.functions(self.n_modes)
+        self._qs = model.state_scale()
+        self._delay = _Delay(check_int(delay_samples, "delay_samples", 0))
+        self._levels = []
+
+    def start(self) -> np.ndarray:
+        """The state at ``t = 0``: rest.
+
+        Returns
+        -------
+        numpy.ndarray
+            The state (level and modes, scaled).
+        """
+        self._delay.reset()
+        self._levels = []
+        return np.zeros(self.n_modes + 1)
+
+    def output(self, x: np.ndarray, k: int) -> float:
+        """The displacement at the sample ``t_k``.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state at ``t_k``.
+        k : int
+            The sample.
+
+        Returns
+        -------
+        float
+            The displacement [m].
+        """
+        return self._out(x)
+
+    def advance(self, x: np.ndarray, V: float, k: int) -> np.ndarray:
+        """The state at ``t_{k+1}`` with ``V`` held on ``[t_k, t_{k+1})`` (after the delay).
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state at ``t_k``.
+        V : float
+            The voltage commanded at ``t_k`` [V].
+        k : int
+            The sample.
+
+        Returns
+        -------
+        numpy.ndarray
+            The state at ``t_{k+1}``.
+        """
+        self._levels.append(float(x[0]) * self._qs)
+        u = float(self._delay(V))
+        rhs = self._rhs
+        sol = solve_ivp(lambda t, z: rhs(z, u), (0.0, self.dt), x, method="LSODA",
+                        rtol=self.rtol, atol=1e-9)
+        if not sol.success:
+            raise FloatingPointError(f"the large-signal plant's integration failed on sample "
+                                     f"{k}: {sol.message}")
+        return sol.y[:, -1]
+
+    def parameters(self) -> dict:
+        """The parameters at the level at the start of each sample interval run so far.
+
+        Returns
+        -------
+        dict of numpy.ndarray
+            ``D``, ``R``, ``C``, ``Cm``.
+        """
+        return self.model.parameters_at(np.array(self._levels))
+
+
+class HysteresisPlant:
+    """A sampled plant whose output passes through a :class:`~polyctl.model.hysteresis.Hysteresis`
+    element: ``y_k = H(u)_k`` of the plant's outputs ``u_k``, the path between samples taken
+    straight (exact while the hysteresis-free output is monotone over each sample; a reversal
+    inside a sample is seen at the next sample).
+
+    The state is the plant's with the element's offset and last input appended.
+
+    Parameters
+    ----------
+    plant : object
+        A sampled plant of the protocol (without a sensor of its own: the element acts on its
+        true output).
+    hysteresis : Hysteresis
+        The element.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from polyctl.sim.plants import HysteresisPlant, LTIPlant
+    >>> G = HysteresisPlant(LTIPlant(ct.tf([1.0], [1.0, 1.0]), 0.01),
+    ...                     pc.model.Hysteresis(0.1, 0.5))
+    >>> x = G.start()
+    >>> for k in range(1000):
+    ...     x = G.advance(x, 1.0, k)
+    >>> round(G.output(x, 1000), 3)          # 1 - w, w near its saturation 0.1
+    0.902
+    """
+
+    def __init__(self, plant, hysteresis: Hysteresis):
+        if not isinstance(hysteresis, Hysteresis):
+            raise TypeError(f"hysteresis must be a polyctl.model.Hysteresis, got "
+                            f"{type(hysteresis).__name__}")
+        self.plant = plant
+        self.hysteresis = hysteresis
+        self.dt = plant.dt
+
+    def start(self) -> np.ndarray:
+        """The state at ``t = 0``: rest.
+
+        Returns
+        -------
+        numpy.ndarray
+            The plant's state, the offset [m] and the last input [m].
+        """
+        x = self.plant.start()
+        return np.concatenate([x, [0.0, self.plant.output(x, 0)]])
+
+    def output(self, x: np.ndarray, k: int) -> float:
+        """The displacement at ``t_k``, after the element.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state at ``t_k``.
+        k : int
+            The sample.
+
+        Returns
+        -------
+        float
+            The displacement [m].
+        """
+        return float(x[-1] - x[-2])
+
+    def advance(self, x: np.ndarray, V: float, k: int) -> np.ndarray:
+        """The state at ``t_{k+1}``: the plant's, then the element along the move of its output.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state at ``t_k``.
+        V : float
+            The voltage commanded at ``t_k`` [V].
+        k : int
+            The sample.
+
+        Returns
+        -------
+        numpy.ndarray
+            The state at ``t_{k+1}``.
+        """
+        xp = self.plant.advance(x[:-2], V, k)
+        u = self.plant.output(xp, k + 1)
+        w = self.hysteresis.step(float(x[-2]), u - float(x[-1]))
+        return np.concatenate([xp, [w, u]])
+
+    def parameters(self) -> dict:
+        """The plant's parameters on each interval, where it gives them.
+
+        Returns
+        -------
+        dict
+            As the plant's ``parameters()``, or empty.
+        """
+        params = getattr(self.plant, "parameters", None)
+        return params() if callable(params) else {}

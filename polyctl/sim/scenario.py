@@ -14,6 +14,8 @@ import numpy as np
 from numpy.typing import ArrayLike
 
 from .._validate import check_float, check_int, check_sample_time, check_str
+from ..model.hysteresis import Hysteresis
+from ..model.large_signal import LargeSignalActuator
 from ..model.params import ActuatorParams
 from ..model.plant import mode_count_for_accuracy
 from ..model.reduction import reduced_coefficients_batch
@@ -25,6 +27,8 @@ from ..regulator.settings import STRSettings
 from ..regulator.settings import reference_model as _reference_model_tf
 from .plants import (
     ExtraDynamics,
+    HysteresisPlant,
+    LargeSignalPlant,
     ModalActuatorPlant,
     check_user_plant,
     parameter_series,
@@ -98,9 +102,13 @@ class Scenario:
 
     Parameters
     ----------
-    params : ActuatorParams, optional
+    params : ActuatorParams or LargeSignalActuator, optional
         Nominal actuator (the controller's design point and the plant at ``t = 0``). Give this
-        or ``plant``.
+        or ``plant``. A :class:`~polyctl.model.large_signal.LargeSignalActuator` is the plant
+        itself (its level a state, its parameters following the level): it is kept as
+        :attr:`large_signal` and ``params`` becomes its linearisation at rest (the design
+        point); it runs on the ``"digital"`` and ``"interconnect"`` engines, without
+        ``schedule``.
     t_end : float
         Duration [s].
     schedule : callable ``t -> ActuatorParams``, optional
@@ -164,6 +172,15 @@ class Scenario:
         whole number of samples (else a ValueError says so); the interconnect engine uses a Pade
         approximant of order :data:`polyctl.sim.loops.PADE_ORDER` (6); the batched sampled
         engine refuses any of the three extra dynamics.
+    large_signal : LargeSignalActuator, optional
+        Set from ``params`` (see there); given with ``params`` it must be its linearisation at
+        rest (as :meth:`replace` passes them).
+    hysteresis : Hysteresis, optional
+        A :class:`~polyctl.model.hysteresis.Hysteresis` element between the actuator's
+        hysteresis-free displacement and its displacement (before ``mechanics``). It runs on the
+        ``"digital"`` engine (without a sensor or mechanics) and on the ``"interconnect"``
+        engine (the actuator without schedule, a large-signal actuator, or a continuous LTI
+        plant of your own); the batched sampled engine refuses it.
 
     Attributes
     ----------
@@ -225,8 +242,11 @@ class Scenario:
     mechanics: object = None
     sensor: object = None
     delay: float = 0.0
+    large_signal: object = None
+    hysteresis: object = None
 
     def __post_init__(self):
+        self._check_lab_plant()
         object.__setattr__(self, "delay", check_float(self.delay, "delay", "s", nonnegative=True))
         ExtraDynamics(self.mechanics, self.sensor)  # checks both, naming them
         if self.plant is not None:
@@ -289,6 +309,26 @@ class Scenario:
                 raise ValueError("reference has zero amplitude [m]: the errors are reported relative "
                                  "to it; give a reference with a nonzero peak")
         self._check_reference_range()
+
+    def _check_lab_plant(self) -> None:
+        """``params`` given as a LargeSignalActuator moves to :attr:`large_signal`; the
+        hysteresis element checked."""
+        if isinstance(self.params, LargeSignalActuator):
+            object.__setattr__(self, "large_signal", self.params)
+            object.__setattr__(self, "params", self.params.params)
+        elif self.large_signal is not None:
+            if not isinstance(self.large_signal, LargeSignalActuator):
+                raise TypeError(f"large_signal must be a LargeSignalActuator, got "
+                                f"{type(self.large_signal).__name__}")
+            if self.params != self.large_signal.params:
+                raise ValueError("large_signal given with params that are not its linearisation "
+                                 "at rest: give the LargeSignalActuator as params")
+        if self.large_signal is not None and self.schedule is not None:
+            raise ValueError("schedule: a large-signal actuator's parameters follow its redox "
+                             "level (a state), not a schedule; give schedule=None")
+        if self.hysteresis is not None and not isinstance(self.hysteresis, Hysteresis):
+            raise TypeError(f"hysteresis must be a polyctl.model.Hysteresis, got "
+                            f"{type(self.hysteresis).__name__}")
 
     # -- sizing, before any work ----------------------------------------------------------------
     @property
@@ -533,9 +573,20 @@ class Scenario:
         """
         dt = self.dt if dt is None else check_float(dt, "dt", "s", positive=True)
         extra = ExtraDynamics(self.mechanics, self.sensor, self.delay_samples(dt))
-        if self.plant is not None:
-            return sampled_user_plant(self.plant, dt, extra)
-        return ModalActuatorPlant(self, dt, extra)
+        if (self.large_signal is not None or self.hysteresis is not None) and \
+                (self.mechanics is not None or self.sensor is not None):
+            raise ValueError(f"scenario {self.name or 'scenario'!r}: mechanics and sensor are "
+                             f"not run with a large-signal actuator or a hysteresis element on "
+                             f"the digital engine; run engine='interconnect' (large-signal "
+                             f"actuator) or leave them out")
+        if self.large_signal is not None:
+            plant = LargeSignalPlant(self.large_signal, dt, self.plant_modes,
+                                     extra.delay_samples)
+        elif self.plant is not None:
+            plant = sampled_user_plant(self.plant, dt, extra)
+        else:
+            plant = ModalActuatorPlant(self, dt, extra)
+        return plant if self.hysteresis is None else HysteresisPlant(plant, self.hysteresis)
 
     @property
     def has_extra_dynamics(self) -> bool:
@@ -574,6 +625,8 @@ class Scenario:
     def plant_modes(self) -> int:
         if self.n_modes is not None:
             return self.n_modes
+        if self.large_signal is not None:
+            return self.large_signal.n_modes
         return _default_modes(self.params)
 
     @property

@@ -5,12 +5,13 @@ from __future__ import annotations
 import math
 
 from .._validate import check_float
+from ..model.large_signal import LargeSignalActuator
 from ..model.params import ActuatorParams
-from .references import paper_reference
+from .references import MultiSine, paper_reference
 from .scenario import Scenario
 from .schedules import SaturatingDrift, StepChange
 
-__all__ = ["paper", "paper_nominal", "ageing", "AGEING_SOURCE"]
+__all__ = ["paper", "paper_nominal", "ageing", "large_stroke", "AGEING_SOURCE"]
 
 #: Where the ageing scenario's numbers come from.
 AGEING_SOURCE = ("T. Mirfakhrai, T. Shoa, N. Fekri, J. D. W. Madden, 'Cycle life of conducting "
@@ -140,3 +141,61 @@ def ageing(cycles: float = 100.0, loss: float = 0.15, fast_cycles: float = 10.0,
     kw.setdefault("schedule_dt", 1.0)
     schedule = SaturatingDrift(p, 0.0, t_drift, fast * period, C=1.0 - loss)
     return Scenario(params=p, schedule=schedule, name="ageing", **kw)
+
+
+def large_stroke(t_end: float = 60.0, amplitude: float = 2.5e-4,
+                 model: LargeSignalActuator | None = None, small_signal: bool = False,
+                 **kw) -> Scenario:
+    """Large strokes across the redox range on the large-signal actuator.
+
+    Two slow sines (0.2 and 0.7 rad/s, weights 0.7 and 0.3) of peak ``amplitude``: 0.25 mm, about
+    0.7 V at rest of Table 1, so the level swings over about +-0.7 of the charge one volt stores,
+    where the illustrative curves move ``R`` by about 30%, ``D`` by 20%, ``C`` and ``Cm`` by about
+    10%. Runs on the ``"digital"`` and ``"interconnect"`` engines.
+
+    Parameters
+    ----------
+    t_end : float
+        Duration [s].
+    amplitude : float
+        Peak of the reference [m].
+    model : LargeSignalActuator, optional
+        The actuator; None is :meth:`LargeSignalActuator.illustrative` of Table 1 (illustrative
+        curves, not measured).
+    small_signal : bool
+        The same scenario on the small-signal model at rest (``model.linearize()``), for
+        comparison.
+    **kw
+        Any other field of :class:`~polyctl.sim.scenario.Scenario`.
+
+    Returns
+    -------
+    Scenario
+        Named ``"large_stroke"`` (``"large_stroke_small_signal"``).
+
+    Raises
+    ------
+    TypeError, ValueError
+        An invalid argument or field.
+
+    Examples
+    --------
+    >>> sc = pc.scenarios.large_stroke()
+    >>> sc.name, sc.t_end, sc.large_signal.label
+    ('large_stroke', 60.0, 'illustrative, not measured')
+    >>> pc.scenarios.large_stroke(small_signal=True).large_signal is None
+    True
+    """
+    if model is None:
+        model = LargeSignalActuator.illustrative(ActuatorParams.paper())
+    elif not isinstance(model, LargeSignalActuator):
+        raise TypeError(f"model must be a LargeSignalActuator or None, got "
+                        f"{type(model).__name__}")
+    if not isinstance(small_signal, bool):
+        raise TypeError(f"small_signal must be a bool, got {type(small_signal).__name__}")
+    amplitude = check_float(amplitude, "amplitude", "m", positive=True)
+    kw.setdefault("reference", MultiSine(amplitude, frequencies=(0.2, 0.7), weights=(0.7, 0.3)))
+    if small_signal:
+        return Scenario(params=model.params, t_end=t_end, name="large_stroke_small_signal",
+                        n_modes=kw.pop("n_modes", model.n_modes), **kw)
+    return Scenario(params=model, t_end=t_end, name="large_stroke", **kw)
