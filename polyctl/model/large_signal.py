@@ -243,7 +243,7 @@ class LargeSignalActuator:
         --------
         >>> big = pc.model.LargeSignalActuator.illustrative(pc.ActuatorParams.paper())
         >>> p0, p = big.linearize(), pc.ActuatorParams.paper()
-        >>> all(math.isclose(getattr(p0, f), getattr(p, f), rel_tol=1e-12) for f in "DRCh")
+        >>> all(np.isclose(getattr(p0, f), getattr(p, f), rtol=1e-12, atol=0) for f in "DRCh")
         True
         >>> big
         LargeSignalActuator(illustrative, not measured; levels -0.0961..0.0961 C, 11 modes)

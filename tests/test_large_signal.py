@@ -1,0 +1,192 @@
+"""The large-signal actuator: its linearisation, its tables, its plant on the engines."""
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+
+import polyctl as pc
+from polyctl.model.large_signal import LargeSignalActuator
+from polyctl.sim.plants import LargeSignalPlant
+
+P = pc.ActuatorParams.paper()
+W = np.logspace(-2, 2, 120)  # [rad/s], the band of the target
+
+
+@pytest.fixture(scope="module")
+def big():
+    return LargeSignalActuator.illustrative(P)
+
+
+def _table_model():
+    return LargeSignalActuator.from_bias_table(
+        {"bias": [-0.8, -0.3, 0.0, 0.4, 0.9], "D": [1.5e-10, 1.8e-10, 2e-10, 2.3e-10, 2.6e-10],
+         "R": [20.0, 17.0, 15.0, 13.0, 11.0], "C": [4.6e-5, 5.0e-5, 5.33e-5, 5.7e-5, 6.1e-5],
+         "Cm": [5.6e-3, 5.5e-3, 5.37e-3, 5.2e-3, 5.0e-3]}, params=P)
+
+
+def _fd_response(model, level, n):
+    """Frequency response of the finite-difference Jacobian of the full model at rest at
+    ``level``, with ``n`` modes."""
+    rhs, out, _ = model.functions(n)
+    x0 = model.equilibrium(level, n)
+    V0 = float(model.bias_at(level))
+    N = n + 1
+    A, Cy = np.zeros((N, N)), np.zeros(N)
+    for j in range(N):
+        # central differences, step 1e-5 of the state (or of one volt of charge at rest):
+        # truncation ~ step^2, rounding ~ eps/step, both far below 1e-6
+        h = 1e-5 * (abs(x0[j]) + 1.0)
+        e = np.zeros(N)
+        e[j] = h
+        A[:, j] = (rhs(x0 + e, V0) - rhs(x0 - e, V0)) / (2 * h)
+        Cy[j] = (out(x0 + e) - out(x0 - e)) / (2 * h)
+    B = (rhs(x0, V0 + 1e-5) - rhs(x0, V0 - 1e-5)) / 2e-5
+    return np.array([Cy @ np.linalg.solve(1j * w * np.eye(N) - A, B) for w in W])
+
+
+@pytest.mark.parametrize("which", ["illustrative", "table"])
+@pytest.mark.parametrize("frac", [0.0, 0.35, -0.6, 0.9])
+def test_linearize_matches_a_numerical_linearisation(big, which, frac):
+    model = big if which == "illustrative" else _table_model()
+    lo, hi = model.level_range
+    level = frac * (hi if frac > 0 else -lo)
+    n = model.n_modes
+    fd = _fd_response(model, level, n)
+    G = pc.modal_plant(model.linearize(level), n_modes=n)
+    ref = np.array([complex(G(1j * w)) for w in W])
+    # the target of the model: 1e-6 in frequency response over 0.01-100 rad/s
+    assert np.max(np.abs(fd / ref - 1.0)) < 1e-6
+    # and the parameters do move: the linearisation is not the rest model away from rest
+    if frac != 0.0:
+        assert abs(model.linearize(level).R / model.params.R - 1.0) > 0.01
+
+
+def test_illustrative_passes_through_table_1_and_says_so(big):
+    p0 = big.linearize()
+    for f in ("D", "R", "C", "Cm", "h", "delta"):
+        # a cubic spline reproduces its knot values; C goes through 1/(1/C): rounding only
+        assert np.isclose(getattr(p0, f), getattr(P, f), rtol=1e-12, atol=0)
+    assert "illustrative, not measured" in repr(big)
+    assert "not measured" in (LargeSignalActuator.illustrative.__doc__ or "").lower()
+    assert "Sens. Actuators B 132" in LargeSignalActuator.illustrative.__doc__
+
+
+def test_bias_table_goes_through_its_rows_at_its_biases():
+    model = _table_model()
+    bias = [-0.8, -0.3, 0.0, 0.4, 0.9]
+    R = [20.0, 17.0, 15.0, 13.0, 11.0]
+    for b, r in zip(bias, R):
+        q = model.level_at_bias(b)
+        # the levels are refined until the rest bias is the table's to 1e-12 V
+        assert abs(float(model.bias_at(q)) - b) < 1e-9
+        assert abs(model.linearize(q).R / r - 1.0) < 1e-9
+    # PCHIP is monotone between monotone rows: R falls over the whole range
+    q = np.linspace(*model.level_range, 2001)
+    assert np.all(np.diff(model.parameters_at(q)["R"]) <= 0)
+
+
+def test_bias_table_keywords_and_mapping_agree():
+    a = LargeSignalActuator.from_bias_table([-0.5, 0.5], R=[18.0, 12.0], params=P, n_modes=5)
+    b = LargeSignalActuator.from_bias_table({"bias": [-0.5, 0.5], "R": [18.0, 12.0]}, params=P,
+                                            n_modes=5)
+    assert a.linearize(0.02) == b.linearize(0.02)
+
+
+@pytest.mark.parametrize("kwargs, match", [
+    (dict(bias=[0.1, 0.5], R=[15.0, 12.0]), "span 0 V"),
+    (dict(bias=[-0.5, 0.5], C=[5e-5, -1.0]), "C must be finite and > 0"),
+    (dict(bias=[-0.5, 0.5], R=[15.0]), "shape of bias"),
+    (dict(bias=[0.5, -0.5], R=[15.0, 12.0]), "strictly increasing"),
+    (dict(bias={"R": [1.0]}), "key 'bias'"),
+])
+def test_bad_tables_are_refused_by_name(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        LargeSignalActuator.from_bias_table(**kwargs)
+
+
+def test_bad_curves_are_refused_by_name():
+    with pytest.raises(ValueError, match="R must be finite and > 0"):
+        LargeSignalActuator(P, R=lambda q: 15.0 - 1e3 * q)
+    with pytest.raises(TypeError, match="D must be a callable"):
+        LargeSignalActuator(P, D=2e-10)
+    with pytest.raises(ValueError, match="level_range"):
+        LargeSignalActuator(P, level_range=(0.1, 0.2))
+
+
+def test_a_constant_voltage_settles_at_its_level(big):
+    n = 5
+    rhs, out, _ = big.functions(n)
+    V = 0.7
+    sol = solve_ivp(lambda t, x: rhs(x, V), (0.0, 200.0), np.zeros(n + 1), method="LSODA",
+                    rtol=1e-10, atol=1e-10)
+    q = big.level_at_bias(V)
+    # 200 s is 110 time constants of the slowest pole (0.55 rad/s): settled to rounding
+    assert abs(sol.y[0, -1] * big.state_scale() / q - 1.0) < 1e-6
+    assert abs(out(sol.y[:, -1]) / float(big.displacement_at(q)) - 1.0) < 1e-6
+    # a large stroke is not the small-signal one: the static gain differs at 0.7 V (by 0.97%:
+    # the illustrative C rises and Cm falls with the level, nearly cancelling)
+    assert abs(float(big.displacement_at(q)) / (V * P.dc_gain) - 1.0) > 0.005
+
+
+def test_the_sampled_plant_is_exact_to_its_stated_tolerance(big):
+    dt, n = 0.05, 5
+    V = 0.8 * np.sin(0.5 * np.arange(100) * dt) + 0.2
+    runs = []
+    for rtol in (pc.sim.plants.LARGE_SIGNAL_RTOL, 1e-12):
+        G = LargeSignalPlant(big, dt, n_modes=n, rtol=rtol)
+        x, y = G.start(), []
+        for k, v in enumerate(V):
+            x = G.advance(x, v, k)
+            y.append(G.output(x, k + 1))
+        runs.append(np.array(y))
+    stroke = np.max(np.abs(runs[1]))
+    # LARGE_SIGNAL_RTOL's docstring: within 1e-6 of the stroke
+    assert np.max(np.abs(runs[0] - runs[1])) < 1e-6 * stroke
+    assert G.parameters()["R"].shape == (100,)
+
+
+@pytest.fixture(scope="module")
+def stroke_runs():
+    out = {}
+    for small in (False, True):
+        sc = pc.scenarios.large_stroke(t_end=10.0, small_signal=small)
+        for eng in ("interconnect", "digital"):
+            opts = {"supervisor": False} if eng == "digital" else {}
+            out[small, eng] = pc.simulate(sc, controller="fixed", engine=eng, **opts)
+    return out
+
+
+def test_the_engines_agree_on_the_large_signal_plant(stroke_runs):
+    amp = 2.5e-4
+    err = {s: np.max(np.abs(stroke_runs[s, "interconnect"].y - stroke_runs[s, "digital"].y))
+           for s in (False, True)}
+    # the engines' agreement on the small-signal plant (measured 0.19% of the reference peak,
+    # the continuous regulator against its sampled form at 10 ms) holds on the large-signal one
+    # (measured 0.23%): the plants are integrated far more exactly than the regulators differ
+    assert err[False] < 0.003 * amp
+    assert err[False] < 1.5 * err[True]
+
+
+def test_the_large_stroke_differs_from_the_small_signal_plant(stroke_runs):
+    y_big = stroke_runs[False, "interconnect"].y
+    y_small = stroke_runs[True, "interconnect"].y
+    # the plant is not the small-signal one: the fixed regulator's outputs differ by more than
+    # the engines do (0.23%)
+    assert np.max(np.abs(y_big - y_small)) > 0.01 * 2.5e-4
+
+
+def test_the_batched_sampled_engine_refuses_it_naming_the_engines_that_run_it():
+    sc = pc.scenarios.large_stroke(t_end=2.0)
+    with pytest.raises(ValueError, match="engine='digital'.*engine='interconnect'"):
+        pc.simulate(sc, controller="str")
+
+
+def test_scenario_keeps_the_model_and_refuses_a_schedule(big):
+    sc = pc.Scenario(params=big, t_end=2.0)
+    assert sc.large_signal is big and sc.params == big.params
+    assert sc.replace(t_end=3.0).large_signal is big
+    assert sc.plant_modes == big.n_modes
+    with pytest.raises(ValueError, match="schedule"):
+        pc.Scenario(params=big, t_end=20.0, schedule=pc.schedules.StepChange(P, 10.0, D=0.8))
+    with pytest.raises(ValueError, match="linearisation at rest"):
+        pc.Scenario(params=P.scaled(R=2.0), large_signal=big, t_end=2.0)
