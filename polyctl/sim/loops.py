@@ -106,7 +106,8 @@ def closed_loop(plant, controller: str = "str", name: str = "loop", *,
             if value is not None:
                 raise ValueError(f"{key} is only for an LTI plant; a Scenario brings its own "
                                  f"(Scenario(settings=...))")
-        if plant.plant is not None and not plant.has_extra_dynamics:
+        if plant.plant is not None and not plant.has_extra_dynamics and \
+                plant.hysteresis is None:
             # a scenario of your own plant: its settings, its plant
             return closed_loop(plant.plant, controller, name, settings=plant.str_settings)
         if plant.plant is not None:
