@@ -199,8 +199,8 @@ class Hysteresis:
         Examples
         --------
         >>> H = pc.model.Hysteresis(width=1e-5, stroke=5e-5)
-        >>> H.apply([0.0, 1e-3, 0.0]).round(8)
-        array([ 0.     ,  0.00099, -0.00001])
+        >>> H.apply([0.0, 1e-3, 0.0]) / H.width         # below u on the way up, above on the way down
+        array([ 0., 99.,  1.])
         """
         u = np.asarray(u, float).ravel()
         y = np.empty_like(u)

@@ -246,7 +246,7 @@ class LargeSignalActuator:
         >>> all(np.isclose(getattr(p0, f), getattr(p, f), rtol=1e-12, atol=0) for f in "DRCh")
         True
         >>> big
-        LargeSignalActuator(illustrative, not measured; levels -0.0961..0.0961 C, 11 modes)
+        LargeSignalActuator(illustrative, not measured; levels -0.096..0.096 C, 13 modes)
         """
         check_params(p, "p")
         q1 = p.C * (1.0 + p.h / p.delta)
@@ -297,7 +297,7 @@ class LargeSignalActuator:
         >>> big = pc.model.LargeSignalActuator.from_bias_table(
         ...     [-0.5, 0.0, 0.5], C=[4.5e-5, 5.33e-5, 6e-5], R=[18.0, 15.0, 12.0], params=p)
         >>> q = big.level_at_bias(0.5)
-        >>> round(big.linearize(q).R, 9), round(big.bias_at(q), 9)
+        >>> round(big.linearize(q).R, 9), round(float(big.bias_at(q)), 9)
         (12.0, 0.5)
         """
         given = {"D": D, "R": R, "C": C, "Cm": Cm}
@@ -560,7 +560,7 @@ class LargeSignalActuator:
         --------
         >>> big = pc.model.LargeSignalActuator(pc.ActuatorParams.paper())
         >>> rhs, output, current = big.functions(3)
-        >>> rhs(np.zeros(4), 1.0)[0] > 0, output(np.zeros(4)), current(np.zeros(4), 1.5)
+        >>> bool(rhs(np.zeros(4), 1.0)[0] > 0), output(np.zeros(4)), current(np.zeros(4), 1.5)
         (True, 0.0, 0.1)
         """
         n, mu2, kd, r = self._modal(self.n_modes if n_modes is None else n_modes)

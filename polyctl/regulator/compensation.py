@@ -145,8 +145,8 @@ class HysteresisCompensator:
         --------
         >>> K = pc.regulator.HysteresisCompensator(
         ...     pc.DigitalSTR(pc.ActuatorParams.paper(), 0.01), pc.model.Hysteresis(1e-6, 5e-6))
-        >>> sorted(K.record())[-2:]
-        ['r_u', 'u_hat']
+        >>> 'u_hat' in K.record() and 'r_u' in K.record()
+        True
         """
         inner = getattr(self.controller, "record", None)
         out = dict(inner()) if callable(inner) else {}

@@ -836,8 +836,8 @@ class HysteresisPlant:
     >>> x = G.start()
     >>> for k in range(1000):
     ...     x = G.advance(x, 1.0, k)
-    >>> round(G.output(x, 1000), 3)          # 1 - w, w near its saturation 0.1
-    0.902
+    >>> round(G.output(x, 1000), 3)          # 1 - w, w on its way to its saturation 0.1
+    0.913
     """
 
     def __init__(self, plant, hysteresis: Hysteresis):

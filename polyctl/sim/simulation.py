@@ -40,7 +40,8 @@ def simulate(scenario: Scenario, controller="str", engine: str | Engine | None =
         (the interconnect engine). See :mod:`polyctl.sim.controllers`.
     engine : {None, "sampled", "interconnect", "digital"} or Engine
         None is ``"sampled"`` for a name, ``"digital"`` for an object or a discrete-time system
-        and for a scenario of your own plant, ``"interconnect"`` for a continuous-time system.
+        and for a scenario of your own plant, of a large-signal actuator or with a hysteresis
+        element, ``"interconnect"`` for a continuous-time system.
         ``"sampled"``: the loop at the sample time ``scenario.dt`` with exact discretisation of
         every linear part, batched (options ``dt``, ``progress``, ``backend``).
         ``"interconnect"`` integrates :func:`~polyctl.sim.loops.closed_loop` with
@@ -120,7 +121,8 @@ def resolve_engine(engine, controller, scenario: Scenario):
         return engine
     controllers.kind(controller)
     chosen = controllers.default_engine(controller)
-    if chosen is None and scenario.plant is not None:
+    if chosen is None and (scenario.plant is not None or scenario.large_signal is not None or
+                           scenario.hysteresis is not None):
         return "digital"
     return chosen
 
