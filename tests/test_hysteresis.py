@@ -112,7 +112,7 @@ def test_the_element_on_a_plant_of_your_own_and_on_the_large_signal_actuator():
 
 def test_the_sampled_engine_refuses_the_element():
     with pytest.raises(ValueError, match="hysteresis element.*engine='digital'"):
-        pc.simulate(pc.Scenario(P, t_end=2.0, hysteresis=H), controller="str")
+        pc.simulate(pc.Scenario(P, t_end=2.0, hysteresis=H), controller="str", engine="sampled")
     with pytest.raises(TypeError, match="hysteresis must be a polyctl.model.Hysteresis"):
         pc.Scenario(P, t_end=2.0, hysteresis=0.1)
 

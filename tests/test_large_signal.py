@@ -1,5 +1,6 @@
 """The large-signal actuator: its linearisation, its tables, its plant on the engines."""
 
+import control as ct
 import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
@@ -178,7 +179,7 @@ def test_the_large_stroke_differs_from_the_small_signal_plant(stroke_runs):
 def test_the_batched_sampled_engine_refuses_it_naming_the_engines_that_run_it():
     sc = pc.scenarios.large_stroke(t_end=2.0)
     with pytest.raises(ValueError, match="engine='digital'.*engine='interconnect'"):
-        pc.simulate(sc, controller="str")
+        pc.simulate(sc, controller="str", engine="sampled")
 
 
 def test_scenario_keeps_the_model_and_refuses_a_schedule(big):
@@ -190,3 +191,25 @@ def test_scenario_keeps_the_model_and_refuses_a_schedule(big):
         pc.Scenario(params=big, t_end=20.0, schedule=pc.schedules.StepChange(P, 10.0, D=0.8))
     with pytest.raises(ValueError, match="linearisation at rest"):
         pc.Scenario(params=P.scaled(R=2.0), large_signal=big, t_end=2.0)
+
+
+def test_the_extra_dynamics_run_with_it_on_both_engines():
+
+    mech = ct.tf([(4 * np.pi) ** 2], [1.0, 0.4 * np.pi, (4 * np.pi) ** 2])  # a 2 Hz bender mode
+    sensor = ct.tf([50.0], [1.0, 50.0])
+    kw = dict(t_end=5.0, mechanics=mech, sensor=sensor, delay=0.03)
+    err = {}
+    for small in (False, True):
+        sc = pc.scenarios.large_stroke(small_signal=small, **kw)
+        a = pc.simulate(sc, controller="fixed", engine="interconnect")
+        b = pc.simulate(sc, controller="fixed", engine="digital", supervisor=False)
+        err[small] = np.max(np.abs(a.y - b.y))
+    # as without them (measured 0.26% against 0.21% on the small-signal plant: the delay's
+    # Pade approximant and the regulators' two forms, not the plant)
+    assert err[False] < 0.004 * 2.5e-4
+    assert err[False] < 1.5 * err[True]
+
+
+def test_engine_none_runs_it_on_the_digital_engine():
+    res = pc.simulate(pc.scenarios.large_stroke(t_end=0.5), controller="fixed")
+    assert res.engine == "digital"

@@ -704,7 +704,9 @@ class LargeSignalPlant:
 
     :func:`scipy.integrate.solve_ivp` (LSODA, relative tolerance :data:`LARGE_SIGNAL_RTOL`,
     absolute 1e-9 state units, that is 1e-9 of ``C`` times 1 V) over each interval of the full
-    model of :meth:`~polyctl.model.large_signal.LargeSignalActuator.functions`.
+    model of :meth:`~polyctl.model.large_signal.LargeSignalActuator.functions`, with the
+    mechanics and the sensor of ``extra`` (continuous LTI systems driven by the displacement)
+    integrated with it.
 
     Parameters
     ----------
@@ -715,9 +717,11 @@ class LargeSignalPlant:
     n_modes : int, optional
         Diffusion modes; None is the model's.
     delay_samples : int
-        Transport delay of the voltage [samples].
+        Transport delay of the voltage [samples] (added to that of ``extra``).
     rtol : float
         Relative tolerance [1].
+    extra : ExtraDynamics, optional
+        Mechanics, sensor and delay.
 
     Examples
     --------
@@ -732,7 +736,8 @@ class LargeSignalPlant:
     """
 
     def __init__(self, model: LargeSignalActuator, dt: float, n_modes: int | None = None,
-                 delay_samples: int = 0, rtol: float = LARGE_SIGNAL_RTOL):
+                 delay_samples: int = 0, rtol: float = LARGE_SIGNAL_RTOL,
+                 extra: ExtraDynamics | None = None):
         if not isinstance(model, LargeSignalActuator):
             raise TypeError(f"model must be a LargeSignalActuator, got {type(model).__name__}")
         self.model = model
@@ -741,8 +746,51 @@ class LargeSignalPlant:
         self.rtol = check_float(rtol, "rtol", "1", positive=True)
         self._rhs, self._out, _ = model.functions(self.n_modes)
         self._qs = model.state_scale()
-        self._delay = _Delay(check_int(delay_samples, "delay_samples", 0))
+        n_delay = check_int(delay_samples, "delay_samples", 0)
+        self._lti = []  # (A, B, C, D, slice of the state) of the mechanics, then the sensor
+        self._sensor = None
+        k = self.n_modes + 1
+        if extra is not None:
+            n_delay += extra.delay_samples
+            for g, is_sensor in ((extra.mechanics, False), (extra.sensor, True)):
+                if g is None:
+                    continue
+                mats = [np.asarray(M, float) for M in (g.A, g.B, g.C, g.D)]
+                entry = (mats[0], mats[1][:, 0], mats[2][0], float(mats[3][0, 0]),
+                         slice(k, k + g.nstates))
+                k += g.nstates
+                if is_sensor:
+                    self._sensor = entry
+                else:
+                    self._lti.append(entry)
+        self._n = k
+        self._delay = _Delay(n_delay)
         self._levels = []
+
+    def _signals(self, x):
+        """``(y_true, dz_mechanics)`` of the state ``x``: the displacement after the mechanics
+        and the mechanics' state derivative."""
+        y = self._out(x[: self.n_modes + 1])
+        dz = None
+        for A, B, C, D, sl in self._lti:
+            z = x[sl]
+            dz = A @ z + B * y
+            y = float(C @ z) + D * y
+        return y, dz
+
+    def _f(self, x, u):
+        n = self.n_modes + 1
+        if self._n == n:
+            return self._rhs(x, u)
+        out = np.empty(self._n)
+        out[:n] = self._rhs(x[:n], u)
+        y, dz = self._signals(x)
+        for _, _, _, _, sl in self._lti:
+            out[sl] = dz
+        if self._sensor is not None:
+            A, B, _, _, sl = self._sensor
+            out[sl] = A @ x[sl] + B * y
+        return out
 
     def start(self) -> np.ndarray:
         """The state at ``t = 0``: rest.
@@ -754,7 +802,7 @@ class LargeSignalPlant:
         """
         self._delay.reset()
         self._levels = []
-        return np.zeros(self.n_modes + 1)
+        return np.zeros(self._n)
 
     def output(self, x: np.ndarray, k: int) -> float:
         """The displacement at the sample ``t_k``.
@@ -769,9 +817,30 @@ class LargeSignalPlant:
         Returns
         -------
         float
-            The displacement [m].
+            The displacement [m] (after the mechanics, where there are any).
         """
-        return self._out(x)
+        return self._signals(x)[0] if self._lti else self._out(x[: self.n_modes + 1])
+
+    def measured(self, x: np.ndarray, k: int) -> float:
+        """What the sensor reads at ``t_k``, before the noise.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state at ``t_k``.
+        k : int
+            The sample.
+
+        Returns
+        -------
+        float
+            The reading [m] (the true output without a sensor).
+        """
+        y = self.output(x, k)
+        if self._sensor is None:
+            return y
+        _, _, C, D, sl = self._sensor
+        return float(C @ x[sl]) + D * y
 
     def advance(self, x: np.ndarray, V: float, k: int) -> np.ndarray:
         """The state at ``t_{k+1}`` with ``V`` held on ``[t_k, t_{k+1})`` (after the delay).
@@ -792,8 +861,8 @@ class LargeSignalPlant:
         """
         self._levels.append(float(x[0]) * self._qs)
         u = float(self._delay(V))
-        rhs = self._rhs
-        sol = solve_ivp(lambda t, z: rhs(z, u), (0.0, self.dt), x, method="LSODA",
+        f = self._f
+        sol = solve_ivp(lambda t, z: f(z, u), (0.0, self.dt), x, method="LSODA",
                         rtol=self.rtol, atol=1e-9)
         if not sol.success:
             raise FloatingPointError(f"the large-signal plant's integration failed on sample "

@@ -573,15 +573,13 @@ class Scenario:
         """
         dt = self.dt if dt is None else check_float(dt, "dt", "s", positive=True)
         extra = ExtraDynamics(self.mechanics, self.sensor, self.delay_samples(dt))
-        if (self.large_signal is not None or self.hysteresis is not None) and \
-                (self.mechanics is not None or self.sensor is not None):
+        if self.hysteresis is not None and (self.mechanics is not None or
+                                            self.sensor is not None):
             raise ValueError(f"scenario {self.name or 'scenario'!r}: mechanics and sensor are "
-                             f"not run with a large-signal actuator or a hysteresis element on "
-                             f"the digital engine; run engine='interconnect' (large-signal "
-                             f"actuator) or leave them out")
+                             f"not run with a hysteresis element on the digital engine; run "
+                             f"engine='interconnect' or leave them out")
         if self.large_signal is not None:
-            plant = LargeSignalPlant(self.large_signal, dt, self.plant_modes,
-                                     extra.delay_samples)
+            plant = LargeSignalPlant(self.large_signal, dt, self.plant_modes, extra=extra)
         elif self.plant is not None:
             plant = sampled_user_plant(self.plant, dt, extra)
         else:
