@@ -213,3 +213,18 @@ def test_the_extra_dynamics_run_with_it_on_both_engines():
 def test_engine_none_runs_it_on_the_digital_engine():
     res = pc.simulate(pc.scenarios.large_stroke(t_end=0.5), controller="fixed")
     assert res.engine == "digital"
+
+
+def test_the_sampled_plant_agrees_with_python_control_integrating_the_io_system(big):
+    n, dt = 5, 0.1
+    T = np.arange(101) * dt
+    resp = ct.input_output_response(big.io_system(n), T, np.full(T.size, 0.6),
+                                    solve_ivp_method="LSODA",
+                                    solve_ivp_kwargs={"rtol": 1e-11, "atol": 1e-12})
+    G = LargeSignalPlant(big, dt, n_modes=n)
+    x, y = G.start(), [0.0]
+    for k in range(100):
+        x = G.advance(x, 0.6, k)
+        y.append(G.output(x, k + 1))
+    # two integrations of one model, at 1e-9 and 1e-11: within 1e-6 of the stroke
+    assert np.max(np.abs(np.array(y) - resp.outputs[0])) < 1e-6 * np.max(np.abs(y))
