@@ -166,6 +166,12 @@ def test_the_engines_agree_on_the_large_signal_plant(stroke_runs):
     # (measured 0.23%): the plants are integrated far more exactly than the regulators differ
     assert err[False] < 0.003 * amp
     assert err[False] < 1.5 * err[True]
+    # both report the parameters of the level the plant is at: R moves along the stroke and the
+    # engines agree on it (to the 0.3% their trajectories agree to, times R's slope: 1e-3)
+    Ra = stroke_runs[False, "interconnect"].plant_params["R"]
+    Rd = stroke_runs[False, "digital"].plant_params["R"]
+    assert np.ptp(Ra) > 0.1 * P.R
+    assert np.max(np.abs(Ra[:-1] - Rd[:-1])) < 1e-3 * P.R
 
 
 def test_the_large_stroke_differs_from_the_small_signal_plant(stroke_runs):

@@ -691,7 +691,7 @@ class InterconnectEngine(Engine):
         t, r, out, _ = cls._solve(sc, loop, rtol, atol, method)
         return dict(time=t, r=r, y=out["y"], y_model=out["y_model"], V=out["V"],
                     V_cmd=out["V"].copy(), y_measured=out["y_meas"], theta=None, e=None,
-                    P_trace=None, plant_params=_plant_params(sc, t), physical=None)
+                    P_trace=None, plant_params=_plant_params(sc, t, resp), physical=None)
 
     @classmethod
     def _one(cls, sc, controller, rtol, atol, method) -> dict:
@@ -701,16 +701,25 @@ class InterconnectEngine(Engine):
         t, r, out, resp = cls._solve(sc, loop, rtol, atol, method)
         fields = controllers.interconnect_fields(controller, sc, loop, resp, out, t, x0)
         return dict(time=t, r=r, y=out["y"], y_model=out["y_model"], V=out["V"],
-                    V_cmd=out["V_cmd"], y_measured=out["y_f"], plant_params=_plant_params(sc, t),
+                    V_cmd=out["V_cmd"], y_measured=out["y_f"],
+                    plant_params=_plant_params(sc, t, resp),
                     **fields)
 
 
-def _plant_params(sc: Scenario, t: np.ndarray) -> dict:
+def _plant_params(sc: Scenario, t: np.ndarray, resp=None) -> dict:
     """The actuator's parameters at the output times of an interconnect run ({} for a plant of
     the scenario's own). The plant block reads the schedule at every solver step: its value at
-    ``t_k`` is the plant on ``[t_k, t_k+1)`` wherever the holds start on samples."""
+    ``t_k`` is the plant on ``[t_k, t_k+1)`` wherever the holds start on samples. A large-signal
+    actuator's follow its level, the plant's state ``q`` in ``resp``."""
     if sc.plant is not None:
         return {}
+    if sc.large_signal is not None and resp is not None:
+        labels = [lab for lab in resp.state_labels
+                  if lab in ("plant_q", "plant_actuator_q", "plant_act_q")]
+        if labels:
+            i = resp.state_labels.index(labels[0])
+            big = sc.large_signal
+            return big.parameters_at(np.asarray(resp.states[i]) * big.state_scale())
     sched = sc.plant_schedule
     used = [sc.params if sched is None else sched(float(ti)) for ti in t]
     return parameter_series(used, np.arange(len(used)))

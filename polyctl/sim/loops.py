@@ -199,7 +199,7 @@ def _with_hysteresis(sc: Scenario, block):
                              current(x, u[0])])
 
         act = ct.nlsys(lambda t, x, u, p: rhs(x, u[0]), out, inputs=["V"],
-                       outputs=["u", "du"], states=block.nstates, name="act")
+                       outputs=["u", "du"], states=block.state_labels, name="act")
     else:
         if sc.plant_schedule is not None:
             raise ValueError(f"scenario {sc.name or 'scenario'!r}: a hysteresis element on the "
