@@ -688,7 +688,7 @@ class InterconnectEngine(Engine):
     def _system(cls, sc, K, rtol, atol, method) -> dict:
         """A continuous-time python-control controller around the scenario's plant."""
         loop = controller_loop(sc, K)
-        t, r, out, _ = cls._solve(sc, loop, rtol, atol, method)
+        t, r, out, resp = cls._solve(sc, loop, rtol, atol, method)
         return dict(time=t, r=r, y=out["y"], y_model=out["y_model"], V=out["V"],
                     V_cmd=out["V"].copy(), y_measured=out["y_meas"], theta=None, e=None,
                     P_trace=None, plant_params=_plant_params(sc, t, resp), physical=None)
