@@ -160,8 +160,8 @@ def large_stroke(t_end: float = 60.0, amplitude: float = 2.5e-4,
     amplitude : float
         Peak of the reference [m].
     model : LargeSignalActuator, optional
-        The actuator; None is :meth:`LargeSignalActuator.illustrative` of Table 1 (illustrative
-        curves, not measured).
+        The actuator; None is :meth:`polyctl.model.LargeSignalActuator.illustrative` of Table 1
+        (illustrative curves, not measured).
     small_signal : bool
         The same scenario on the small-signal model at rest (``model.linearize()``), for
         comparison.
