@@ -337,6 +337,11 @@ class LargeSignalActuator:
             levels = levels + miss * H * values[:, 2]
             levels = levels - obj._zero_shift(levels, b)
         obj._setup(p, levels, values, PchipInterpolator, n_modes, "from a bias table")
+        miss = float(np.max(np.abs(b - obj.bias_at(levels))))
+        if miss > 1e-9:
+            raise ValueError(f"bias: the levels of the table's biases could not be placed so "
+                             f"that the model rests at them (off by {miss:.3g} V); a table whose "
+                             f"C changes by orders of magnitude between rows needs more rows")
         obj.table_bias = b
         return obj
 
