@@ -11,11 +11,13 @@ has: ``dt``, ``step``, ``reset``) and :mod:`.pole_placement` (the self-tuning re
 plants of relative degree two); :mod:`.supervisor` (:class:`Supervisor`: a voltage limit,
 failure detection and a safe fallback around any of them); :mod:`.physical_design`
 (:func:`design_physical`: the physical law's bandwidth from the known delay, sensor, mechanics
-and noise).
+and noise); :mod:`.compensation` (:class:`HysteresisCompensator`: the inverse of a hysteresis
+element around any of them).
 """
 
 from . import (
     blocks,
+    compensation,
     digital,
     estimators,
     kernels,
@@ -33,6 +35,7 @@ from .blocks import (
     reference_block,
     sensor_block,
 )
+from .compensation import HysteresisCompensator
 from .digital import DigitalPhysical, DigitalSTR
 from .estimators import RecursiveEstimator
 from .physical import PhysicalSettings
@@ -60,4 +63,5 @@ __all__ = [
     "THETA_NAMES", "estimator_block", "controller_block", "sensor_block", "reference_block",
     "DigitalSTR", "RecursiveEstimator", "DigitalPhysical", "PhysicalSettings", "supervisor",
     "Supervisor", "V_LIMIT_DEFAULT", "physical_design", "design_physical", "PhysicalDesign",
+    "compensation", "HysteresisCompensator",
 ]
