@@ -535,8 +535,11 @@ class SampledEngine(Engine):
         return sampled.batch_key(scenario)
 
     def preflight(self, scenario: Scenario, options: dict) -> None:
-        """The run's size at the sample time (the ``dt`` option or the scenario's) and the
-        sampling rule (:func:`check_sampling`).
+        """The run's size at the sample time (the ``dt`` option or the scenario's), the
+        sampling rule (:func:`check_sampling`; for a plant of the scenario's own, as on the
+        digital engine, where its settings are given), a delay of whole samples and a plant the
+        engine samples exactly (mechanics, sensor and delay are folded into the loop's linear
+        block, :mod:`polyctl.sim.sampled`).
 
         Parameters
         ----------
@@ -548,19 +551,19 @@ class SampledEngine(Engine):
         Raises
         ------
         ValueError
-            A run too large, a ``dt`` that does not divide ``t_end``, or too coarse a sampling.
+            A run too large, a ``dt`` that does not divide ``t_end``, too coarse a sampling, a
+            delay that is not a whole number of samples, or a plant of the scenario's own that
+            is not a continuous-time LTI system (:func:`polyctl.sim.sampled.check_plant`).
         """
-        if scenario.has_extra_dynamics:
-            raise ValueError(f"scenario {scenario.name or 'scenario'!r} adds mechanics, a sensor "
-                             f"or a delay to its plant, which the batched sampled engine does "
-                             f"not run: run engine='digital' (exact, the same sampled-data loop) "
-                             f"or engine='interconnect' (a Pade delay)")
+        dt = scenario.dt if options.get("dt") is None else options["dt"]
+        sampled.check_plant([scenario], "str", dt)
         if scenario.plant is not None:
-            raise ValueError(f"scenario {scenario.name or 'scenario'!r} has a plant of its own; "
-                             f"the sampled engine runs the actuator's modal plant batched. Run "
-                             f"engine='digital' (the same sampled-data loop, one step per sample, "
-                             f"any plant) or engine='interconnect'")
-        _preflight(scenario, scenario.dt if options.get("dt") is None else options["dt"])
+            _ = scenario.str_settings  # the filters of the loop: a ValueError without a design
+            if scenario.settings is None:  # a design at the plant itself: as the digital engine
+                scenario.check_size(dt)
+                check_sample_time(dt, scenario.t_end)
+                return
+        _preflight(scenario, dt)
 
     def run(self, scenarios: list[Scenario], controller: str, options: dict) -> list[dict]:
         """:func:`polyctl.sim.sampled.simulate_batch` after :meth:`preflight` of each scenario.

@@ -22,7 +22,7 @@ from ..regulator import physical as phys
 from ..regulator.blocks import PHYSICAL_CONTROLLERS
 from ..regulator.digital import physical_prediction
 from ..regulator.physical import HEALTH_FIELDS, health_series, reference_response
-from .sampled import _Discretisation, _event_windows, _param_levels
+from .sampled import _Discretisation, _event_windows, _param_levels, check_plant
 from .scenario import parameter_series, physical_settings
 
 __all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch",
@@ -79,6 +79,7 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     backend = compiled.resolve_backend(backend)
     if not scs:
         return []
+    check_plant(scs, controller, scs[0].dt if dt is None else float(dt))
     psts = [physical_settings(sc, controller) for sc in scs]
     groups: dict = {}
     for i, pst in enumerate(psts):
@@ -144,8 +145,8 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
         rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd = _loop_compiled(
             B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
             theta_true, gcs, np.stack(g_state, axis=-1), keep, progress)
-        return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x,
-                        dt, rec_yd)
+        return _results(scs, pst, levels, t, r, N, L, keep, _true(disc, rec_y, rec_V), rec_m,
+                        rec_V, rec_rej, rec_x, dt, rec_yd)
     steps = range(N) if progress is None else progress(range(N))
     si = 0
     next_switch = switches[0] if switches else -1
@@ -177,7 +178,20 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
         s[:, nl] = V
         s[:, :nl] = np.einsum("bij,bj->bi", M, s)
         s[:, nl + 1] = noise[k + 1]
-    return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x, dt)
+    return _results(scs, pst, levels, t, r, N, L, keep, _true(disc, rec_y, rec_V), rec_m, rec_V,
+                    rec_rej, rec_x, dt)
+
+
+def _true(disc, rec_y, rec_V):
+    """The records of ``y`` ``(N, B)`` with the true displacement where a sensor reads another
+    signal (the loop's ``y`` is the reading before the noise)."""
+    true = disc.true_output(rec_V)
+    if not true:
+        return rec_y
+    rec_y = np.array(rec_y)
+    for b, y in true.items():
+        rec_y[:, b] = y
+    return rec_y
 
 
 def _loop_compiled(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,

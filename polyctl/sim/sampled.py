@@ -30,6 +30,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Iterable
 
+import control as ct
 import numpy as np
 import scipy.signal as ss
 
@@ -40,6 +41,7 @@ from ..model.params import ActuatorParams
 from ..model.plant import modal_matrices
 from ..model.reduction import reduced_coefficients_numeric
 from ..regulator import kernels as K
+from ..regulator.blocks import PHYSICAL_CONTROLLERS
 from ..regulator.estimators import (
     N_AUX,
     N_EST_CONSTANTS,
@@ -50,9 +52,10 @@ from ..regulator.estimators import (
 from ..regulator.oracle import ORACLE_METHOD
 from ..regulator.settings import STRSettings
 from .loops import check_controller
+from .plants import ExtraDynamics
 from .scenario import Scenario, check_scenario, parameter_series
 
-__all__ = ["simulate_batch", "linear_block", "batch_key"]
+__all__ = ["simulate_batch", "linear_block", "batch_key", "check_plant", "level_series"]
 
 
 
@@ -64,7 +67,10 @@ _CHUNK = 512
 
 def batch_key(scenario: Scenario) -> tuple:
     """``(t_end, dt, n_modes, low-pass)``: scenarios with equal keys can run as one batch (the last
-    entry says whether the output low-pass filter adds a state).
+    entry says whether the output low-pass filter adds a state). A scenario with a plant of its
+    own has ``("plant", its order)`` in place of ``n_modes``, and one with mechanics, a sensor or
+    a delay has their orders and the delay [s] appended: the entries that set the size of the
+    linear state.
 
     Parameters
     ----------
@@ -74,28 +80,44 @@ def batch_key(scenario: Scenario) -> tuple:
     Returns
     -------
     tuple
-        ``(t_end [s], dt [s], plant_modes, has a low-pass filter)``.
+        ``(t_end [s], dt [s], plant_modes, has a low-pass filter)`` and, with extra dynamics,
+        ``(states of the mechanics, of the sensor, delay [s])``.
 
     Examples
     --------
     >>> from polyctl.sim.sampled import batch_key
     >>> batch_key(pc.scenarios.paper(t_end=2.0, change_at=1.0))
     (2.0, 0.01, 11, True)
+    >>> batch_key(pc.scenarios.paper(t_end=2.0).replace(delay=0.03))
+    (2.0, 0.01, 11, True, 0, 0, 0.03)
     """
-    return (scenario.t_end, scenario.dt, scenario.plant_modes,
-            bool(np.isfinite(scenario.str_settings.lowpass_cutoff)))
+    lp = bool(np.isfinite(scenario.str_settings.lowpass_cutoff))
+    plant = (scenario.plant_modes if scenario.plant is None
+             else ("plant", ct.ss(scenario.plant).nstates))
+    key = (scenario.t_end, scenario.dt, plant, lp)
+    if not scenario.has_extra_dynamics:
+        return key
+    extra = ExtraDynamics(scenario.mechanics, scenario.sensor)
+    return key + tuple(0 if g is None else g.nstates for g in (extra.mechanics, extra.sensor)) \
+        + (scenario.delay,)
 
 
 # -- the linear block ------------------------------------------------------------------------------
 
 def linear_block(p: ActuatorParams, nominal: ActuatorParams, n_modes: int,
-                 settings: STRSettings
+                 settings: STRSettings, extra: ExtraDynamics | None = None
                  ) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, float]:
     """Continuous ``(A, B)`` of [plant, low-pass, wy, wv] with inputs ``[V, noise]``.
 
     Also returns the output rows: ``cy`` (plant ``y`` [m]) and ``cf`` (filtered output ``y_f`` [m]),
     and ``df``, the direct gain of the noise on ``y_f``. Plant states are charges scaled by the
     *nominal* capacitance, so they keep their meaning when the parameters change.
+
+    With ``extra`` (:class:`~polyctl.sim.plants.ExtraDynamics`) the plant is followed by the
+    mechanics (``cy`` is then the true displacement, after them) and the sensor, whose reading
+    is what the low-pass filter and the regressor see; with a delay, ``B`` has a third column,
+    the plant's own voltage (the delayed one, a state of the sampled loop), and ``V`` drives the
+    regressor's voltage filter only.
 
     Parameters
     ----------
@@ -107,13 +129,15 @@ def linear_block(p: ActuatorParams, nominal: ActuatorParams, n_modes: int,
         Diffusion modes of the modal plant.
     settings : STRSettings
         The regulator's settings (filters and ``y_scale``).
+    extra : ExtraDynamics, optional
+        Mechanics, sensor and delay of the lab (None: none).
 
     Returns
     -------
     A : ndarray, shape (n, n)
         State matrix [1/s].
-    B : ndarray, shape (n, 2)
-        Input matrix of ``[V, noise]``.
+    B : ndarray, shape (n, 2) or (n, 3)
+        Input matrix of ``[V, noise]`` (``[V, noise, V_plant]`` with a delay).
     cy, cf : ndarray, shape (n,)
         Output rows of ``y`` and ``y_f`` [m].
     df : float
@@ -127,29 +151,61 @@ def linear_block(p: ActuatorParams, nominal: ActuatorParams, n_modes: int,
     >>> A.shape, B.shape, df
     ((16, 16), (16, 2), 0.0)
     """
+    A, B, cy, _, cf, df = _block(_modal_chain(p, nominal, n_modes, extra), settings,
+                                 _delayed(extra))
+    return A, B, cy, cf, df
+
+
+def _delayed(extra) -> bool:
+    return extra is not None and extra.delay_samples > 0
+
+
+def _modal_chain(p, nominal, n_modes, extra):
+    """``(A, B, c_true, c_measured)`` of the modal plant with the extra dynamics in series."""
     m = modal_matrices(p, n_modes, remainder=True, charge_scale=nominal.C)
-    npl = m.A.shape[0]
+    if extra is None or (extra.mechanics is None and extra.sensor is None):
+        return m.A, m.B[:, 0], m.Cy[0], m.Cy[0]
+    return extra.chain(m.A, m.B, m.Cy)
+
+
+def _user_chain(plant, extra):
+    """``(A, B, c_true, c_measured)`` of a continuous-time LTI plant with the extra dynamics."""
+    S = ct.ss(plant)
+    A, B, C = (np.asarray(X, float) for X in (S.A, S.B, S.C))
+    if extra is None or (extra.mechanics is None and extra.sensor is None):
+        return A, B[:, 0], C[0], C[0]
+    return extra.chain(A, B, C)
+
+
+def _block(chain, settings, delayed: bool):
+    """``(A, B, c_true, c_measured, cf, df)`` of [plant chain, low-pass, wy, wv]: the low-pass
+    and the regressor's output filter driven by the measured signal, the voltage filter by the
+    commanded voltage (input 0), the plant by input 0 or, ``delayed``, by input 2."""
+    Ap, Bp, c_true, c_meas = chain
+    npl = Ap.shape[0]
     ys = settings.y_scale
     l1, l2 = settings.filter_coefficients
     lp = np.isfinite(settings.lowpass_cutoff)
     nl = npl + (1 if lp else 0) + 4
     A = np.zeros((nl, nl))
-    B = np.zeros((nl, 2))
-    A[:npl, :npl] = m.A
-    B[:npl, 0] = m.B[:, 0]
+    B = np.zeros((nl, 3 if delayed else 2))
+    A[:npl, :npl] = Ap
+    B[:npl, 2 if delayed else 0] = Bp
     cy = np.zeros(nl)
-    cy[:npl] = m.Cy[0]
+    cy[:npl] = c_true
+    cm = np.zeros(nl)
+    cm[:npl] = c_meas
     if lp:
         wc = settings.lowpass_cutoff
         i = npl
-        A[i, :npl] = wc * m.Cy[0] / ys
+        A[i, :npl] = wc * c_meas / ys
         A[i, i] = -wc
         B[i, 1] = wc / ys
         cf = np.zeros(nl)
         cf[i] = ys
         df = 0.0
     else:
-        cf = cy.copy()
+        cf = cm.copy()
         df = 1.0  # y_f = y + noise, noise enters directly
     j = nl - 4
     # wy: filter of y_f / ys; wv: filter of V
@@ -160,20 +216,25 @@ def linear_block(p: ActuatorParams, nominal: ActuatorParams, n_modes: int,
     A[j + 3, j + 2] = -l2
     A[j + 3, j + 3] = -l1
     B[j + 3, 0] = 1.0
-    return A, B, cy, cf, df
+    return A, B, cy, cm, cf, df
 
 
-def _block_rows(p, nominal, n_modes, settings) -> np.ndarray:
-    """``[A | B]`` (nl x nl+2) and the output rows ``[[cy, 0, 0], [cf/ys, 0, df/ys]]``, stacked."""
-    A, B, cy, cf, df = linear_block(p, nominal, n_modes, settings)
-    nl = A.shape[0]
+def _block_rows(p, nominal, n_modes, settings, extra=None, plant=None) -> np.ndarray:
+    """``[A | B]`` (nl x nl+ni) and the output rows ``[[c_measured, 0..], [cf/ys, 0, df/ys, ..],
+    [c_true, 0..]]``, stacked: ``(nl + 3, nl + ni)``, ``ni`` the inputs (2, or 3 with a delay).
+    ``plant``: a user's continuous-time LTI plant in place of the modal one at ``p``."""
+    chain = (_modal_chain(p, nominal, n_modes, extra) if plant is None
+             else _user_chain(plant, extra))
+    A, B, cy, cm, cf, df = _block(chain, settings, _delayed(extra))
+    nl, ni = A.shape[0], B.shape[1]
     ys = settings.y_scale
-    out = np.zeros((nl + 2, nl + 2))
+    out = np.zeros((nl + 3, nl + ni))
     out[:nl, :nl] = A
     out[:nl, nl:] = B
-    out[nl, :nl] = cy
+    out[nl, :nl] = cm
     out[nl + 1, :nl] = cf / ys
     out[nl + 1, nl + 1] = df / ys
+    out[nl + 2, :nl] = cy
     return out
 
 
@@ -196,16 +257,16 @@ class _Family:
     structure differs), every level is built with :func:`linear_block` directly.
     """
 
-    def __init__(self, nominal, n_modes, settings):
-        self.nominal, self.n, self.st = nominal, n_modes, settings
+    def __init__(self, nominal, n_modes, settings, extra=None):
+        self.nominal, self.n, self.st, self.extra = nominal, n_modes, settings, extra
         fit = [nominal, nominal.scaled(D=2.0), nominal.scaled(R=2.0), nominal.scaled(C=2.0),
                nominal.scaled(Cm=2.0)]
-        rows = np.array([_block_rows(p, nominal, n_modes, settings) for p in fit])
+        rows = np.array([_block_rows(p, nominal, n_modes, settings, extra) for p in fit])
         self.shape = rows.shape[1:]
         F = _features(fit, nominal)
         self.coef = np.linalg.solve(F, rows.reshape(len(fit), -1))
         probe = nominal.scaled(D=0.63, R=1.37, C=0.71, Cm=1.29)
-        direct = _block_rows(probe, nominal, n_modes, settings)
+        direct = _block_rows(probe, nominal, n_modes, settings, extra)
         # 1e-11 of the largest entry: the fit is exact up to rounding of O(10) entries of size
         # max|A| (a few eps times max|A|); a structural mismatch is O(1) relative.
         self.affine = bool(np.max(np.abs(self.rows([probe])[0] - direct))
@@ -213,7 +274,8 @@ class _Family:
 
     def rows(self, params) -> np.ndarray:
         if not getattr(self, "affine", True):
-            return np.array([_block_rows(p, self.nominal, self.n, self.st) for p in params])
+            return np.array([_block_rows(p, self.nominal, self.n, self.st, self.extra)
+                             for p in params])
         return (_features(params, self.nominal) @ self.coef).reshape((len(params),) + self.shape)
 
 
@@ -225,18 +287,71 @@ _FAMILIES: dict = {}
 _DIRECT_LEVELS = 5
 
 
-def _family_key(sc: Scenario, st, n_modes: int) -> tuple:
-    # the settings linear_block reads: y_scale, lowpass_cutoff, filter_pole
-    return (sc.params, n_modes, st.y_scale, float(st.lowpass_cutoff), st.filter_pole)
+def _lti_key(g) -> tuple | None:
+    """A content key of a python-control LTI system (its state-space matrices), None for None."""
+    if g is None:
+        return None
+    S = ct.ss(g)
+    return tuple(np.asarray(X, float).tobytes() + bytes(str(np.shape(X)), "ascii")
+                 for X in (S.A, S.B, S.C, S.D))
 
 
-def _family(key: tuple, nominal, st, n_modes: int) -> _Family:
+def _extra(sc: Scenario, dt: float) -> ExtraDynamics | None:
+    """The scenario's mechanics, sensor and delay (in samples of ``dt``), None without any."""
+    if not sc.has_extra_dynamics:
+        return None
+    return ExtraDynamics(sc.mechanics, sc.sensor, sc.delay_samples(dt))
+
+
+def _family_key(sc: Scenario, st, n_modes: int, dt: float | None = None) -> tuple:
+    # the settings linear_block reads: y_scale, lowpass_cutoff, filter_pole; the plant of its own
+    # and the extra dynamics by their contents (a key outlives the objects it was made from)
+    key = (sc.params, n_modes, st.y_scale, float(st.lowpass_cutoff), st.filter_pole)
+    if sc.plant is None and not sc.has_extra_dynamics:
+        return key
+    return key + (_lti_key(sc.plant), _lti_key(sc.mechanics), _lti_key(sc.sensor),
+                  sc.delay_samples(sc.dt if dt is None else dt))
+
+
+def _family(key: tuple, nominal, st, n_modes: int, extra=None) -> _Family:
     fam = _FAMILIES.get(key)
     if fam is None:
         if len(_FAMILIES) > 64:
             _FAMILIES.clear()
-        fam = _FAMILIES[key] = _Family(nominal, n_modes, st)
+        fam = _FAMILIES[key] = _Family(nominal, n_modes, st, extra)
     return fam
+
+
+def _sampled(rows: np.ndarray, dt: float, n_plant: int, delay: int):
+    """Exact ZOH of stacked continuous blocks (:func:`_block_rows`, ``(L, nc + 3, nc + ni)``):
+    ``M = [Ad | Bd]`` ``(L, nl, nl + 2)``, the output rows ``C`` ``(L, 2, nl + 2)`` and the true
+    output's row ``T`` ``(L, nl + 2)`` of the loop's state ``[x, V, noise]``.
+
+    Without a delay ``x`` is the continuous block's state and ``nl = nc``. A delay of ``n``
+    samples adds a shift register of the last ``n`` commanded voltages after the ``n_plant``
+    states of the plant chain (the regressor's filters stay the last four states): the plant is
+    driven by its oldest entry, the voltage filter by the voltage commanded at the sample."""
+    L, rn, cn = rows.shape
+    nc = rn - 3
+    aug = np.zeros((L, cn, cn))
+    aug[:, :nc] = rows[:, :nc] * dt
+    E = taylor_expm(aug)
+    if not delay:
+        return E[:, :nc], rows[:, nc:nc + 2], rows[:, nc + 2]
+    nl = nc + delay
+    pos = np.r_[0:n_plant, n_plant + delay:nl]  # the continuous states in the loop's state
+    M = np.zeros((L, nl, nl + 2))
+    M[:, pos[:, None], pos[None, :]] = E[:, :nc, :nc]
+    M[:, pos, nl] = E[:, :nc, nc]            # the commanded voltage: the voltage filter
+    M[:, pos, nl + 1] = E[:, :nc, nc + 1]    # the noise
+    M[:, pos, n_plant + delay - 1] = E[:, :nc, nc + 2]  # the plant's voltage, n samples old
+    M[:, n_plant, nl] = 1.0
+    for i in range(1, delay):
+        M[:, n_plant + i, n_plant + i - 1] = 1.0
+    C = np.zeros((L, 3, nl + 2))
+    C[:, :, pos] = rows[:, nc:, :nc]
+    C[:, :, nl:] = rows[:, nc:, nc:nc + 2]
+    return M, C[:, :2], C[:, 2]
 
 
 # -- parameter levels -------------------------------------------------------------------------------
@@ -262,27 +377,41 @@ class _Discretisation:
     """Exact ZOH of the linear block at every level of every scenario, built in chunks on demand.
 
     ``at(k)`` returns ``[(b, M, C), ...]`` for the scenarios whose plant changes at sample ``k``:
-    ``M = [Ad | Bd]`` (next state from ``[x, V, noise]``) and the output rows ``C``. Levels are
-    shared between scenarios with the same parameters and dropped after their last use.
+    ``M = [Ad | Bd]`` (next state from ``[x, V, noise]``) and the output rows ``C`` (the plant's
+    output as the sensor reads it, before the noise, and the filtered ``y_f / y_scale``). Levels
+    are shared between scenarios with the same parameters and dropped after their last use.
+
+    A scenario's plant is the actuator's modal plant at each level of its schedule, or its own
+    continuous-time LTI plant (one level), with its mechanics, sensor and delay in series
+    (:func:`_block_rows`, :func:`_sampled`). Where a sensor makes the reading differ from the
+    true displacement, :meth:`true_output` gives the latter from the voltages of the run.
     """
 
-    def __init__(self, scs, sts, levels, n_modes: int, dt: float):
+    def __init__(self, scs, sts, levels, n_modes: int | None, dt: float):
         self.dt = dt
         self.events = {}
         self.params = {}
         self.uses = {}
         self.n_modes = n_modes
+        self.history = {}  # scenario -> [(k, key)] for those that need true_output
+        self.true = {}
         for b, (sc, st, (idx, lev)) in enumerate(zip(scs, sts, levels)):
-            fam = _family_key(sc, st, n_modes)
+            fam = _family_key(sc, st, n_modes, dt)
+            extra = _extra(sc, dt)
+            if sc.sensor is not None:
+                self.history[b] = []
             for k, p in zip(idx, lev):
-                key = (fam, p.D, p.R, p.C, p.Cm)
-                self.params[key] = (fam, sc.params, st, p)
+                key = (fam,) if p is None else (fam, p.D, p.R, p.C, p.Cm)
+                self.params[key] = (fam, sc.params, st, p, extra, sc.plant)
                 self.uses[key] = self.uses.get(key, 0) + 1
                 self.events.setdefault(k, []).append((b, key))
+                if b in self.history:
+                    self.history[b].append((k, key))
         self.order = sorted(self.events)
         self.index = {k: i for i, k in enumerate(self.order)}
         self.pos = 0
         self.ready = {}
+        self.wanted = {key for h in self.history.values() for _, key in h}
 
     def _fill(self):
         todo, i = [], self.pos
@@ -295,22 +424,28 @@ class _Discretisation:
             i += 1
         by_family = {}
         for key in todo:
-            fam, nominal, st, p = self.params[key]
-            entry = by_family.setdefault(fam, (nominal, st, [], []))
-            entry[2].append(key)
-            entry[3].append(p)
-        for fam, (nominal, st, keys, ps) in by_family.items():
-            if fam in _FAMILIES or len(ps) > _DIRECT_LEVELS:
-                rows = _family(fam, nominal, st, self.n_modes).rows(ps)
-            else:  # a few levels: building each block directly is cheaper than the affine fit
-                rows = np.array([_block_rows(q, nominal, self.n_modes, st) for q in ps])
-            nl = rows.shape[1] - 2
-            aug = np.zeros_like(rows)
-            aug[:, :nl] = rows[:, :nl] * self.dt
-            E = taylor_expm(aug)
+            fam, nominal, st, p, extra, plant = self.params[key]
+            entry = by_family.setdefault(fam, (nominal, st, extra, plant, [], []))
+            entry[4].append(key)
+            entry[5].append(p)
+        for fam, (nominal, st, extra, plant, keys, ps) in by_family.items():
+            if plant is not None:  # a plant of its own: one level
+                rows = np.array([_block_rows(None, None, None, st, extra, plant)])
+            else:
+                if fam in _FAMILIES or len(ps) > _DIRECT_LEVELS:
+                    rows = _family(fam, nominal, st, self.n_modes, extra).rows(ps)
+                else:  # a few levels: building each block directly is cheaper than the affine fit
+                    rows = np.array([_block_rows(q, nominal, self.n_modes, st, extra)
+                                     for q in ps])
+            # the plant chain's states: all but the low-pass and the regressor's four filters
+            n_plant = rows.shape[1] - 3 - 4 - (1 if np.isfinite(st.lowpass_cutoff) else 0)
+            delay = 0 if extra is None else extra.delay_samples
+            M, C, T = _sampled(rows, self.dt, n_plant, delay)
+            m, nl = n_plant + delay, M.shape[1]
             for q, key in enumerate(keys):
-                self.ready[key] = (np.ascontiguousarray(E[q, :nl]),
-                                   np.ascontiguousarray(rows[q, nl:]))
+                self.ready[key] = (np.ascontiguousarray(M[q]), np.ascontiguousarray(C[q]))
+                if key in self.wanted:  # the plant chain and the delay alone: x+ = A x + b V
+                    self.true[key] = (M[q, :m, :m].copy(), M[q, :m, nl].copy(), T[q, :m].copy())
 
     def at(self, k: int):
         out = []
@@ -323,6 +458,25 @@ class _Discretisation:
             if not self.uses[key]:
                 del self.ready[key]
         self.pos = self.index[k] + 1
+        return out
+
+    def true_output(self, V: np.ndarray) -> dict:
+        """``{b: y}``: the true displacement [m] at each sample of the scenarios with a sensor,
+        from the voltages ``V`` ``(N, B)`` the loop commanded (the plant chain and the delay are
+        driven by nothing else: the same exact recursion as the loop's, run again on them)."""
+        out = {}
+        for b, hist in self.history.items():
+            starts = [k for k, _ in hist] + [V.shape[0]]
+            A, bv, c = self.true[hist[0][1]]
+            x = np.zeros(A.shape[0])
+            y = np.empty(V.shape[0])
+            Vb = V[:, b]
+            for (k0, key), k1 in zip(hist, starts[1:]):
+                A, bv, c = self.true[key]
+                for k in range(k0, k1):
+                    y[k] = c @ x
+                    x = A @ x + bv * Vb[k]
+            out[b] = y
         return out
 
 
@@ -393,12 +547,62 @@ def simulate_batch(scenarios: Iterable[Scenario], controller: str = "str", dt: f
                 out[i] = d
         return out
     dt = scs[0].dt if dt is None else float(dt)
+    check_plant(scs, controller, dt)
     return _run(scs, sts, controller, dt, progress, compiled.resolve_backend(backend))
+
+
+def check_plant(scenarios, controller: str, dt: float) -> None:
+    """ValueError, before any work, for a scenario whose plant the batched loop cannot run
+    exactly with ``controller``: a plant of its own that is not a continuous-time LTI system, a
+    delay that is not a whole number of samples of ``dt``, or a controller that needs the true
+    actuator (the oracle and the physical family) on a plant of its own.
+
+    Parameters
+    ----------
+    scenarios : sequence of Scenario
+        The scenarios.
+    controller : str
+        The named controller.
+    dt : float
+        Sample time [s].
+
+    Raises
+    ------
+    ValueError
+        Naming the scenario and what to run instead.
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> from polyctl.sim.sampled import check_plant
+    >>> check_plant([pc.scenarios.paper(t_end=2.0)], "str", 0.01)  # passes
+    >>> sc = pc.Scenario(plant=ct.tf([2.0], [1.0, 3.0]), t_end=2.0)
+    >>> check_plant([sc], "oracle", 0.01)
+    Traceback (most recent call last):
+    ...
+    ValueError: controller 'oracle' needs the true actuator's parameters ...
+    """
+    for sc in scenarios:
+        name = sc.name or "scenario"
+        sc.delay_samples(dt)  # a ValueError unless whole samples
+        if sc.plant is None:
+            continue
+        if not isinstance(sc.plant, (ct.TransferFunction, ct.StateSpace)) or \
+                sc.plant.isdtime(strict=True):
+            raise ValueError(f"scenario {name!r}: the sampled engine samples continuous-time "
+                             f"LTI plants exactly (with the controller's filters); this plant is "
+                             f"{type(sc.plant).__name__} with dt={sc.plant.dt!r}. Run "
+                             f"engine='digital' (any plant)")
+        if controller == "oracle" or controller in PHYSICAL_CONTROLLERS:
+            raise ValueError(f"controller {controller!r} needs the true actuator's parameters "
+                             f"(Scenario(params=...)); scenario {name!r} has a plant of its own. "
+                             f"Run 'str' or 'fixed' on it, or your own controller object on "
+                             f"engine='digital'")
 
 
 def _run(scs, sts, mode, dt, progress, backend):
     t_end = scs[0].t_end
-    n_modes = scs[0].plant_modes
+    n_modes = None if scs[0].plant is not None else scs[0].plant_modes
     nsteps = int(round(t_end / dt))
     t = np.arange(nsteps + 1) * dt
     B = len(scs)
@@ -578,16 +782,17 @@ def _run(scs, sts, mode, dt, progress, backend):
     # -- per scenario ---------------------------------------------------------------------------
     filters = {}
     out = []
+    true = disc.true_output(rec_V)  # the true displacement where a sensor reads another
     for b, st in enumerate(sts):
         key = (st.model_coefficients, dt)
         if key not in filters:
             filters[key] = foh_filter(st.reference_model, dt)
         ym = ss.lfilter(*filters[key], r[:, b])
         tr = rec_Pd[:, b].sum(axis=1) if adaptive else np.full(N, 4 * st.p0)
-        idx, lev = levels[b]
-        plant_params = parameter_series(lev, np.searchsorted(idx, np.arange(N), side="right") - 1)
+        plant_params = level_series(scs[b], levels[b], N)
+        y = true[b] if b in true else np.ascontiguousarray(rec_o[:, b, 0])
         out.append(dict(time=t, r=np.ascontiguousarray(r[:, b]), plant_params=plant_params,
-                        y=np.ascontiguousarray(rec_o[:, b, 0]), y_model=ym,
+                        y=y, y_model=ym,
                         V=np.ascontiguousarray(rec_V[:, b]),
                         V_cmd=np.ascontiguousarray(rec_Vc[:, b]),
                         y_measured=rec_o[:, b, 1] * st.y_scale,
@@ -596,6 +801,37 @@ def _run(scs, sts, mode, dt, progress, backend):
                         rejected=np.ascontiguousarray(rec_rej[:, b]),
                         excitation=np.ascontiguousarray(rec_x[:, b]) if adaptive else None))
     return out
+
+
+def level_series(sc: Scenario, levels: tuple, N: int) -> dict:
+    """The actuator's parameters on each of ``N`` samples from ``levels`` (``_param_levels``),
+    ``{}`` for a plant of the scenario's own (as the digital engine).
+
+    Parameters
+    ----------
+    sc : Scenario
+        The scenario.
+    levels : tuple
+        ``(sample indices, parameters)`` of its levels.
+    N : int
+        Samples of the run.
+
+    Returns
+    -------
+    dict
+        :func:`~polyctl.sim.scenario.parameter_series` of the run.
+
+    Examples
+    --------
+    >>> from polyctl.sim.sampled import level_series
+    >>> sc = pc.scenarios.paper(t_end=2.0)
+    >>> level_series(sc, ([0], [sc.params]), 3)["D"].shape
+    (3,)
+    """
+    if sc.plant is not None:
+        return {}
+    idx, lev = levels
+    return parameter_series(lev, np.searchsorted(idx, np.arange(N), side="right") - 1)
 
 
 #: Events (a plant level, or an oracle redesign, of one scenario) discretised per call of the

@@ -849,7 +849,8 @@ def prepare_level_reductions(scenarios: Iterable[Scenario]) -> None:
     >>> p = pc.ActuatorParams.paper()
     >>> prepare_level_reductions([Scenario(p, t_end=2.0), Scenario(p.scaled(D=0.8), t_end=2.0)])
     """
-    todo = [sc for sc in scenarios if "level_reductions" not in sc.__dict__]
+    todo = [sc for sc in scenarios  # a plant of its own has its own design (level_reductions)
+            if "level_reductions" not in sc.__dict__ and sc.plant is None]
     if not todo:
         return
     levels = [sc.plant_levels(np.zeros(1))[1] for sc in todo]

@@ -291,7 +291,9 @@ def _chunks(scenarios, chunk_size: int, eng, skip=()):
     by_grid = {}
     for key in groups if eng.batched else ():  # (t_end, dt, n_modes, ...)
         by_grid.setdefault(key[:2], []).append(key[2])
-    split = {k: v for k, v in by_grid.items() if len(v) > 1}
+    # (a plant of its own, mechanics, a sensor or a delay set the batch's size too: no warning)
+    split = {k: sorted(set(m for m in v if isinstance(m, int))) for k, v in by_grid.items()}
+    split = {k: v for k, v in split.items() if len(v) > 1}
     if split:
         warnings.warn(SweepWarning(
             f"scenarios with one t_end and dt but different n_modes run as separate batches of "
@@ -330,7 +332,7 @@ def common_modes(scenarios: Sequence[Scenario]) -> list[Scenario]:
     >>> [sc.plant_modes for sc in common_modes(scs)]
     [11, 11]
     """
-    free = [i for i, sc in enumerate(scenarios) if sc.n_modes is None]
+    free = [i for i, sc in enumerate(scenarios) if sc.n_modes is None and sc.plant is None]
     if len(free) < 2:
         return list(scenarios)
     n = max(scenarios[i].plant_modes for i in free)
