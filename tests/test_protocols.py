@@ -213,7 +213,7 @@ def test_a_scenario_of_your_own_plant():
     assert np.isfinite(res.metrics["rms_err_all_rel"])
     with pytest.raises(ValueError, match="STRSettings.for_plant"):
         pc.simulate(sc, "str")
-    with pytest.raises(ValueError, match="sampled engine"):
+    with pytest.raises(ValueError, match="STRSettings.for_plant"):   # the same need there
         pc.simulate(sc, "str", engine="sampled")
     with pytest.raises(ValueError, match="not both"):
         pc.Scenario(P, plant=G)
@@ -354,8 +354,8 @@ def test_extra_dynamics_are_refused_where_they_cannot_be_exact():
     sc = pc.scenarios.paper(t_end=16.0)
     with pytest.raises(ValueError, match="whole number of samples"):
         pc.simulate(sc.replace(delay=0.005), "str", engine="digital")
-    with pytest.raises(ValueError, match="engine='digital'"):
-        pc.simulate(sc.replace(sensor=LASER), "str")               # the batched sampled engine
+    with pytest.raises(ValueError, match="whole number of samples"):
+        pc.simulate(sc.replace(delay=0.005), "str")                # the batched sampled engine
     with pytest.raises(ValueError, match="continuous-time"):
         sc.replace(mechanics=ct.tf([1.0], [1.0, -0.5], 0.01))
     with pytest.raises(ValueError, match="delay"):

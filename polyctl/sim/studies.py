@@ -22,7 +22,7 @@ from typing import NamedTuple
 
 import control as ct
 
-from .._validate import check_float
+from .._validate import check_choice, check_float
 from ..model.params import ActuatorParams
 from ..regulator.settings import STRSettings
 from .scenario import Scenario
@@ -351,11 +351,15 @@ def _row(effect: LabEffect, controller: str, entry) -> dict:
 
 def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: float = 30.0,
                       names: Sequence[str] | None = None, progress: bool = False,
-                      supervisor: bool | dict = True, **kw) -> LabEffectsTable:
+                      supervisor: bool | dict | None = None, engine: str = "digital",
+                      **kw) -> LabEffectsTable:
     """Each controller on each lab effect of :func:`lab_effects`: error, peak voltage, divergence.
 
     Runs :func:`polyctl.sweep` on the exact ``"digital"`` engine (the plant sampled exactly with
-    its mechanics, sensor and delay, the regulators at 10 ms). A run counts as diverged when it
+    its mechanics, sensor and delay, the regulators at 10 ms), or on the batched ``"sampled"``
+    engine, which folds the same mechanics, sensor and delay into its exact linear block and
+    runs the laws unsupervised (the numbers of ``supervisor=False`` on the digital engine, to
+    the engines' agreement, several times faster). A run counts as diverged when it
     raised (a ``FloatingPointError`` of a voltage that left the float range, recorded in
     ``failure``), when its ``diverged`` metric is set (the error exceeded
     :data:`polyctl.sim.metrics.DIVERGED_REL` reference amplitudes), or when its RMS error after
@@ -372,11 +376,13 @@ def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: flo
         The effects (:data:`LAB_EFFECT_NAMES`); None for all.
     progress : bool
         Show a progress bar (:func:`polyctl.sweep`).
-    supervisor : bool or dict
+    supervisor : bool or dict, optional
         The digital engine's ``supervisor`` option (:class:`polyctl.regulator.Supervisor`):
-        True (default) runs each controller behind the supervisor and fills the ``fallback``
-        column with its first declared failure; False runs the laws as they are (how they
-        fail unsupervised).
+        True (the default there, None) runs each controller behind the supervisor and fills
+        the ``fallback`` column with its first declared failure; False runs the laws as they
+        are (how they fail unsupervised). The sampled engine has no supervisor: None or False.
+    engine : {"digital", "sampled"}
+        The engine of the sweep.
     **kw
         Passed to :func:`lab_effects` (``seed``, fields of the scenarios).
 
@@ -386,22 +392,41 @@ def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: flo
         One row per (scenario, controller), scenarios in order and controllers within each;
         ``print(table)`` gives the text table, ``table.to_markdown()`` the markdown one.
 
+    Raises
+    ------
+    ValueError
+        No controller, an unknown engine, or a supervisor asked of the sampled engine.
+
     Examples
     --------
     >>> t = lab_effects_table(["fixed"], t_end=16.0, names=["ideal", "delay 3"])
     >>> [(r["scenario"], r["controller"], r["diverged"]) for r in t]
     [('ideal', 'fixed', False), ('delay 3', 'fixed', False)]
     >>> print(t)  # doctest: +SKIP
+
+    The same on the batched engine, unsupervised:
+
+    >>> t = lab_effects_table(["fixed"], t_end=16.0, names=["delay 3"], engine="sampled")
+    >>> t.row("delay 3", "fixed")["diverged"]
+    False
     """
     controllers = list(controllers)
     if not controllers:
         raise ValueError("controllers must name at least one controller")
+    check_choice(engine, "engine", ("digital", "sampled"))
+    options = {}
+    if engine == "digital":
+        options["supervisor"] = True if supervisor is None else supervisor
+    elif supervisor not in (None, False):
+        raise ValueError(f"supervisor={supervisor!r}: the sampled engine runs the laws as they "
+                         f"are (no supervisor); give supervisor=False or None, or "
+                         f"engine='digital'")
     effects = lab_effects(t_end=t_end, names=names, **kw)
     with warnings.catch_warnings():
         # failed runs are rows of the table (diverged, with the error), not a warning
         warnings.simplefilter("ignore", SweepWarning)
         runs = sweep([e.scenario for e in effects], controllers, progress=progress,
-                     engine="digital", keep=metrics_only, supervisor=supervisor)
+                     engine=engine, keep=metrics_only, **options)
     table = LabEffectsTable()
     for i, e in enumerate(effects):
         for c in controllers:
