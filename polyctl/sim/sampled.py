@@ -463,21 +463,56 @@ class _Discretisation:
     def true_output(self, V: np.ndarray) -> dict:
         """``{b: y}``: the true displacement [m] at each sample of the scenarios with a sensor,
         from the voltages ``V`` ``(N, B)`` the loop commanded (the plant chain and the delay are
-        driven by nothing else: the same exact recursion as the loop's, run again on them)."""
+        driven by nothing else: the same exact recursion as the loop's, run again on them,
+        :func:`_replay`)."""
         out = {}
+        N = V.shape[0]
         for b, hist in self.history.items():
-            starts = [k for k, _ in hist] + [V.shape[0]]
-            A, bv, c = self.true[hist[0][1]]
-            x = np.zeros(A.shape[0])
-            y = np.empty(V.shape[0])
-            Vb = V[:, b]
+            starts = [k for k, _ in hist] + [N]
+            x = np.zeros(self.true[hist[0][1]][0].shape[0])
+            y = np.empty(N)
             for (k0, key), k1 in zip(hist, starts[1:]):
-                A, bv, c = self.true[key]
-                for k in range(k0, k1):
-                    y[k] = c @ x
-                    x = A @ x + bv * Vb[k]
+                x = _replay(*self.true[key], x, V[k0:k1, b], y[k0:k1])
             out[b] = y
         return out
+
+
+#: Samples per block of :func:`_replay`.
+_REPLAY_BLOCK = 64
+
+
+def _replay(A, bv, c, x, V, y):
+    """``y[k] = c x_k``, ``x_{k+1} = A x_k + bv V[k]`` from ``x_0 = x`` over ``V``; returns the
+    state after the last sample. Blocks of :data:`_REPLAY_BLOCK` samples go through the block's
+    matrices (``c A^i``, the Toeplitz matrix of the impulse response, ``A^q`` and the
+    controllability rows), the same linear map with the sums in another order (rounding); the
+    rest sample by sample."""
+    N, q = V.shape[0], _REPLAY_BLOCK
+    k = 0
+    if N >= 2 * q:
+        m = A.shape[0]
+        O = np.empty((q, m))   # c A^i
+        G = np.empty((q, m))   # (A^i b) as rows
+        row, g = c.copy(), bv.copy()
+        for i in range(q):
+            O[i], G[i] = row, g
+            row, g = row @ A, A @ g
+        h = O @ bv              # c A^i b
+        idx = np.arange(q)
+        lag = idx[:, None] - idx[None, :] - 1
+        T = np.where(lag >= 0, h[np.clip(lag, 0, q - 1)], 0.0)
+        Aq = np.linalg.matrix_power(A, q)
+        Cq = G[::-1].T          # [A^{q-1} b, ..., b]
+        nb = N // q
+        for j in range(nb):
+            v = V[j * q:(j + 1) * q]
+            y[j * q:(j + 1) * q] = O @ x + T @ v
+            x = Aq @ x + Cq @ v
+        k = nb * q
+    for i in range(k, N):
+        y[i] = c @ x
+        x = A @ x + bv * V[i]
+    return x
 
 
 # -- the loop ---------------------------------------------------------------------------------------
