@@ -53,8 +53,8 @@ def main(quick: bool = False) -> None:
     for name in NAMES:
         sc = effects[name]
         for c in ("str", "physical_fixed"):
-            ts, s = best(lambda: pc.simulate(sc, c), rep)
-            td, d = best(lambda: pc.simulate(sc, c, engine="digital", supervisor=False),
+            ts, s = best(lambda sc=sc, c=c: pc.simulate(sc, c), rep)
+            td, d = best(lambda sc=sc, c=c: pc.simulate(sc, c, engine="digital", supervisor=False),
                          max(1, rep // 2))
             if name == "ideal":
                 ideal_t[c] = ts

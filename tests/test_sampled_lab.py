@@ -218,3 +218,14 @@ def test_the_lab_effects_table_runs_on_the_sampled_engine():
             assert a["rms_err_pct"] == pytest.approx(b["rms_err_pct"], rel=1e-2), (name, c)
     with pytest.raises(ValueError, match="supervisor"):
         lab_effects_table(ctrls, t_end=16.0, names=names, engine="sampled", supervisor=True)
+
+
+def test_a_sweep_mixes_plants_of_their_own_with_the_actuator():
+    # both engines prepare the sampling rule of a sweep's scenarios at once: a plant of its own
+    # has its own design there, and is left out of the actuator's common mode count
+    own = pc.Scenario(plant=ct.tf([2.0, 4.0], [1.0, 3.0, 2.0]), t_end=4.0, name="own")
+    scs = [own, pc.scenarios.paper(t_end=4.0), pc.scenarios.paper(t_end=4.0, change_at=2.0)]
+    for engine in ("sampled", "digital"):
+        runs = pc.sweep(scs, "fixed", engine=engine, progress=False)
+        assert [type(r).__name__ for r in runs] == ["SimulationResult"] * 3, engine
+        assert runs[0].plant_params == {} and runs[1].plant_params["D"].size == 401

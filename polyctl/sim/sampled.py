@@ -11,6 +11,20 @@ Everything in the loop but the estimator and the law's gains is linear. Per samp
    :func:`~polyctl.regulator.kernels.control_output`, :func:`~polyctl.regulator.kernels.control_derivative`);
 3. the reference model is applied to the reference afterwards (it is outside the loop).
 
+The plant of the block is the actuator's modal plant, or a continuous-time LTI plant of the
+scenario's own (``Scenario.plant``), with the lab's extra dynamics in series
+(``Scenario.mechanics`` after the actuator's displacement, whose output is the
+true displacement the metrics judge; ``Scenario.sensor`` on the measured signal,
+which the low-pass and the regressor see): all are one continuous linear system, sampled exactly
+by the same ZOH. A transport delay of ``n`` whole samples (``Scenario.delay``) is a
+shift register of the last ``n`` commanded voltages in the same linear state: the plant is
+driven by the oldest, the regressor's voltage filter by the voltage just commanded (the
+semantics of the digital engine, :mod:`polyctl.sim.plants`). The loop's first output row is the
+sensor's reading before the noise (what the gate and the physical controllers measure); where a
+sensor makes it differ from the true displacement, the latter is replayed after the run from the
+commanded voltages (the plant chain is driven by nothing else). The kernels of the per-sample
+loop are the same for all of these: only ``M`` and ``C`` differ.
+
 This is the form a sampled controller has anyway, and it converges to the continuous loop as ``dt``
 shrinks (first order). Many scenarios that share ``t_end``, ``dt`` and the number of modes run as one
 batch of arrays, so the per-sample cost is shared.

@@ -147,8 +147,9 @@ class Scenario:
         :class:`~control.NonlinearIOSystem` (integrated over each sample), input the voltage
         [V], output the displacement [m] (any consistent units), strictly proper. It runs on the
         ``"digital"`` engine (any controller) and, if continuous and LTI, on
-        ``"interconnect"``; ``schedule``, ``n_modes`` and ``physical`` are the actuator's and
-        refused with it. The named ``"str"`` and ``"fixed"`` controllers use ``settings``, or
+        ``"interconnect"`` and ``"sampled"`` (``"str"``, ``"fixed"``); ``schedule``,
+        ``n_modes`` and ``physical`` are the actuator's and refused with it. The named
+        ``"str"`` and ``"fixed"`` controllers use ``settings``, or
         :meth:`STRSettings.for_plant` of the plant itself when it is of order 1 or 2 with
         relative degree one (a design at the true plant: give a design model of your own in
         ``settings`` to see adaptation).
@@ -160,10 +161,11 @@ class Scenario:
         Continuous-time SISO LTI system on the measured signal only (a laser or LVDT's
         bandwidth); the noise is added after it.
     delay : float
-        Transport delay [s] of the voltage, >= 0. The digital engine runs it exactly and needs a
-        whole number of samples (else a ValueError says so); the interconnect engine uses a Pade
-        approximant of order :data:`polyctl.sim.loops.PADE_ORDER` (6); the batched sampled
-        engine refuses any of the three extra dynamics.
+        Transport delay [s] of the voltage, >= 0. The digital and the sampled engine run it
+        exactly and need a whole number of samples (else a ValueError says so); the interconnect
+        engine uses a Pade approximant of order :data:`polyctl.sim.loops.PADE_ORDER` (6). The
+        sampled engine folds the mechanics, the sensor and the delay into its exact linear
+        block.
 
     Attributes
     ----------
