@@ -10,7 +10,9 @@ import pytest
 import polyctl as pc
 from polyctl import compiled
 from polyctl.sim import controllers as controllers_mod
+from polyctl.sim import sampled as E
 from polyctl.sim.sampled import simulate_batch
+from polyctl.sim.schedules import LinearDrift
 from polyctl.sim.studies import bender_mode, lab_effects_table, sensor_lag
 
 P = pc.ActuatorParams.paper()
@@ -229,3 +231,25 @@ def test_a_sweep_mixes_plants_of_their_own_with_the_actuator():
         runs = pc.sweep(scs, "fixed", engine=engine, progress=False)
         assert [type(r).__name__ for r in runs] == ["SimulationResult"] * 3, engine
         assert runs[0].plant_params == {} and runs[1].plant_params["D"].size == 401
+
+
+def test_a_drifting_plant_with_the_lab_elements_agrees_with_the_digital_engine():
+    # 162 plant levels: the bulk (affine) build of the linear block with the mechanics and the
+    # sensor in series, checked against the block built level by level, then the loop
+    sc = pc.Scenario(params=P, t_end=12.0, mechanics=bender_mode(5.0), sensor=sensor_lag(0.03),
+                     delay=0.03, schedule=LinearDrift(P, 2.0, 10.0, R=1.5, C=0.7, Cm=0.8, D=0.7))
+    st, n = sc.str_settings, sc.plant_modes
+    fam = E._family(E._family_key(sc, st, n, DT), P, st, n, E._extra(sc, DT))
+    assert fam.affine
+    _, levels = sc.plant_levels(np.arange(1201) * DT)
+    assert len(levels) > E._DIRECT_LEVELS
+    for p in levels[::40]:
+        direct = E._block_rows(p, P, n, st, E._extra(sc, DT))
+        # 1e-11 of the largest entry: rounding of the affine fit (sampled._Family)
+        assert np.max(np.abs(fam.rows([p])[0] - direct)) <= 1e-11 * np.max(np.abs(direct))
+    amp = sc.reference_amplitude
+    for c in ("str", "physical_fixed"):
+        d = pc.simulate(sc, c, engine="digital", supervisor=False)
+        s = pc.simulate(sc, c, backend="numpy")
+        # measured 3.8e-6 (str) and 3.9e-11 (physical_fixed)
+        assert rms_rel(s.y, d.y, amp) < (PHYS_RMS if c.startswith("physical") else STR_RMS)
