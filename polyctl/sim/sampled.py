@@ -426,11 +426,13 @@ class _Discretisation:
         self.pos = 0
         self.ready = {}
         self.wanted = {key for h in self.history.values() for _, key in h}
+        # levels per chunk: _CHUNK, fewer where a long delay makes each loop matrix large
+        self.chunk = _levels_within(_WINDOW_BYTES, _state_size(scs, sts, n_modes, dt), _CHUNK)
 
     def _fill(self):
         todo, i = [], self.pos
         seen = set()
-        while i < len(self.order) and len(todo) < _CHUNK:
+        while i < len(self.order) and len(todo) < self.chunk:
             for _, key in self.events[self.order[i]]:
                 if key not in self.ready and key not in seen:
                     seen.add(key)
@@ -883,6 +885,29 @@ def level_series(sc: Scenario, levels: tuple, N: int) -> dict:
     return parameter_series(lev, np.searchsorted(idx, np.arange(N), side="right") - 1)
 
 
+def _state_size(scs, sts, n_modes, dt) -> int:
+    """The largest linear state ``nl`` of the scenarios' loops (plant chain, delay, filters)."""
+    out = 0
+    for sc, st in zip(scs, sts):
+        n = (n_modes + 1) if sc.plant is None else ct.ss(sc.plant).nstates
+        extra = _extra(sc, dt)
+        if extra is not None:
+            n += extra.nstates + extra.delay_samples
+        out = max(out, n + 4 + (1 if np.isfinite(st.lowpass_cutoff) else 0))
+    return out
+
+
+def _levels_within(budget: int, nl: int, most: int) -> int:
+    """How many loop matrices ``(nl, nl + 2)`` and output rows fit in ``budget`` bytes, 1 to
+    ``most``."""
+    return max(1, min(most, budget // (8 * (nl + 2) * (nl + 2))))
+
+
+#: Bytes of the loop matrices one chunk of levels or one window of events holds: 2048 events at
+#: 11 modes (as before the lab's delays), fewer events where a long delay enlarges the state.
+_WINDOW_BYTES = 16 * 2 ** 20
+
+
 #: Events (a plant level, or an oracle redesign, of one scenario) discretised per call of the
 #: compiled kernel: bounds the memory of long drifts and large sweeps (about 4 kB each at 11 modes).
 _WINDOW_EVENTS = 2048
@@ -947,8 +972,9 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
 
 def _event_windows(switches, redesigns: dict, disc, M, C, N: int):
     """The compiled loops' windows of plant-level events: ``(k0, k1, tables)`` in order, each
-    window at most :data:`_WINDOW_EVENTS` events (bounded memory), ``tables`` = ``(ev_k, ev_M,
-    ev_C, ev_th, ev_has_th, ev_lo, ev_hi)`` as :func:`polyctl.compiled.advance` and
+    window at most :data:`_WINDOW_EVENTS` events (fewer for a large state, within
+    :data:`_WINDOW_BYTES`: bounded memory), ``tables`` = ``(ev_k, ev_M, ev_C, ev_th, ev_has_th,
+    ev_lo, ev_hi)`` as :func:`polyctl.compiled.advance` and
     :func:`polyctl.compiled.physical_advance` take them.
 
     Parameters
@@ -971,10 +997,11 @@ def _event_windows(switches, redesigns: dict, disc, M, C, N: int):
         ``(k0, k1, tables)``.
     """
     B, nl = M.shape[0], M.shape[1]
+    limit = _levels_within(_WINDOW_BYTES, nl, _WINDOW_EVENTS)
     k0, si = 0, 0
     while k0 < N:
         ev = []
-        while si < len(switches) and len(ev) < _WINDOW_EVENTS:
+        while si < len(switches) and len(ev) < limit:
             k = switches[si]
             redesign = dict(redesigns.get(k, ()))
             if k in disc.events:
