@@ -3,9 +3,11 @@
 ``"physical"`` adapts the identifiable physical parameters of the actuator online
 (:mod:`polyctl.regulator.physical`), ``"physical_fixed"`` runs the same law frozen at the nominal
 parameters and ``"physical_oracle"`` the same law with the true plant's parameters at every sample.
-The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
+The loop is the sampled engine's: the plant (modal form with its remainder, with the scenario's
+mechanics, sensor and delay in series, :mod:`polyctl.sim.sampled`) discretised exactly
 (zero-order hold) once per parameter level, batched over scenarios, and one
-:func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement ``y + noise``,
+:func:`~polyctl.regulator.physical.sampled_step` per sample on the measurement (the sensor's
+reading of ``y``, plus the noise),
 behind the same outlier gate as the STR's (the settings' ``outlier_gate``; a rejected sample is
 a dropout for the controller), judged against :func:`physical_prediction`. With numba the whole
 loop runs compiled (:func:`polyctl.compiled.physical_advance`: the scalar form of
