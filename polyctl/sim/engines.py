@@ -556,7 +556,7 @@ class SampledEngine(Engine):
             is not a continuous-time LTI system (:func:`polyctl.sim.sampled.check_plant`).
         """
         dt = scenario.dt if options.get("dt") is None else options["dt"]
-        sampled.check_plant([scenario], "str", dt)
+        sampled.check_plant([scenario], dt)
         if scenario.plant is not None:
             _ = scenario.str_settings  # the filters of the loop: a ValueError without a design
             if scenario.settings is None:  # a design at the plant itself: as the digital engine

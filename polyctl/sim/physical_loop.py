@@ -81,7 +81,7 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     backend = compiled.resolve_backend(backend)
     if not scs:
         return []
-    check_plant(scs, controller, scs[0].dt if dt is None else float(dt))
+    check_plant(scs, scs[0].dt if dt is None else float(dt), controller)
     psts = [physical_settings(sc, controller) for sc in scs]
     groups: dict = {}
     for i, pst in enumerate(psts):

@@ -598,11 +598,11 @@ def simulate_batch(scenarios: Iterable[Scenario], controller: str = "str", dt: f
                 out[i] = d
         return out
     dt = scs[0].dt if dt is None else float(dt)
-    check_plant(scs, controller, dt)
+    check_plant(scs, dt, controller)
     return _run(scs, sts, controller, dt, progress, compiled.resolve_backend(backend))
 
 
-def check_plant(scenarios, controller: str, dt: float) -> None:
+def check_plant(scenarios, dt: float, controller: str | None = None) -> None:
     """ValueError, before any work, for a scenario whose plant the batched loop cannot run
     exactly with ``controller``: a plant of its own that is not a continuous-time LTI system, a
     delay that is not a whole number of samples of ``dt``, or a controller that needs the true
@@ -612,10 +612,10 @@ def check_plant(scenarios, controller: str, dt: float) -> None:
     ----------
     scenarios : sequence of Scenario
         The scenarios.
-    controller : str
-        The named controller.
     dt : float
         Sample time [s].
+    controller : str, optional
+        The named controller; None checks the plants alone.
 
     Raises
     ------
@@ -626,9 +626,9 @@ def check_plant(scenarios, controller: str, dt: float) -> None:
     --------
     >>> import control as ct
     >>> from polyctl.sim.sampled import check_plant
-    >>> check_plant([pc.scenarios.paper(t_end=2.0)], "str", 0.01)  # passes
+    >>> check_plant([pc.scenarios.paper(t_end=2.0)], 0.01, "str")  # passes
     >>> sc = pc.Scenario(plant=ct.tf([2.0], [1.0, 3.0]), t_end=2.0)
-    >>> check_plant([sc], "oracle", 0.01)
+    >>> check_plant([sc], 0.01, "oracle")
     Traceback (most recent call last):
     ...
     ValueError: controller 'oracle' needs the true actuator's parameters ...
