@@ -48,6 +48,7 @@ try:  # numba is optional
 except ImportError:  # pragma: no cover - exercised in CI without the extra
     numba = None
     AVAILABLE = False
+    prange = range  # the kernels' batch loop, run as plain Python
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measured", "digital_ready",
            "DIGITAL_CONSTANTS", "gate_sample", "PHYSICAL_CONSTANTS", "PHYSICAL_SCRATCH",
@@ -726,7 +727,7 @@ PHYSICAL_CONSTANTS = _named_slices((
     ("gamma", 1), ("c", 1), ("a0", 1), ("a1", 1), ("rho", 1), ("mask_scale", 4), ("v_scale", 1),
     ("adapt", 1), ("forget", 1), ("p_max", 1), ("lo", 4), ("up", 4), ("rate", 1),
     ("dead_zone", 1), ("a_s", 1), ("a_x", 1), ("decay", 1), ("v_limit", 1), ("lp_finite", 1),
-    ("n_modes", 1)))
+    ("n_modes", 1), ("n_known", 1)))
 
 # offsets of the named constants, as plain ints (numba freezes module-level ints)
 _C_DT = PHYSICAL_CONSTANTS["dt"].start
@@ -755,6 +756,7 @@ _C_DECAY = PHYSICAL_CONSTANTS["decay"].start
 _C_VLIM = PHYSICAL_CONSTANTS["v_limit"].start
 _C_LPF = PHYSICAL_CONSTANTS["lp_finite"].start
 _C_N = PHYSICAL_CONSTANTS["n_modes"].start
+_C_NK = PHYSICAL_CONSTANTS["n_known"].start
 _C_CN = PHYSICAL_CONSTANTS["size"]  # the mode constants follow the fixed part
 
 #: Rows of the scratch array of :func:`_physical_step` (``(PHYSICAL_SCRATCH["size"],
@@ -783,14 +785,19 @@ _S_PP = PHYSICAL_SCRATCH["Pp"].start
 _S_TH = PHYSICAL_SCRATCH["th"].start
 
 
-def physical_constants_layout(n_modes: int) -> dict:
+def physical_constants_layout(n_modes: int, n_known: int = 0) -> dict:
     """``{name: slice}`` of the constant vector of the physical controller's compiled step for
-    ``n_modes`` terms: :data:`PHYSICAL_CONSTANTS` and ``"cn"``, the mode constants at its end.
+    ``n_modes`` terms: :data:`PHYSICAL_CONSTANTS`, then ``"cn"``, the mode constants, and the
+    known dynamics' exact zero-order-hold matrices ``"kA"`` (``n_known`` x ``n_known``, row by
+    row), ``"kB"``, ``"kC"`` (``n_known`` each) and ``"kD"`` (1; all empty for ``n_known = 0``).
 
     Parameters
     ----------
     n_modes : int
         Terms of the controller's series, 1 ... 400 (as ``PhysicalSettings``).
+    n_known : int
+        Order of the known dynamics the regressor's voltage passes through, 0 ... 32
+        (``PhysicalSettings.known_order``).
 
     Returns
     -------
@@ -800,21 +807,30 @@ def physical_constants_layout(n_modes: int) -> dict:
     Raises
     ------
     ValueError
-        ``n_modes`` not an integer in 1 ... 400.
+        ``n_modes`` not an integer in 1 ... 400, ``n_known`` not in 0 ... 32.
 
     Examples
     --------
     >>> from polyctl import compiled
     >>> L = compiled.physical_constants_layout(20)
     >>> L["dt"], L["cn"], L["size"] - L["cn"].start
-    (slice(0, 1, None), slice(42, 62, None), 20)
+    (slice(0, 1, None), slice(43, 63, None), 20)
+    >>> compiled.physical_constants_layout(20, 2)["kA"]
+    slice(63, 67, None)
     """
     if (isinstance(n_modes, bool) or not isinstance(n_modes, (int, np.integer))
             or not 1 <= n_modes <= 400):
         raise ValueError(f"n_modes must be an integer in 1 ... 400 [1], got {n_modes!r}")
+    if (isinstance(n_known, bool) or not isinstance(n_known, (int, np.integer))
+            or not 0 <= n_known <= 32):
+        raise ValueError(f"n_known must be an integer in 0 ... 32 [1], got {n_known!r}")
+    n, m = int(n_modes), int(n_known)
     out = dict(PHYSICAL_CONSTANTS)
-    out["cn"] = slice(_C_CN, _C_CN + int(n_modes))
-    out["size"] = _C_CN + int(n_modes)
+    out.pop("size")
+    tail = _named_slices((("cn", n), ("kA", m * m), ("kB", m), ("kC", m), ("kD", 1 if m else 0)))
+    for k, v in tail.items():
+        out[k] = v if k == "size" else slice(v.start + _C_CN, v.stop + _C_CN)
+    out["size"] = _C_CN + tail["size"]
     return out
 
 
@@ -1005,11 +1021,19 @@ def _physical_step(c, x, r, y, xn, S):
     oex = os2 + 1
     olp = oex + 10
     om = olp + 1
+    m = int(c[_C_NK])
+    oxk = om + 6  # the known dynamics' state and the regressor's voltage follow (m > 0)
+    ovr = oxk + m
     size = om + 6
+    if m > 0:
+        size = ovr + 1
     for i in range(size):
         xn[i] = x[i]
     y_prev = x[om]
     V_prev = x[om + 1]
+    Vb = V_prev  # the voltage of the regressor filter: through the known dynamics where m > 0
+    if m > 0:
+        Vb = x[ovr]
     r_prev = x[om + 2]
     w_prev = x[om + 3]
     started = x[om + 4]
@@ -1078,7 +1102,7 @@ def _physical_step(c, x, r, y, xn, S):
         S[_S_B + 1, i] = x[osa + i] + cc * dsa
         S[_S_B + 2, i] = x[osk + i] + cc * dsk
     for j in range(5):
-        u = V_prev + 0.0 * y0
+        u = Vb + 0.0 * y0
         if j == 1:
             u = y0
         elif j == 2:
@@ -1093,7 +1117,7 @@ def _physical_step(c, x, r, y, xn, S):
         S[_S_BF, 2 * j + 1] = b + cc * (lf * (a - b))
     gam = c[_C_GAMMA]
     yg = y0 + gam * (ym - y0)
-    _physical_solve(c, n, S, k, rm, g, dsm, yg, V_prev)
+    _physical_solve(c, n, S, k, rm, g, dsm, yg, Vb)
     # second stage (BDF2): b = a1 u_gamma - a0 u_0
     a1 = c[_C_A1]
     a0 = c[_C_A0]
@@ -1103,7 +1127,7 @@ def _physical_step(c, x, r, y, xn, S):
         S[_S_B + 2, i] = a1 * S[_S_S + 2, i] - a0 * x[osk + i]
     for j in range(10):
         S[_S_BF, j] = a1 * S[_S_SF, j] - a0 * x[of + j]
-    _physical_solve(c, n, S, k, rm, g, dsm, ym, V_prev)
+    _physical_solve(c, n, S, k, rm, g, dsm, ym, Vb)
     if not first:
         for i in range(n):
             xn[oz + i] = S[_S_S, i]
@@ -1231,6 +1255,20 @@ def _physical_step(c, x, r, y, xn, S):
     xn[om + 3] = wn
     xn[om + 4] = 1.0
     xn[om + 5] = ein
+    if m > 0:
+        # the known dynamics (exact ZOH) driven by V over the coming sample; the regressor's
+        # voltage is the mean of their output over it (trapezoid)
+        okn = _C_CN + n
+        okb = okn + m * m
+        okc = okb + m
+        acc = 0.0
+        for i in range(m):
+            v = c[okb + i] * V
+            for j in range(m):
+                v += c[okn + m * i + j] * x[oxk + j]
+            xn[oxk + i] = v
+            acc += c[okc + i] * (x[oxk + i] + v)
+        xn[ovr] = 0.5 * acc + c[okc + m] * V
     # the divergence guard: keep the last good state
     good = math.isfinite(V)
     for i in range(size):
@@ -1274,28 +1312,6 @@ def _physical_sample(c, x, r, y, gs, gc, xn, S):
     return V, ok, rejected
 
 
-# the physical controller's step in plain Python: the same source, with its helpers in plain
-# Python too (a namespace of its own, so that the compiled helpers below do not replace them)
-_python_names = dict(globals())
-for _name in ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
-              "_physical_prediction", "_physical_sample"):
-    _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
-_python_names["_gate"] = _gate_python
-_physical_step_python = _python_names["_physical_step"]
-
-if AVAILABLE:
-    # division by zero gives inf or NaN as in NumPy (the guard then keeps the last good state),
-    # no ZeroDivisionError, and no test on every division
-    _njit_numpy = njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-    _psum_block = _njit_numpy(_psum_block)
-    _psum_part = _njit_numpy(_psum_part)
-    _psum = _njit_numpy(_psum)
-    _physical_solve = _njit_numpy(_physical_solve)
-    _physical_step = _njit_numpy(_physical_step)
-    _physical_prediction = _njit_numpy(_physical_prediction)
-    _physical_sample = _njit_numpy(_physical_sample)
-
-
 def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_th, ev_has_th,
                      ev_lo, ev_hi, rn, noise, c, x, th_true, xn, S, gc, gs, keep,
                      rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd):
@@ -1319,6 +1335,8 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
     oth = 2 + 3 * n + 10
     om = oth + 4 + 10 + 1 + 10 + 1
     size = om + 6
+    if c[_C_NK] > 0.5:  # the known dynamics' state and the regressor's voltage
+        size = om + 7 + int(c[_C_NK])
     for b in prange(B):
         e_i = ev_lo[b]
         sb = s[b]
@@ -1375,6 +1393,34 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
             sb[nl + 1] = noise[b, k + 1]
 
 
+# the physical controller's step in plain Python: the same source, with its helpers in plain
+# Python too (a namespace of its own, so that the compiled helpers below do not replace them)
+_python_names = dict(globals())
+for _name in ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
+              "_physical_prediction", "_physical_sample", "_physical_kernel"):
+    _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
+_python_names["_gate"] = _gate_python
+#: :func:`_physical_step` as plain Python (:func:`polyctl.regulator.physical.sampled_step`).
+physical_step_python = _python_names["_physical_step"]
+#: :func:`_physical_sample` as plain Python (the NumPy backend of DigitalPhysical).
+physical_sample_python = _python_names["_physical_sample"]
+#: :func:`_physical_prediction` as plain Python.
+physical_prediction_python = _python_names["_physical_prediction"]
+_physical_kernel_python = _python_names["_physical_kernel"]
+
+if AVAILABLE:
+    # division by zero gives inf or NaN as in NumPy (the guard then keeps the last good state),
+    # no ZeroDivisionError, and no test on every division
+    _njit_numpy = njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+    _psum_block = _njit_numpy(_psum_block)
+    _psum_part = _njit_numpy(_psum_part)
+    _psum = _njit_numpy(_psum)
+    _physical_solve = _njit_numpy(_physical_solve)
+    _physical_step = _njit_numpy(_physical_step)
+    _physical_prediction = _njit_numpy(_physical_prediction)
+    _physical_sample = _njit_numpy(_physical_sample)
+
+
 if AVAILABLE:
     _physical_serial = _njit_numpy(_physical_kernel)
     _physical_parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True,
@@ -1383,9 +1429,10 @@ else:  # pragma: no cover
     _physical_serial = _physical_parallel = None
 
 
-def physical_advance(*args) -> None:
-    """Run :func:`_physical_kernel` compiled (serial for one scenario, parallel for a batch);
-    the first call in a process that compiles says so once on stderr.
+def physical_advance(*args, backend: str = "numba") -> None:
+    """Run :func:`_physical_kernel`: compiled (serial for one scenario, parallel for a batch; the
+    first call in a process that compiles says so once on stderr) or, with ``backend="numpy"``,
+    the same source as plain Python.
 
     Parameters
     ----------
@@ -1393,11 +1440,14 @@ def physical_advance(*args) -> None:
         The arguments of :func:`_physical_kernel`, arrays it updates in place (the states and
         records of every scenario of the batch);
         :func:`polyctl.sim.physical_loop.simulate_physical_batch` assembles them.
+    backend : {"numba", "numpy"}
+        Compiled, or plain Python (no numba needed; the same numbers, about a thousand times
+        slower).
 
     Examples
     --------
-    :func:`~polyctl.sim.physical_loop.simulate_physical_batch` calls it for
-    ``backend="numba"``; ``backend="numpy"`` runs the vectorised loop, to the same numbers:
+    :func:`~polyctl.sim.physical_loop.simulate_physical_batch` calls it; ``backend="numpy"``
+    runs the same source uncompiled, to the same numbers:
 
     >>> from polyctl.sim.physical_loop import simulate_physical_batch
     >>> sc = pc.scenarios.paper(t_end=1.0)
@@ -1405,6 +1455,9 @@ def physical_advance(*args) -> None:
     >>> a["y"].shape
     (101,)
     """
+    if backend == "numpy":
+        _physical_kernel_python(*args)
+        return
     _call_compiled(_physical_serial if args[5].shape[0] == 1 else _physical_parallel,
                    "the physical controllers' sampled loop", args)
 

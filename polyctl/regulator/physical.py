@@ -90,6 +90,7 @@ import functools
 import math
 from dataclasses import dataclass
 
+import control as ct
 import numpy as np
 import scipy.linalg
 
@@ -187,6 +188,18 @@ class PhysicalSettings:
     excitation_floor : float
         Smallest eigenvalue [1] of the running mean of ``psi_n psi_n^T / m^2`` below which
         :func:`excitation` reports the data as not identifying all four parameters, >= 0.
+    known_dynamics : control.TransferFunction or control.StateSpace, optional
+        What is known of the dynamics between the actuator's displacement and the measurement
+        (the bender's mechanics times the sensor: stable, continuous-time, SISO, order <= 24).
+        The estimator then passes the voltage of its regressor through them (consistent
+        filtering: ``P^-1 y_m = (M S) V`` holds where ``y_m = M S P V``), so they do not bias
+        the estimates; the law is unchanged (its robustness is
+        :func:`polyctl.regulator.physical_design.design_physical`'s). Sampled form only.
+        Stored as the tuple ``(A, B, C, D)`` of a state-space realisation.
+    known_delay : float
+        Known transport delay [s] of the voltage, >= 0, passed through the regressor's voltage
+        as a Pade approximation (order :attr:`known_order` less the dynamics', accurate in the
+        estimator's band to well under 0.1% at ``2 filter_pole``); with ``known_dynamics``.
 
     Attributes
     ----------
@@ -252,6 +265,8 @@ class PhysicalSettings:
     residual_window: float = 2.0
     excitation_window: float = 10.0
     excitation_floor: float = 1e-4
+    known_dynamics: object = None
+    known_delay: float = 0.0
 
     def __post_init__(self):
         for f, unit in (("alpha0", "V s/m"), ("beta0", "V/m"), ("tau0", "s"), ("kappa0", "1"),
@@ -278,6 +293,41 @@ class PhysicalSettings:
         if self.v_limit is not None:
             object.__setattr__(self, "v_limit", check_float(self.v_limit, "v_limit", "V",
                                                             positive=True))
+        object.__setattr__(self, "known_dynamics", _known_lti(self.known_dynamics))
+        object.__setattr__(self, "known_delay", check_float(self.known_delay, "known_delay", "s",
+                                                            nonnegative=True))
+
+    @property
+    def pade_order(self) -> int:
+        """Order of the Pade approximation of ``known_delay`` (0 without a delay): the
+        smallest one whose phase error at ``2 filter_pole`` [rad/s] is below 1e-4 rad, at most
+        10 (beyond, the delay is longer than the estimator's band can tell apart)."""
+        return _pade_order(self.known_delay, 2.0 * self.filter_pole)
+
+    @property
+    def known_order(self) -> int:
+        """States of the known dynamics and delay the regressor's voltage passes through."""
+        kd = self.known_dynamics
+        return (0 if kd is None else len(kd[1])) + self.pade_order
+
+    def known_filter(self):
+        """The known dynamics times the Pade approximation of the known delay.
+
+        Returns
+        -------
+        tuple of numpy.ndarray or None
+            ``(A, B, C, D)`` of a continuous-time realisation, ``known_order`` states; None when
+            neither ``known_dynamics`` nor ``known_delay`` is given.
+
+        Examples
+        --------
+        >>> import control as ct
+        >>> st = PhysicalSettings.from_params(pc.ActuatorParams.paper(),
+        ...                                   known_dynamics=ct.tf([1.0], [0.03, 1.0]))
+        >>> [a.shape for a in st.known_filter()], st.known_order
+        ([(1, 1), (1, 1), (1, 1), (1, 1)], 1)
+        """
+        return _known_filter(self.known_dynamics, self.known_delay, self.pade_order)
 
     @classmethod
     def from_params(cls, p: ActuatorParams, **changes) -> PhysicalSettings:
@@ -496,8 +546,73 @@ def _check_settings(settings):
     return settings
 
 
+#: Largest order of ``known_dynamics``.
+KNOWN_ORDER_MAX = 24
+
+
+def _known_lti(sys):
+    """``known_dynamics`` as the hashable ``(A, B, C, D)`` tuple (or None), checked."""
+    if sys is None:
+        return None
+    if isinstance(sys, tuple) and len(sys) == 4:  # the stored form (replace, copies)
+        A, B, C, D = (np.asarray(v, dtype=float) for v in sys)
+        A = A.reshape(len(B), len(B))
+    elif isinstance(sys, (ct.TransferFunction, ct.StateSpace)):
+        if not (sys.ninputs == 1 and sys.noutputs == 1):
+            raise ValueError(f"known_dynamics must be SISO, got {sys.ninputs} inputs and "
+                             f"{sys.noutputs} outputs")
+        if sys.dt not in (0, None):
+            raise ValueError(f"known_dynamics must be continuous-time (dt=0), got dt={sys.dt!r}")
+        ss = ct.ss(sys)
+        A, B, C, D = (np.asarray(v, dtype=float) for v in (ss.A, ss.B, ss.C, ss.D))
+    else:
+        raise TypeError(f"known_dynamics must be a python-control TransferFunction or "
+                        f"StateSpace (or None), got {type(sys).__name__}")
+    n = A.shape[0]
+    if not 1 <= n <= KNOWN_ORDER_MAX:
+        raise ValueError(f"known_dynamics must have 1 ... {KNOWN_ORDER_MAX} states, got {n} "
+                         f"(a static gain: scale the plant instead)")
+    if not (np.all(np.isfinite(A)) and np.all(np.isfinite(B)) and np.all(np.isfinite(C))
+            and np.all(np.isfinite(D))):
+        raise ValueError("known_dynamics must have finite matrices")
+    poles = np.linalg.eigvals(A)
+    if not np.all(poles.real < 0):
+        raise ValueError(f"known_dynamics must be stable (every pole in the left half-plane), "
+                         f"got poles {np.round(poles, 6).tolist()}")
+    return (tuple(map(float, A.ravel())), tuple(map(float, np.ravel(B))),
+            tuple(map(float, np.ravel(C))), float(np.ravel(D)[0]))
+
+
+def _pade_order(delay, omega):
+    if delay <= 0.0:
+        return 0
+    w = 1j * omega
+    for q in range(1, 11):
+        num, den = ct.pade(delay, q)
+        err = abs(np.angle(np.polyval(num, w) / np.polyval(den, w) * np.exp(w * delay)))
+        if err < 1e-4:
+            return q
+    return 10
+
+
 @functools.lru_cache(maxsize=64)
-def layout(n_modes: int) -> dict:
+def _known_filter(kd, delay, q):
+    parts = []
+    if kd is not None:
+        A, B, C, D = kd
+        m = len(B)
+        parts.append(ct.ss(np.reshape(A, (m, m)), np.reshape(B, (m, 1)), np.reshape(C, (1, m)),
+                           [[D]]))
+    if q:
+        parts.append(ct.ss(ct.tf(*ct.pade(delay, q))))
+    if not parts:
+        return None
+    sys = parts[0] if len(parts) == 1 else ct.series(parts[0], parts[1])
+    return tuple(np.array(v, dtype=float) for v in (sys.A, sys.B, sys.C, sys.D))
+
+
+@functools.lru_cache(maxsize=64)
+def layout(n_modes: int, n_known: int = 0) -> dict:
     """Slices of the state vector (last axis) for ``n_modes`` terms; see the module docstring.
 
     Parameters
@@ -524,8 +639,10 @@ def layout(n_modes: int) -> dict:
     (slice(2, 12, None), slice(42, 46, None), 74)
     """
     n = check_int(n_modes, "n_modes", 1, 400)
+    m = check_int(n_known, "n_known", 0, 32)
     sizes = (("ym", 2), ("z", n), ("s_tau", n), ("s_kap", n), ("f", 10), ("theta", N_PAR),
-             ("P", _N_TRI), ("s2", 1), ("ex", _N_TRI), ("lp", 1), ("mem", _N_MEM))
+             ("P", _N_TRI), ("s2", 1), ("ex", _N_TRI), ("lp", 1), ("mem", _N_MEM),
+             ("xk", m), ("vr", 1 if m else 0))
     return compiled._named_slices(sizes)
 
 
@@ -551,7 +668,8 @@ def state_size(settings: PhysicalSettings) -> int:
     >>> state_size(PhysicalSettings.from_params(pc.ActuatorParams.paper(), n_modes=10))
     74
     """
-    return layout(_check_settings(settings).n_modes)["size"]
+    st = _check_settings(settings)
+    return layout(st.n_modes, st.known_order)["size"]
 
 
 def initial_state(settings: PhysicalSettings, batch_shape=()) -> np.ndarray:
@@ -583,7 +701,7 @@ def initial_state(settings: PhysicalSettings, batch_shape=()) -> np.ndarray:
     True
     """
     st = _check_settings(settings)
-    L = layout(st.n_modes)
+    L = layout(st.n_modes, st.known_order)
     x = np.zeros(tuple(batch_shape) + (L["size"],))
     x[..., L["theta"]] = st.theta0
     x[..., L["P"]] = _pack(st.p0 * np.diag(st.mask))
@@ -698,39 +816,6 @@ def _bank_rhs(z, sa, sk, f, y, V, mdl, lf):
     df[..., 0::2] = lf * (u - a)
     df[..., 1::2] = lf * (a - b)
     return dz, dsa, dsk, df
-
-
-def _bank_solve(c, bz, bsa, bsk, bf, y, V, mdl, lf):
-    """Solve ``x - c f(x) = b`` for the filter bank (``f`` of :func:`_bank_rhs`), O(N).
-
-    The w-filter and sensitivity blocks are ``diag(1 + c p) + c g 1 1^T``: Sherman-Morrison;
-    the blocks are solved in their triangular order (z, then the sensitivities, then the filters).
-    """
-    p, k, r, g, _, _ = mdl
-    d = 1.0 + c * p
-    cg = c * g
-    den = 1.0 + cg * (1.0 / d).sum(axis=-1)
-    rhs = bz + (cg * y)[..., None]
-    S = (rhs / d).sum(axis=-1) / den
-    z = (rhs - (cg * S)[..., None]) / d
-    w = (y - S) / (1.0 + r)
-    dz = -p * z + (k * w)[..., None]
-    rhs = bsa - c * dz
-    T = (rhs / d).sum(axis=-1) / den
-    sa = (rhs - (cg * T)[..., None]) / d
-    rhs = bsk + (cg * w)[..., None]
-    U = (rhs / d).sum(axis=-1) / den
-    sk = (rhs - (cg * U)[..., None]) / d
-    wt = -T / (1.0 + r)
-    wk = -(U + r * w) / (1.0 + r)
-    u = np.stack([V + 0.0 * y, y, w, wt, wk], axis=-1)
-    q = 1.0 / (1.0 + c * lf)
-    a = (bf[..., 0::2] + c * lf * u) * q
-    b = (bf[..., 1::2] + c * lf * a) * q
-    f = np.empty_like(bf)
-    f[..., 0::2] = a
-    f[..., 1::2] = b
-    return z, sa, sk, f
 
 
 def _regression(f, mdl, lf):
@@ -968,6 +1053,11 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
 
     Notes
     -----
+    This runs the controller's one source, the scalar ``polyctl.compiled._physical_step`` (as
+    plain Python, once per entry of the leading axes): the NumPy backend of the engines and of
+    :class:`~polyctl.regulator.DigitalPhysical` run the same source, numba compiles it, and the
+    C code generator translates it. A state that turns non-finite is returned as it is.
+
     Per call: (1) ``G_m`` advances by its exact FOH step from ``r_prev`` to ``r``; (2) the filter
     bank by one TR-BDF2 step with ``y_c`` linear from ``yc_prev`` to ``y_c`` and ``V_prev`` held; (3) the
     estimator takes the exact Sherman-Morrison step of the weighted least squares
@@ -978,101 +1068,23 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
     st = _check_settings(settings)
     x = _state(x, st)
     dt = check_float(dt, "dt", "s", positive=True)
-    L = layout(st.n_modes)
-    mem = L["mem"].start
-    y_prev, V_prev, r_prev, w_prev, started, ein_prev = (x[..., mem + i] for i in range(_N_MEM))
     yr = np.asarray(y, dtype=float)
-    ok = np.isfinite(yr)
     rr = np.asarray(r, dtype=float)
-    rr = np.where(np.isfinite(rr), rr, r_prev)
     shape = np.broadcast_shapes(x.shape[:-1], yr.shape, rr.shape)
-    xn = np.array(np.broadcast_to(x, shape + (x.shape[-1],)), dtype=float)
-    rr = np.broadcast_to(rr, shape)
-    ok = np.broadcast_to(ok, shape)
-    first = started < 0.5
-    r0 = np.where(first, rr, r_prev)
-    lf = st.filter_pole
-    # (1) reference model
-    Phi, G0, G1 = st.model_foh(dt)
-    xm = x[..., L["ym"]]
-    xm_new = xm @ Phi.T + r0[..., None] * G0 + rr[..., None] * G1
-    xn[..., L["ym"]] = np.where(first[..., None], xm, xm_new)
-    # the controller's measurement y_c = y_d + LP(y - y_d), the low-pass exact for a linear input
-    yd = xn[..., 0]
-    ein = np.where(ok, yr - yd, ein_prev)
-    phi_l, g0_l, g1_l = st.lowpass_foh(dt)
-    lp = x[..., L["lp"].start]
-    lp_new = np.where(first, ein, phi_l * lp + g0_l * ein_prev + g1_l * ein)
-    xn[..., L["lp"].start] = lp_new
-    ym = yd + lp_new
-    y0 = np.where(first, ym, y_prev)
-    # (2) filter bank, TR-BDF2 with the estimates of the previous sample
-    th = x[..., L["theta"]]
-    mdl = _model(th, st)
-    z, sa, sk, f = x[..., L["z"]], x[..., L["s_tau"]], x[..., L["s_kap"]], x[..., L["f"]]
-    c = 0.5 * _GAMMA * dt
-    fz, fa, fk, ff = _bank_rhs(z, sa, sk, f, y0, V_prev, mdl, lf)
-    yg = y0 + _GAMMA * (ym - y0)
-    s1 = _bank_solve(c, z + c * fz, sa + c * fa, sk + c * fk, f + c * ff, yg, V_prev, mdl, lf)
-    a1 = 1.0 / (_GAMMA * (2.0 - _GAMMA))
-    a0 = (1.0 - _GAMMA) ** 2 * a1
-    s2_ = _bank_solve(c, a1 * s1[0] - a0 * z, a1 * s1[1] - a0 * sa, a1 * s1[2] - a0 * sk,
-                      a1 * s1[3] - a0 * f, ym, V_prev, mdl, lf)
-    keep = first[..., None]
-    for name, new, old in zip(("z", "s_tau", "s_kap", "f"), s2_, (z, sa, sk, f)):
-        xn[..., L[name]] = np.where(keep, old, new)
-    # (3) estimator
-    f_new = xn[..., L["f"]]
-    psi, e = _regression(f_new, mdl, lf)
-    psi_n, e_n = psi * (st.mask / st.v_scale), e / st.v_scale
-    act = (ok & ~first & np.all(np.isfinite(psi_n), axis=-1) & np.isfinite(e_n))
-    psi_n = np.where(act[..., None], psi_n, 0.0)
-    e_n = np.where(act, e_n, 0.0)
-    m2 = 1.0 + (psi_n * psi_n).sum(axis=-1)
-    P = _unpack(x[..., L["P"]])
-    if st.adapt:
-        # stabilised forgetting (eigenvalues stay in [0, p_max] for forgetting dt <= 1), then the
-        # exact information update P^-1 += dt psi_n psi_n^T / m^2 (Sherman-Morrison)
-        bd = min(st.forgetting * dt, 1.0)
-        Pf = P + bd * (P - (P @ P) / st.p_max)
-        Pp = (Pf @ psi_n[..., None])[..., 0]
-        den = m2 + dt * (psi_n * Pp).sum(axis=-1)
-        lo, up = st.bounds
-        step = Pp * (dt * e_n / den)[..., None]
-        if math.isfinite(st.rate_limit):  # the trust region of rate_limit
-            step = np.clip(step, -st.rate_limit * dt, st.rate_limit * dt)
-        th_new = np.clip(th + step, lo, up)
-        P_new = Pf - (Pp[..., :, None] * Pp[..., None, :]) * (dt / den)[..., None, None]
-        fd = np.where(act, _dead_zone(e_n * st.v_scale, st.dead_zone), 0.0)
-        th_new = th + fd[..., None] * (th_new - th)
-        P_new = P + fd[..., None, None] * (P_new - P)
-        xn[..., L["theta"]] = th_new
-        xn[..., L["P"]] = _pack(P_new)
-    a_s = 1.0 - math.exp(-dt / st.residual_window)
-    s2 = x[..., L["s2"].start]
-    xn[..., L["s2"].start] = np.where(act, s2 + a_s * (e_n * e_n / m2 - s2), s2)
-    a_x = 1.0 - math.exp(-dt / st.excitation_window)
-    info = _pack(psi_n[..., :, None] * psi_n[..., None, :] / m2[..., None, None])
-    ex = x[..., L["ex"]]
-    xn[..., L["ex"]] = np.where(act[..., None], ex + a_x * (info - ex), ex)
-    # (4) law on the new estimates
-    mdl_new = _model(xn[..., L["theta"]], st)
-    x_pred = xn[..., L["ym"]] @ Phi.T + rr[..., None] * G0 + (2.0 * rr - r0)[..., None] * G1
-    yd_rate = (x_pred[..., 0] - yd) / dt
-    y_law = ym
-    decay = -math.expm1(-st.lam * dt) / dt
-    _, _, rr_m, _, alpha, beta = mdl_new
-    w = (y_law - xn[..., L["z"]].sum(axis=-1)) / (1.0 + rr_m)
-    w_mean = np.where(first, w, 1.5 * w - 0.5 * w_prev)
-    V = _saturate(alpha * (yd_rate - decay * (y_law - yd)) + beta * w_mean, st)
-    xn[..., mem] = ym
-    xn[..., mem + 1] = V
-    xn[..., mem + 2] = rr
-    xn[..., mem + 3] = w
-    xn[..., mem + 4] = 1.0
-    xn[..., mem + 5] = ein
-    return xn, V
-
+    n = x.shape[-1]
+    xs = np.array(np.broadcast_to(x, shape + (n,)), dtype=float).reshape(-1, n)
+    rs = np.broadcast_to(rr, shape).ravel()
+    ys = np.broadcast_to(yr, shape).ravel()
+    c = scalar_constants(st, dt)
+    S = compiled.physical_scratch(st.n_modes)
+    xn = np.empty(n)
+    V = np.empty(len(xs))
+    for i in range(len(xs)):
+        V[i], ok = compiled.physical_step_python(c, xs[i], float(rs[i]), float(ys[i]), xn, S)
+        if not ok:  # returned as it is (the step's guard would keep the last good state)
+            xs[i] = xn
+            V[i] = xn[-5]
+    return xs.reshape(shape + (n,)), V.reshape(shape)
 
 
 def scalar_constants(settings: PhysicalSettings, dt: float) -> np.ndarray:
@@ -1113,7 +1125,7 @@ def scalar_constants(settings: PhysicalSettings, dt: float) -> np.ndarray:
     """
     st = _check_settings(settings)
     dt = check_float(dt, "dt", "s", positive=True)
-    L = compiled.physical_constants_layout(st.n_modes)
+    L = compiled.physical_constants_layout(st.n_modes, st.known_order)
     c = np.zeros(L["size"])
     Phi, G0, G1 = st.model_foh(dt)
     lo, up = st.bounds
@@ -1130,13 +1142,25 @@ def scalar_constants(settings: PhysicalSettings, dt: float) -> np.ndarray:
         "decay": -math.expm1(-st.lam * dt) / dt,
         "v_limit": math.inf if st.v_limit is None else st.v_limit,
         "lp_finite": 1.0 if math.isfinite(st.lowpass_cutoff) else 0.0,
-        "n_modes": float(st.n_modes), "cn": st.mode_constants}
+        "n_modes": float(st.n_modes), "cn": st.mode_constants,
+        "n_known": float(st.known_order), **_known_constants(st, dt)}
     missing = sorted(set(L) - set(values) - {"size"})
     if missing:  # pragma: no cover - the layout and this table are edited together
         raise AssertionError(f"no value for the constants {missing}")
     for name, v in values.items():
         c[L[name]] = v
     return c
+
+def _known_constants(st, dt):
+    """The exact zero-order-hold matrices of :meth:`PhysicalSettings.known_filter` at ``dt``."""
+    kf = st.known_filter()
+    if kf is None:
+        return {"kA": [], "kB": [], "kC": [], "kD": []}
+    A, B, C, D = kf
+    m = A.shape[0]
+    E = scipy.linalg.expm(np.block([[A, B], [np.zeros((1, m + 1))]]) * dt)
+    return {"kA": E[:m, :m].ravel(), "kB": E[:m, m], "kC": C.ravel(), "kD": D.ravel()}
+
 
 # -- read-outs -----------------------------------------------------------------------------------------
 
