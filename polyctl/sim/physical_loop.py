@@ -3,12 +3,13 @@
 ``"physical"`` adapts the identifiable physical parameters of the actuator online
 (:mod:`polyctl.regulator.physical`), ``"physical_fixed"`` runs the same law frozen at the nominal
 parameters and ``"physical_oracle"`` the same law with the true plant's parameters at every sample.
-The loop is the sampled engine's: the plant (modal form with its remainder) discretised exactly
+The loop is the sampled engine's: the plant (modal form with its remainder, with the scenario's
+mechanics, sensor and delay in series, :mod:`polyctl.sim.sampled`) discretised exactly
 (zero-order hold) once per parameter level, batched over scenarios, and the controller's sample
-(:func:`~polyctl.regulator.physical.sampled_step`) on the measurement ``y + noise``, behind the
-same outlier gate as the STR's (``PhysicalSettings.gate``, by default the STR settings'
-``gate``; a rejected sample is a dropout for the controller), judged against
-:func:`physical_prediction`. The loop is one scalar source,
+(:func:`~polyctl.regulator.physical.sampled_step`) on the measurement (the sensor's reading of
+``y``, plus the noise), behind the same outlier gate as the STR's (``PhysicalSettings.gate``, by
+default the STR settings' ``gate``; a rejected sample is a dropout for the controller), judged
+against :func:`physical_prediction`. The loop is one scalar source,
 :func:`polyctl.compiled.physical_advance`: compiled with numba (one scenario per thread) or run
 as plain Python (the NumPy backend), to the same numbers.
 """
@@ -23,7 +24,7 @@ from ..regulator import physical as phys
 from ..regulator.blocks import PHYSICAL_CONTROLLERS
 from ..regulator.digital import physical_prediction
 from ..regulator.physical import HEALTH_FIELDS, health_series, reference_response
-from .sampled import _Discretisation, _event_windows, _param_levels
+from .sampled import _Discretisation, _event_windows, _param_levels, check_plant
 from .scenario import parameter_series, physical_settings
 
 __all__ = ["PHYSICAL_CONTROLLERS", "physical_settings", "simulate_physical_batch",
@@ -80,6 +81,7 @@ def simulate_physical_batch(scenarios, controller: str, dt: float | None = None,
     backend = compiled.resolve_backend(backend)
     if not scs:
         return []
+    check_plant(scs, scs[0].dt if dt is None else float(dt), controller)
     psts = [physical_settings(sc, controller) for sc in scs]
     groups: dict = {}
     for i, pst in enumerate(psts):
@@ -136,8 +138,20 @@ def _run(scs, pst, controller, dt, progress, backend="numpy"):
     rec_y, rec_m, rec_V, rec_rej, rec_x, rec_yd = _loop(
         B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,
         theta_true, gcs, g_state, keep, progress, backend)
-    return _results(scs, pst, levels, t, r, N, L, keep, rec_y, rec_m, rec_V, rec_rej, rec_x,
-                    rec_yd, dt)
+    return _results(scs, pst, levels, t, r, N, L, keep, _true(disc, rec_y, rec_V), rec_m, rec_V,
+                    rec_rej, rec_x, rec_yd, dt)
+
+
+def _true(disc, rec_y, rec_V):
+    """The records of ``y`` ``(N, B)`` with the true displacement where a sensor reads another
+    signal (the loop's ``y`` is the reading before the noise)."""
+    true = disc.true_output(rec_V)
+    if not true:
+        return rec_y
+    rec_y = np.array(rec_y)
+    for b, y in true.items():
+        rec_y[:, b] = y
+    return rec_y
 
 
 def _loop(B, N, nsteps, nl, oracle, M, C, disc, truth, switches, r, noise, pst, dt, x,

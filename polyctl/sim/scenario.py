@@ -155,8 +155,9 @@ class Scenario:
         :class:`~control.NonlinearIOSystem` (integrated over each sample), input the voltage
         [V], output the displacement [m] (any consistent units), strictly proper. It runs on the
         ``"digital"`` engine (any controller) and, if continuous and LTI, on
-        ``"interconnect"``; ``schedule``, ``n_modes`` and ``physical`` are the actuator's and
-        refused with it. The named ``"str"`` and ``"fixed"`` controllers use ``settings``, or
+        ``"interconnect"`` and ``"sampled"`` (``"str"``, ``"fixed"``); ``schedule``,
+        ``n_modes`` and ``physical`` are the actuator's and refused with it. The named
+        ``"str"`` and ``"fixed"`` controllers use ``settings``, or
         :meth:`STRSettings.for_plant` of the plant itself when it is of order 1 or 2 with
         relative degree one (a design at the true plant: give a design model of your own in
         ``settings`` to see adaptation).
@@ -168,10 +169,11 @@ class Scenario:
         Continuous-time SISO LTI system on the measured signal only (a laser or LVDT's
         bandwidth); the noise is added after it.
     delay : float
-        Transport delay [s] of the voltage, >= 0. The digital engine runs it exactly and needs a
-        whole number of samples (else a ValueError says so); the interconnect engine uses a Pade
-        approximant of order :data:`polyctl.sim.loops.PADE_ORDER` (6); the batched sampled
-        engine refuses any of the three extra dynamics.
+        Transport delay [s] of the voltage, >= 0. The digital and the sampled engine run it
+        exactly and need a whole number of samples (else a ValueError says so); the interconnect
+        engine uses a Pade approximant of order :data:`polyctl.sim.loops.PADE_ORDER` (6). The
+        sampled engine folds the mechanics, the sensor and the delay into its exact linear
+        block.
     large_signal : LargeSignalActuator, optional
         Set from ``params`` (see there); given with ``params`` it must be its linearisation at
         rest (as :meth:`replace` passes them).
@@ -900,7 +902,8 @@ def prepare_level_reductions(scenarios: Iterable[Scenario]) -> None:
     >>> p = pc.ActuatorParams.paper()
     >>> prepare_level_reductions([Scenario(p, t_end=2.0), Scenario(p.scaled(D=0.8), t_end=2.0)])
     """
-    todo = [sc for sc in scenarios if "level_reductions" not in sc.__dict__]
+    todo = [sc for sc in scenarios  # a plant of its own has its own design (level_reductions)
+            if "level_reductions" not in sc.__dict__ and sc.plant is None]
     if not todo:
         return
     levels = [sc.plant_levels(np.zeros(1))[1] for sc in todo]
