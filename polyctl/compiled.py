@@ -1,11 +1,17 @@
-"""The compiled backend of the sampled engine: the whole per-sample loop in one ``numba.njit``.
+"""The per-sample algorithms of the controllers in scalar code, one source with two runners.
 
-The NumPy loop of :mod:`polyctl.sim.sampled` is the readable reference; this module runs the same
-arithmetic with explicit scalar loops over plain arrays (outputs, regressor, estimator step, law,
-anti-windup, dead zone, state update, records), one scenario per thread of a ``prange`` for a batch.
-The tests hold it equal to the reference to 1e-12 relative on every recorded signal. numba is an
-optional extra (``pip install polyctl[fast]``); without it :data:`AVAILABLE` is False and the
-engine runs the NumPy loop.
+The self-tuning regulator's law (:func:`_law`), estimator step of every method and post-step
+pipeline (:func:`_estimate`: dead zone, excitation record, blend, leakage, reset), one-step
+prediction (:func:`_predict`) and outlier gate (:func:`_gate`) are each written once here, as
+explicit scalar loops over plain arrays, and so are the two per-sample loop bodies that use them:
+the sampled engine's batched loop (:func:`_kernel`: outputs, regressor, estimator, law, state
+update, records; one scenario per thread of a ``prange``) and :class:`~polyctl.regulator.DigitalSTR`'s
+single sample (:func:`_digital_measured`). numba compiles them (``pip install polyctl[fast]``);
+the same source runs as plain Python (the NumPy backend, and every installation without numba:
+:data:`AVAILABLE` False), so the backends differ only in how the one source runs, and
+:mod:`polyctl.codegen` translates it to C. Constants come as vectors laid out by named slices
+(:data:`DIGITAL_CONSTANTS`, :data:`ESTIMATOR_CONSTANTS`, :data:`GATE_CONSTANTS`), read through
+named offsets.
 
 The physical-model controller (:mod:`polyctl.regulator.physical`) has its sample here too, in
 scalar code: :func:`_physical_step` (with :func:`_physical_solve` and :func:`_psum`), the same
@@ -16,18 +22,20 @@ scratch array (:func:`physical_scratch`). :func:`physical_sample` (the outlier g
 step) is :class:`~polyctl.regulator.DigitalPhysical`'s compiled step, :func:`physical_advance`
 the sampled engine's loop of the physical controllers.
 
-Kernel formulas (see :mod:`polyctl.regulator.kernels` for their derivation):
+Kernel formulas (see :mod:`polyctl.regulator.kernels` for their derivation and their
+continuous-time forms):
 
 - regressor ``phi = [-wy1, -wy0, wv1, wv0]``, ``z = y - l1 wy1 - l2 wy0``;
 - the estimator step of :class:`~polyctl.regulator.estimators.SampledEstimator` in
   :func:`_estimate`: every method of :mod:`polyctl.regulator.estimators` (the default
-  :func:`~polyctl.regulator.kernels.rls_step`: ``e = z - phi.theta``,
-  ``den = m2 + dt phi.P phi``, ``theta+ = clip(theta + P phi dt e/den)``,
+  bounded-trace RLS: ``e = z - phi.theta``, ``den = m2 + dt phi.P phi``,
+  ``theta+ = clip(theta + P phi dt e/den)``,
   ``P+ = (1 + dt beta max(1 - tr P/p_max, 0)) P - (P phi)(P phi)^T dt/den``; exponential and
   directional forgetting, Kalman, normalised gradient), blended by the dead zone and excitation
   factors, leakage and covariance resetting;
-- :func:`~polyctl.regulator.kernels.control_output` and
-  :func:`~polyctl.regulator.kernels.control_step` with signed floors of ``b1_hat`` and ``b2_hat``.
+- the law :func:`_law` (:func:`~polyctl.regulator.kernels.control_output` and
+  :func:`~polyctl.regulator.kernels.control_step`) with signed floors of ``b1_hat`` and
+  ``b2_hat``.
 """
 
 from __future__ import annotations
@@ -50,7 +58,8 @@ except ImportError:  # pragma: no cover - exercised in CI without the extra
     AVAILABLE = False
 
 __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measured", "digital_ready",
-           "DIGITAL_CONSTANTS", "gate_sample", "PHYSICAL_CONSTANTS", "PHYSICAL_SCRATCH",
+           "DIGITAL_CONSTANTS", "ESTIMATOR_CONSTANTS", "ESTIMATOR_STATE", "GATE_CONSTANTS",
+           "entry_names", "python_kernel", "gate_sample", "PHYSICAL_CONSTANTS", "PHYSICAL_SCRATCH",
            "physical_constants_layout", "physical_scratch", "physical_sample", "physical_ready",
            "physical_advance"]
 
@@ -97,16 +106,185 @@ def resolve_backend(backend: str | None) -> str:
     return backend
 
 
+def _named_slices(sizes) -> dict:
+    out, i = {}, 0
+    for name, size in sizes:
+        out[name] = slice(i, i + size)
+        i += size
+    out["size"] = i
+    return out
+
+
+def entry_names(layout: dict) -> tuple:
+    """One label per entry of a constant vector laid out by ``layout`` (``{name: slice}`` and
+    ``"size"``, as :data:`DIGITAL_CONSTANTS`): the name itself for a single entry, ``name[i]``
+    for the entries of a longer one.
+
+    Parameters
+    ----------
+    layout : dict
+        ``{name: slice}`` in the order of the vector, and ``"size"``.
+
+    Returns
+    -------
+    tuple of str
+        ``layout["size"]`` labels, in the vector's order.
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> compiled.entry_names(compiled.DIGITAL_CONSTANTS)[:3]
+    ('Fm[0]', 'Fm[1]', 'Fm[2]')
+    """
+    out = [""] * layout["size"]
+    for name, sl in layout.items():
+        if name == "size":
+            continue
+        n = sl.stop - sl.start
+        for i in range(n):
+            out[sl.start + i] = name if n == 1 else f"{name}[{i}]"
+    return tuple(out)
+
+
+# -- the self-tuning regulator's constants: named records -------------------------------------------
+
+#: Layout of the constant vector of :class:`polyctl.regulator.DigitalSTR`'s sample
+#: (:func:`digital_measured`), ``{name: slice}``: the exact first-order-hold filter of the
+#: measurement (``Fm`` 3 x 3 row by row, ``Gp``, ``Gn``), the regressor filter ``Lambda = s^2 +
+#: l1 s + l2`` (``l1``, ``l2``), ``lowpass`` (1.0 with an output low-pass), ``dt`` [s], the
+#: estimator's ``beta`` [1/s], ``p_max``, bounds ``lo``, ``up`` (scaled), ``normalize`` (1.0/0.0)
+#: and ``dead_zone`` (scaled, 0: none), the law's reference-model coefficients ``am``, ``bm``,
+#: the signed floors ``b1_min``, ``b2_min`` (scaled), ``v_limit`` and ``v_clamp`` [V] (inf:
+#: none), and the voltage's regressor filter over one sample (``Fv`` 2 x 2 row by row, ``Gv``).
+DIGITAL_CONSTANTS = _named_slices((
+    ("Fm", 9), ("Gp", 3), ("Gn", 3), ("l1", 1), ("l2", 1), ("lowpass", 1), ("dt", 1),
+    ("beta", 1), ("p_max", 1), ("lo", 4), ("up", 4), ("normalize", 1), ("dead_zone", 1),
+    ("am", 2), ("bm", 2), ("b1_min", 1), ("b2_min", 1), ("v_limit", 1), ("v_clamp", 1),
+    ("Fv", 4), ("Gv", 2)))
+
+# offsets of the named constants, as plain ints (numba freezes module-level ints; the C
+# translator writes them as literals)
+_D_FM = DIGITAL_CONSTANTS["Fm"].start
+_D_GP = DIGITAL_CONSTANTS["Gp"].start
+_D_GN = DIGITAL_CONSTANTS["Gn"].start
+_D_L1 = DIGITAL_CONSTANTS["l1"].start
+_D_L2 = DIGITAL_CONSTANTS["l2"].start
+_D_LOWPASS = DIGITAL_CONSTANTS["lowpass"].start
+_D_DT = DIGITAL_CONSTANTS["dt"].start
+_D_BETA = DIGITAL_CONSTANTS["beta"].start
+_D_PMAX = DIGITAL_CONSTANTS["p_max"].start
+_D_LO = DIGITAL_CONSTANTS["lo"].start
+_D_LO_END = DIGITAL_CONSTANTS["lo"].stop
+_D_UP = DIGITAL_CONSTANTS["up"].start
+_D_UP_END = DIGITAL_CONSTANTS["up"].stop
+_D_NORMALIZE = DIGITAL_CONSTANTS["normalize"].start
+_D_DZ = DIGITAL_CONSTANTS["dead_zone"].start
+_D_AM = DIGITAL_CONSTANTS["am"].start
+_D_BM = DIGITAL_CONSTANTS["bm"].start
+_D_B1MIN = DIGITAL_CONSTANTS["b1_min"].start
+_D_B2MIN = DIGITAL_CONSTANTS["b2_min"].start
+_D_VLIM = DIGITAL_CONSTANTS["v_limit"].start
+_D_VCLAMP = DIGITAL_CONSTANTS["v_clamp"].start
+_D_FV = DIGITAL_CONSTANTS["Fv"].start
+_D_GV = DIGITAL_CONSTANTS["Gv"].start
+
+#: Layout of the estimator's constants (``ec``, one row per loop:
+#: :meth:`polyctl.regulator.estimators.SampledEstimator.constants`; the names of
+#: :data:`~polyctl.regulator.estimators.EST_CONSTANTS`): the method's ``code``
+#: (:data:`~polyctl.regulator.estimators.METHODS`), the forgetting factor per sample ``lam``,
+#: the gradient's ``gain dt``, leakage's ``retain`` (1: none), covariance resetting's
+#: ``reset_threshold`` (scaled, 0: off), ``reset_samples`` and ``p0``, the excitation monitor's
+#: ``x_retain``, ``x_floor`` (0: no freeze) and ``monitor`` (1.0: on), the Kalman filter's
+#: ``noise_variance``, ``theta0`` (the leakage's target, scaled) and its ``dt Q`` (4 x 4).
+ESTIMATOR_CONSTANTS = _named_slices((
+    ("code", 1), ("lam", 1), ("gain_dt", 1), ("retain", 1), ("reset_threshold", 1),
+    ("reset_samples", 1), ("p0", 1), ("x_retain", 1), ("x_floor", 1), ("monitor", 1),
+    ("noise_variance", 1), ("theta0", 4), ("Q", 16)))
+
+_E_CODE = ESTIMATOR_CONSTANTS["code"].start
+_E_LAM = ESTIMATOR_CONSTANTS["lam"].start
+_E_GAIN = ESTIMATOR_CONSTANTS["gain_dt"].start
+_E_RETAIN = ESTIMATOR_CONSTANTS["retain"].start
+_E_THR = ESTIMATOR_CONSTANTS["reset_threshold"].start
+_E_NRESET = ESTIMATOR_CONSTANTS["reset_samples"].start
+_E_P0 = ESTIMATOR_CONSTANTS["p0"].start
+_E_XRETAIN = ESTIMATOR_CONSTANTS["x_retain"].start
+_E_FLOOR = ESTIMATOR_CONSTANTS["x_floor"].start
+_E_MONITOR = ESTIMATOR_CONSTANTS["monitor"].start
+_E_NV = ESTIMATOR_CONSTANTS["noise_variance"].start
+_E_TH0 = ESTIMATOR_CONSTANTS["theta0"].start
+_E_Q = ESTIMATOR_CONSTANTS["Q"].start
+
+#: Layout of the estimator's other state (``aux``, the names of
+#: :data:`~polyctl.regulator.estimators.AUX_NAMES`): the reset counter [samples], the last
+#: excitation [1] and the monitor's information matrix ``R`` (4 x 4, row by row).
+ESTIMATOR_STATE = _named_slices((("reset_count", 1), ("excitation", 1), ("R", 16)))
+
+_A_COUNT = ESTIMATOR_STATE["reset_count"].start
+_A_X = ESTIMATOR_STATE["excitation"].start
+_A_R = ESTIMATOR_STATE["R"].start
+
+#: Layout of the outlier gate's constants (``gc``, :func:`polyctl.regulator.kernels.gate_constants`;
+#: ``gate = 0``: off): the threshold ``gate`` [scales], the scale's ``retain`` per sample, ``hold``
+#: [samples], ``y_scale`` [m], ``HUBER_CONSISTENCY``, ``HUBER^2 HUBER_CONSISTENCY``,
+#: ``GATE_WARM``, ``GATE_FLOOR`` and ``GATE_COARSE``.
+GATE_CONSTANTS = _named_slices((
+    ("gate", 1), ("retain", 1), ("hold", 1), ("y_scale", 1), ("huber_consistency", 1),
+    ("huber2_consistency", 1), ("warm", 1), ("floor", 1), ("coarse", 1)))
+
+_G_GATE = GATE_CONSTANTS["gate"].start
+_G_RETAIN = GATE_CONSTANTS["retain"].start
+_G_HOLD = GATE_CONSTANTS["hold"].start
+_G_YSCALE = GATE_CONSTANTS["y_scale"].start
+_G_HC = GATE_CONSTANTS["huber_consistency"].start
+_G_H2C = GATE_CONSTANTS["huber2_consistency"].start
+_G_WARM = GATE_CONSTANTS["warm"].start
+_G_FLOOR = GATE_CONSTANTS["floor"].start
+_G_COARSE = GATE_CONSTANTS["coarse"].start
+
+
+# -- the self-tuning regulator, one sample: each algorithm once, in scalar code ---------------------
+#
+# The functions below are the only source of the STR's per-sample algorithms: the estimator step
+# of every method (:func:`_estimate`), the post-step pipeline (:func:`_dead_zone_factor`, the
+# excitation record :func:`_monitor`, blend, leakage, reset, in :func:`_estimate`), the one-step
+# prediction (:func:`_predict`), the outlier gate (:func:`_gate`) and the law (:func:`_law`).
+# Numba compiles them (the compiled backend); the same source runs as plain Python
+# (:data:`_python_names`) for the NumPy backend and where numba is absent; polyctl.codegen
+# translates them to C.
+
+def _dead_zone_factor(e, dz):
+    """:func:`polyctl.regulator.kernels.dead_zone_factor` of one error, ``dz > 0``: ``q^4/(1 +
+    q^4)``, ``q = (e/dz)^2``, 1 where ``q^4`` overflows."""
+    q = e / dz
+    qq = q * q
+    q4 = qq * qq * qq * qq
+    return 1.0 if math.isinf(q4) else q4 / (1.0 + q4)
+
+
+def _monitor(ec, phi, aux):
+    """The excitation record: ``R = x_retain R + (1 - x_retain) phi phi^T / (1 + phi^T phi)``
+    in ``aux`` (in place), when the monitor is on."""
+    if ec[_E_MONITOR] > 0.5:
+        xr = ec[_E_XRETAIN]
+        mx = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3])
+        cx = (1.0 - xr) / mx
+        for i in range(4):
+            for q in range(4):
+                aux[_A_R + 4 * i + q] = xr * aux[_A_R + 4 * i + q] + cx * (phi[i] * phi[q])
+
+
 def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn, Pn, Pphi, Rm):
     """One estimator sample of :class:`polyctl.regulator.estimators.SampledEstimator`, scalar code.
 
-    ``ec``: the row of :data:`~polyctl.regulator.estimators.EST_CONSTANTS`; ``aux``: the row of
-    :data:`~polyctl.regulator.estimators.AUX_NAMES` (updated in place); ``th``/``P`` in, the new
-    estimates and covariance written to ``thn``/``Pn``; ``Pphi`` (4) and ``Rm`` (4 x 4) are
-    scratch. Returns the prediction error. The same arithmetic as the NumPy kernels, in the same
-    order where it matters.
+    ``ec``: the row of :data:`ESTIMATOR_CONSTANTS`; ``aux``: the row of :data:`ESTIMATOR_STATE`
+    (updated in place); ``th``/``P`` in, the new estimates and covariance written to
+    ``thn``/``Pn``; ``Pphi`` (4) and ``Rm`` (4 x 4) are scratch. Returns the prediction error.
+    The method's step (bounded-trace, exponential or directional forgetting, Kalman, normalised
+    gradient), then the post-step pipeline: dead zone and excitation freeze as one convex blend,
+    leakage towards ``theta0``, covariance resetting.
     """
-    code = int(ec[0])
+    code = int(ec[_E_CODE])
     err = z - (phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3])
     m2 = 1.0
     if normalize:
@@ -127,7 +305,7 @@ def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn
             for q in range(4):
                 Pn[i, q] = forget * P[i, q] - (Pphi[i] * Pphi[q]) * h
     elif code == 1:  # rls_exponential_step
-        lam_e = max(ec[1], tr / pmax)
+        lam_e = max(ec[_E_LAM], tr / pmax)
         den = lam_e * m2 + dt * r
         g = dt * err / den
         for i in range(4):
@@ -138,7 +316,7 @@ def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn
             for q in range(4):
                 Pn[i, q] = (P[i, q] - (Pphi[i] * Pphi[q]) * h) / lam_e
     elif code == 2:  # rls_directional_step
-        mu = ec[1]
+        mu = ec[_E_LAM]
         w = dt / m2
         rr = w * r
         plain = 1.0 / (1.0 + rr)
@@ -160,8 +338,8 @@ def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn
         for i in range(4):
             for q in range(4):
                 Pn[i, q] = P[i, q] - c * ((Pphi[i] * Pphi[q]) * w)
-    elif code == 3:  # kalman_step; ec[15:] holds dt Q
-        den = ec[10] * m2 + dt * r
+    elif code == 3:  # kalman_step; "Q" holds dt Q
+        den = ec[_E_NV] * m2 + dt * r
         g = dt * err / den
         for i in range(4):
             v = max(th[i] + Pphi[i] * g, lo[i])
@@ -173,15 +351,15 @@ def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn
             for q in range(4):
                 Pn[i, q] = P[i, q] - (Pphi[i] * Pphi[q]) * h
             trp += Pn[i, i]
-            trq += ec[15 + 5 * i]
+            trq += ec[_E_Q + 5 * i]
         cq = 0.0
         if trq > 0.0:
             cq = min(max((pmax - trp) / trq, 0.0), 1.0)
         for i in range(4):
             for q in range(4):
-                Pn[i, q] = Pn[i, q] + cq * ec[15 + 4 * i + q]
-    else:  # gradient_step; ec[2] = gain dt
-        g = ec[2] * err / m2
+                Pn[i, q] = Pn[i, q] + cq * ec[_E_Q + 4 * i + q]
+    else:  # gradient_step
+        g = ec[_E_GAIN] * err / m2
         for i in range(4):
             v = max(th[i] + phi[i] * g, lo[i])
             thn[i] = min(v, up[i])
@@ -191,24 +369,17 @@ def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn
     f = 1.0
     blend = False
     if dz > 0.0:
-        qq = (err / dz) ** 2
-        q4 = qq * qq * qq * qq
-        f = 1.0 if math.isinf(q4) else q4 / (1.0 + q4)  # as kernels.dead_zone_factor
+        f = _dead_zone_factor(err, dz)
         blend = True
-    if ec[9] > 0.5:  # the excitation monitor
-        xr = ec[7]
-        mx = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3])
-        cx = (1.0 - xr) / mx
-        for i in range(4):
-            for q in range(4):
-                aux[2 + 4 * i + q] = xr * aux[2 + 4 * i + q] + cx * (phi[i] * phi[q])
-        if ec[8] > 0.0:
+    if ec[_E_MONITOR] > 0.5:  # the excitation monitor
+        _monitor(ec, phi, aux)
+        if ec[_E_FLOOR] > 0.0:
             for i in range(4):
                 for q in range(4):
-                    Rm[i, q] = aux[2 + 4 * i + q]
+                    Rm[i, q] = aux[_A_R + 4 * i + q]
             lam = max(np.linalg.eigvalsh(Rm)[0], 0.0)
-            aux[1] = lam
-            x = lam / ec[8]
+            aux[_A_X] = lam
+            x = lam / ec[_E_FLOOR]
             x2 = x * x
             x4 = x2 * x2
             if math.isfinite(x4):
@@ -219,48 +390,36 @@ def _estimate(ec, th, P, phi, z, dt, lo, up, beta, pmax, normalize, dz, aux, thn
             thn[i] = th[i] + f * (thn[i] - th[i])
             for q in range(4):
                 Pn[i, q] = P[i, q] + f * (Pn[i, q] - P[i, q])
-    if ec[3] < 1.0:  # leakage towards theta0
+    if ec[_E_RETAIN] < 1.0:  # leakage towards theta0
         for i in range(4):
-            thn[i] = ec[11 + i] + ec[3] * (thn[i] - ec[11 + i])
-    if ec[4] > 0.0:  # covariance resetting
-        if abs(err) > ec[4]:
-            aux[0] += 1.0
+            thn[i] = ec[_E_TH0 + i] + ec[_E_RETAIN] * (thn[i] - ec[_E_TH0 + i])
+    if ec[_E_THR] > 0.0:  # covariance resetting
+        if abs(err) > ec[_E_THR]:
+            aux[_A_COUNT] += 1.0
         else:
-            aux[0] = 0.0
-        if aux[0] >= ec[5]:
-            aux[0] = 0.0
+            aux[_A_COUNT] = 0.0
+        if aux[_A_COUNT] >= ec[_E_NRESET]:
+            aux[_A_COUNT] = 0.0
             for i in range(4):
                 for q in range(4):
-                    Pn[i, q] = ec[6] if i == q else 0.0
+                    Pn[i, q] = ec[_E_P0] if i == q else 0.0
     return err
-
-
-def _monitor(ec, phi, aux):
-    """Only the excitation monitor of :func:`_estimate` (the estimator paused)."""
-    if ec[9] > 0.5:
-        xr = ec[7]
-        mx = 1.0 + (phi[0] * phi[0] + phi[1] * phi[1] + phi[2] * phi[2] + phi[3] * phi[3])
-        cx = (1.0 - xr) / mx
-        for i in range(4):
-            for q in range(4):
-                aux[2 + 4 * i + q] = xr * aux[2 + 4 * i + q] + cx * (phi[i] * phi[q])
 
 
 def _gate(d, gs, gc):
     """:func:`polyctl.regulator.kernels.gate_step` in scalar code; ``gs = [S, W, run]`` updated
-    in place, ``gc = [gate, retain, hold, y_scale, HUBER_CONSISTENCY, HUBER^2 HUBER_CONSISTENCY,
-    GATE_WARM, GATE_FLOOR, GATE_COARSE]``. Returns whether the sample is rejected."""
+    in place, ``gc`` the row of :data:`GATE_CONSTANTS`. Returns whether the sample is rejected."""
     S, W, run = gs[0], gs[1], gs[2]
-    gate, retain, hold, hc = gc[0], gc[1], gc[2], gc[4]
+    gate, retain, hold, hc = gc[_G_GATE], gc[_G_RETAIN], gc[_G_HOLD], gc[_G_HC]
     d2 = d * d
     var = S / (W * hc) if W > 0 else d2
     sigma = math.sqrt(var)
-    warm = W >= gc[6]
-    limit = gate * max(sigma, gc[7]) if warm else gc[8]
+    warm = W >= gc[_G_WARM]
+    limit = gate * max(sigma, gc[_G_FLOOR]) if warm else gc[_G_COARSE]
     flagged = gate > 0 and abs(d) > limit
     restart = flagged and run >= hold
     reject = flagged and not restart
-    clipped = min(d2, gc[5] * var) if warm else d2
+    clipped = min(d2, gc[_G_H2C] * var) if warm else d2
     if reject and not warm:
         S_new = S
         W_new = W
@@ -275,13 +434,70 @@ def _gate(d, gs, gc):
     return reject
 
 
-#: The gate in plain Python (the same source), for one sample where numba is not installed.
-_gate_python = _gate
+def _predict(wy0, wy1, wv0, wv1, th, l1, l2):
+    """:func:`polyctl.regulator.kernels.prediction` in scalar code: the model's one-step
+    prediction ``phi^T theta + l1 wy1 + l2 wy0`` of the filtered output from the regressor
+    filters before this sample's measurement."""
+    return (-wy1 * th[0] - wy0 * th[1] + wv1 * th[2] + wv0 * th[3]
+            + l1 * wy1 + l2 * wy0)
 
-if AVAILABLE:
-    _gate = njit(cache=True, fastmath=False, nogil=True)(_gate)
-    _estimate = njit(cache=True, fastmath=False, nogil=True)(_estimate)
-    _monitor = njit(cache=True, fastmath=False, nogil=True)(_monitor)
+
+def _law(xc, rn, yf, th, dt, am1, am2, bm1, bm2, b1min, b2min, vlim, vclamp):
+    """The law of one sample in scalar code (:func:`~polyctl.regulator.kernels.control_output`
+    with the signed floor of ``b1_hat``, then :func:`~polyctl.regulator.kernels.control_step`
+    with that of ``b2_hat``): ``(V, Va, xc_next)``, the commanded and the applied voltage and
+    the law's state after the sample; ``vlim``, ``vclamp`` inf for none."""
+    sg1 = 1.0 if b1min > 0 else (-1.0 if b1min < 0 else 0.0)
+    b1h = sg1 * max(sg1 * th[2], sg1 * b1min)
+    u1 = bm1 * rn - (am1 - th[0]) * yf
+    V = (xc + u1) / b1h
+    Va = min(max(V, -vlim), vlim)
+    sg2 = 1.0 if b2min > 0 else (-1.0 if b2min < 0 else 0.0)
+    b2h = sg2 * max(sg2 * th[3], sg2 * b2min)
+    zz = dt * b2h / b1h
+    length = -math.expm1(-zz) / zz * dt
+    free = V == Va
+    if not free:
+        length = dt
+    d = bm2 * rn - (am2 - th[1]) * yf - b2h * Va
+    xn = xc + length * d
+    if not free and vclamp < np.inf:
+        u1c = V * b1h - xc
+        lim = vclamp * abs(b1h)
+        xn = min(max(xn, -lim - u1c), lim - u1c)
+    return V, Va, xn
+
+
+def _plant_outputs(Cb, sb, nl):
+    """The plant's outputs ``(y, y_f)`` from the state ``sb = [x, V, noise]`` (rows ``Cb``)."""
+    y = 0.0
+    yn = 0.0
+    for i in range(nl + 2):
+        y += Cb[0, i] * sb[i]
+        yn += Cb[1, i] * sb[i]
+    return y, yn
+
+
+def _plant_step(Mb, sb, nxt, nl):
+    """The plant and the controller's filters over one sample, exact ZOH:
+    ``nxt[:nl] = Mb @ sb``."""
+    for i in range(nl):
+        acc = 0.0
+        for q in range(nl + 2):
+            acc += Mb[i, q] * sb[q]
+        nxt[i] = acc
+
+
+def _plant_outputs_numpy(Cb, sb, nl):
+    """:func:`_plant_outputs` as one NumPy product (the plant, not an algorithm of the
+    controller: the plain-Python run uses it for speed; it rounds as BLAS does)."""
+    o = Cb @ sb
+    return o[0], o[1]
+
+
+def _plant_step_numpy(Mb, sb, nxt, nl):
+    """:func:`_plant_step` as one NumPy product (as :func:`_plant_outputs_numpy`)."""
+    np.dot(Mb, sb, out=nxt[:nl])
 
 
 def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
@@ -291,8 +507,10 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
             rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x):
     """Advance every scenario ``b`` from sample ``k0`` to ``k1`` (exclusive), recording each sample.
 
-    Inputs ``rn``, ``noise`` and the records are scenario-major (``[b, k, ...]``): each thread
-    writes its own contiguous rows.
+    The sampled engine's per-sample loop of the STR controllers, for both backends: compiled
+    (:func:`advance`, one scenario per thread of a ``prange``) or as plain Python
+    (``backend="numpy"``, ``prange`` then ``range``). Inputs ``rn``, ``noise`` and the records
+    are scenario-major (``[b, k, ...]``): each thread writes its own contiguous rows.
 
     State per scenario: ``s[b] = [x, V, noise]`` (plant, low-pass, filters; held voltage; noise),
     the law's ``xc[b]``, the estimates ``th[b]`` and covariance ``P[b]`` (scaled units), the current
@@ -300,11 +518,11 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
     ev_hi[b]`` (sorted by sample ``ev_k[e]``) replace ``M[b]``, ``C[b]`` and, for the oracle,
     ``th[b]`` at their sample. ``dz[b] <= 0``, ``vlim[b] = inf`` and ``vclamp[b] = inf`` switch the
     dead zone, the limit and the clamp off. ``ec[b]``: the estimator's constants
-    (:data:`~polyctl.regulator.estimators.EST_CONSTANTS`), ``aux[b]`` its other state
-    (:data:`~polyctl.regulator.estimators.AUX_NAMES`), both through :func:`_estimate`.
-    ``gc[b]``/``gs[b]``: the outlier gate's constants and state (:func:`_gate`); a rejected
-    measurement is replaced by the prediction through the noise input. Every ``x_every`` samples
-    the excitation (smallest eigenvalue of the monitor) is recorded and held.
+    (:data:`ESTIMATOR_CONSTANTS`), ``aux[b]`` its other state (:data:`ESTIMATOR_STATE`), both
+    through :func:`_estimate`. ``gc[b]``/``gs[b]``: the outlier gate's constants and state
+    (:func:`_gate`); a rejected measurement is replaced by the prediction (:func:`_predict`)
+    through the noise input. The law is :func:`_law`. Every ``x_every`` samples the excitation
+    (smallest eigenvalue of the monitor) is recorded and held.
     """
     B = s.shape[0]
     j = nl - 4
@@ -332,21 +550,13 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
                 if ev_has_th[e_i]:
                     thb[:] = ev_th[e_i]
                 e_i += 1
-            if gcb[0] > 0:  # the outlier gate on y + noise against the one-step prediction
-                y0 = 0.0
-                for i in range(nl + 2):
-                    y0 += Cb[0, i] * sb[i]
-                wy0, wy1, wv0, wv1 = sb[j], sb[j + 1], sb[j + 2], sb[j + 3]
-                pred = (-wy1 * thb[0] - wy0 * thb[1] + wv1 * thb[2] + wv0 * thb[3]
-                        + l1[b] * wy1 + l2[b] * wy0)
-                if _gate((y0 + sb[nl + 1]) / gcb[3] - pred, gsb, gcb):
-                    sb[nl + 1] = pred * gcb[3] - y0
+            if gcb[_G_GATE] > 0:  # the outlier gate on y + noise against the one-step prediction
+                y0, _ = _plant_outputs(Cb, sb, nl)
+                pred = _predict(sb[j], sb[j + 1], sb[j + 2], sb[j + 3], thb, l1[b], l2[b])
+                if _gate((y0 + sb[nl + 1]) / gcb[_G_YSCALE] - pred, gsb, gcb):
+                    sb[nl + 1] = pred * gcb[_G_YSCALE] - y0
                     rec_rej[b, k] = 1.0
-            y = 0.0
-            yn = 0.0
-            for i in range(nl + 2):
-                y += Cb[0, i] * sb[i]
-                yn += Cb[1, i] * sb[i]
+            y, yn = _plant_outputs(Cb, sb, nl)
             rk = rn[b, k]
             err = 0.0
             if adaptive:
@@ -366,18 +576,14 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
                     ok = True
                     for i in range(4):
                         for q in range(4):
-                            Rm[i, q] = auxb[2 + 4 * i + q]
+                            Rm[i, q] = auxb[_A_R + 4 * i + q]
                             ok = ok and math.isfinite(Rm[i, q])
                     # a run gone non-finite: the record says so (the result then raises)
                     xk = max(np.linalg.eigvalsh(Rm)[0], 0.0) if ok else math.nan
                     for q in range(k, min(k + x_every, rec_x.shape[1])):
                         rec_x[b, q] = xk
-            # control_output: signed floor of b1_hat
-            sg1 = 1.0 if b1min[b] > 0 else (-1.0 if b1min[b] < 0 else 0.0)
-            b1h = sg1 * max(sg1 * thb[2], sg1 * b1min[b])
-            u1 = bm1[b] * rk - (am1[b] - thb[0]) * yn
-            V = (xcb + u1) / b1h
-            Va = min(max(V, -vlim[b]), vlim[b])
+            V, Va, xn = _law(xcb, rk, yn, thb, dt, am1[b], am2[b], bm1[b], bm2[b], b1min[b],
+                             b2min[b], vlim[b], vclamp[b])
             rec_o[b, k, 0] = y
             rec_o[b, k, 1] = yn
             rec_V[b, k] = Va
@@ -386,28 +592,10 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
                 rec_th[b, k, i] = thb[i]
             if k == nsteps:
                 break
-            # control_step
-            sg2 = 1.0 if b2min[b] > 0 else (-1.0 if b2min[b] < 0 else 0.0)
-            b2h = sg2 * max(sg2 * thb[3], sg2 * b2min[b])
-            zz = dt * b2h / b1h
-            length = -math.expm1(-zz) / zz * dt
-            free = V == Va
-            if not free:
-                length = dt
-            d = bm2[b] * rk - (am2[b] - thb[1]) * yn - b2h * Va
-            xn = xcb + length * d
-            if not free and vclamp[b] < np.inf:
-                u1c = V * b1h - xcb
-                lim = vclamp[b] * abs(b1h)
-                xn = min(max(xn, -lim - u1c), lim - u1c)
             xcb = xn
             # plant, filters: next state
             sb[nl] = Va
-            for i in range(nl):
-                acc = 0.0
-                for q in range(nl + 2):
-                    acc += Mb[i, q] * sb[q]
-                nxt[i] = acc
+            _plant_step(Mb, sb, nxt, nl)
             nxt[nl] = Va
             nxt[nl + 1] = noise[b, k + 1]
             for i in range(nl + 2):
@@ -427,154 +615,61 @@ def _kernel(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C,
         C[b] = Cb
 
 
-if AVAILABLE:
-    # one run: a serial loop (no thread pool to start, nothing left spinning against BLAS);
-    # a batch: one scenario per thread
-    _serial = njit(cache=True, fastmath=False, nogil=True)(_kernel)
-    _parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True)(_kernel)
-else:  # pragma: no cover
-    _serial = _parallel = None
-
-_said = set()
-
-
-def advance(*args) -> None:
-    """Run :func:`_kernel` compiled (serial for one scenario, parallel for a batch). The first call
-    in a process that compiles says so once on stderr; later processes load numba's cache.
-
-    Parameters
-    ----------
-    *args
-        The arguments of :func:`_kernel`, arrays it updates in place (the state and the
-        records of every scenario of the batch); :func:`polyctl.sim.sampled.simulate_batch`
-        assembles them.
-
-    Examples
-    --------
-    :func:`~polyctl.sim.sampled.simulate_batch` calls it for ``backend="numba"``; with
-    ``backend="numpy"`` the same loop runs without it, to the same numbers:
-
-    >>> from polyctl.sim.sampled import simulate_batch
-    >>> runs = simulate_batch([pc.scenarios.paper(t_end=1.0, change_at=0.5)], backend="numpy")
-    >>> runs[0]["y"].shape
-    (101,)
-    """
-    _call_compiled(_serial if args[5].shape[0] == 1 else _parallel, "the sampled engine", args)
-
-
-def _call_compiled(fn, what: str, args) -> None:
-    """``fn(*args)``; the first call of a process that compiles ``fn`` (numba's cache empty)
-    says so on stderr, once, with the time it took."""
-    if id(fn) in _said or fn.signatures:
-        fn(*args)
-        return
-    _said.add(id(fn))
-    _first_call(fn, what, args)
-
-
-def _first_call(fn, what: str, args):
-    """``fn(*args)``, saying on stderr that numba compiles ``fn`` and how long it took when its
-    on-disk cache does not hold it."""
-    if _cached(fn):
-        return fn(*args)
-    print(f"polyctl: compiling {what} with numba (once; later runs and processes use the "
-          f"cache)...", file=sys.stderr, end="", flush=True)
-    t0 = time.perf_counter()
-    out = fn(*args)
-    print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
-    return out
-
-
-def _cached(fn) -> bool:
-    """Whether numba's on-disk cache already holds ``fn`` (then the first call only loads it)."""
-    try:
-        return os.path.exists(fn._cache._cache_file._index_path)
-    except AttributeError:  # another numba layout: say nothing rather than guess
-        return True
-
-
-#: Layout of the constant vector of :func:`digital_measured` (see
-#: :class:`polyctl.regulator.DigitalSTR`): the exact first-order-hold filter of the measurement
-#: (``Fm`` 3 x 3, ``Gp``, ``Gn``), the regressor filter, the estimator's and the law's settings.
-DIGITAL_CONSTANTS = ("Fm00", "Fm01", "Fm02", "Fm10", "Fm11", "Fm12", "Fm20", "Fm21", "Fm22",
-                     "Gp0", "Gp1", "Gp2", "Gn0", "Gn1", "Gn2", "l1", "l2", "lowpass", "dt", "beta",
-                     "p_max", "lo0", "lo1", "lo2", "lo3", "up0", "up1", "up2", "up3", "normalize",
-                     "dead_zone", "a1m", "a2m", "b1m", "b2m", "b1_min", "b2_min", "v_limit",
-                     "v_clamp", "Fv00", "Fv01", "Fv10", "Fv11", "Gv0", "Gv1")
-
-
 def _digital_prediction(c, m0, m1, m2, yp, started, wv0, wv1, th):
     """:meth:`DigitalSTR._prediction <polyctl.regulator.DigitalSTR>` in scalar code: the model's
-    one-step prediction of the filtered output and the regressor filter of the output advanced on
-    its last input held over the sample, ``(pred, wy0, wy1, held)``."""
+    one-step prediction (:func:`_predict`) of the filtered output with the regressor filter of
+    the output advanced on its last input held over the sample, ``(pred, wy0, wy1, held)``."""
     h0, h1, h2 = (m0, m1, m2) if started else (0.0, 0.0, 0.0)
-    held = h0 if c[17] > 0.5 else yp
-    wy0 = c[39] * h1 + c[40] * h2 + c[43] * held
-    wy1 = c[41] * h1 + c[42] * h2 + c[44] * held
-    pred = (-wy1 * th[0] - wy0 * th[1] + wv1 * th[2] + wv0 * th[3]
-            + c[15] * wy1 + c[16] * wy0)
+    held = h0 if c[_D_LOWPASS] > 0.5 else yp
+    wy0 = c[_D_FV] * h1 + c[_D_FV + 1] * h2 + c[_D_GV] * held
+    wy1 = c[_D_FV + 2] * h1 + c[_D_FV + 3] * h2 + c[_D_GV + 1] * held
+    pred = _predict(wy0, wy1, wv0, wv1, th, c[_D_L1], c[_D_L2])
     return pred, wy0, wy1, held
 
 
 def _digital_law(c, xc, rn, yf, th):
-    """The law of :class:`~polyctl.regulator.DigitalSTR` for one sample in scalar code
-    (:func:`~polyctl.regulator.kernels.control_output`, then
-    :func:`~polyctl.regulator.kernels.control_step`): ``(V, Va, xc_next)``, the commanded and the
-    applied voltage and the law's state after the sample."""
-    dt = c[18]
-    b1min, b2min, vlim, vclamp = c[35], c[36], c[37], c[38]
-    sg1 = 1.0 if b1min > 0 else (-1.0 if b1min < 0 else 0.0)
-    b1h = sg1 * max(sg1 * th[2], sg1 * b1min)
-    u1 = c[33] * rn - (c[31] - th[0]) * yf
-    V = (xc + u1) / b1h
-    Va = min(max(V, -vlim), vlim)
-    sg2 = 1.0 if b2min > 0 else (-1.0 if b2min < 0 else 0.0)
-    b2h = sg2 * max(sg2 * th[3], sg2 * b2min)
-    zz = dt * b2h / b1h
-    length = -math.expm1(-zz) / zz * dt
-    free = V == Va
-    if not free:
-        length = dt
-    d = c[34] * rn - (c[32] - th[1]) * yf - b2h * Va
-    xn = xc + length * d
-    if not free and vclamp < np.inf:
-        u1c = V * b1h - xc
-        lim = vclamp * abs(b1h)
-        xn = min(max(xn, -lim - u1c), lim - u1c)
+    """The law (:func:`_law`) of :class:`~polyctl.regulator.DigitalSTR` for one sample, with its
+    constants: ``(V, Va, xc_next)``."""
+    V, Va, xn = _law(xc, rn, yf, th, c[_D_DT], c[_D_AM], c[_D_AM + 1], c[_D_BM], c[_D_BM + 1],
+                     c[_D_B1MIN], c[_D_B2MIN], c[_D_VLIM], c[_D_VCLAMP])
     return V, Va, xn
 
 
 def _digital_voltage_filter(c, wv0, wv1, Va):
     """The regressor filter of the held voltage over one sample: ``(wv0, wv1)`` after it."""
-    return c[39] * wv0 + c[40] * wv1 + c[43] * Va, c[41] * wv0 + c[42] * wv1 + c[44] * Va
+    return (c[_D_FV] * wv0 + c[_D_FV + 1] * wv1 + c[_D_GV] * Va,
+            c[_D_FV + 2] * wv0 + c[_D_FV + 3] * wv1 + c[_D_GV + 1] * Va)
 
 
 def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, adapt, thn, Pn,
                       ec, aux, gs, gc):
     """One measured sample of :class:`~polyctl.regulator.DigitalSTR` (its ``_measured``).
 
-    ``c``: :data:`DIGITAL_CONSTANTS`; ``th``/``P`` the estimates and covariance (scaled), written
-    to ``thn``/``Pn`` (copies unless ``adapt`` is 2). ``adapt``: 0 nothing, 1 the excitation
-    monitor only (``enable`` off; the prediction error is still computed), 2 the estimator
-    (:func:`_estimate` with the constants ``ec`` and the state ``aux``, updated in place).
-    Returns ``(m0, m1, m2, e, V, Va, xc, wv0, wv1, rejected)``: the measurement filter, the
-    prediction error, the commanded and applied voltage, the law's state and the voltage's
+    ``c``: the vector of :data:`DIGITAL_CONSTANTS`; ``th``/``P`` the estimates and covariance
+    (scaled), written to ``thn``/``Pn`` (copies unless ``adapt`` is 2). ``adapt``: 0 nothing, 1
+    the excitation monitor only (``enable`` off; the prediction error is still computed), 2 the
+    estimator (:func:`_estimate` with the constants ``ec`` and the state ``aux``, updated in
+    place). Returns ``(m0, m1, m2, e, V, Va, xc, wv0, wv1, rejected)``: the measurement filter,
+    the prediction error, the commanded and applied voltage, the law's state and the voltage's
     regressor filter after the sample, and 1.0 when the outlier gate (``gs``, ``gc``:
-    :func:`_gate`; ``gc[0] = 0`` is off) rejected the sample: then nothing else is computed and
-    the caller treats the sample as missing.
+    :func:`_gate`; ``gc[gate] = 0`` is off) rejected the sample: then nothing else is computed
+    and the caller treats the sample as missing.
     """
-    if gc[0] > 0:  # DigitalSTR._prediction, then the gate
+    if gc[_G_GATE] > 0:  # DigitalSTR._prediction, then the gate
         pred, wy0, wy1, held = _digital_prediction(c, m0, m1, m2, yp, started, wv0, wv1, th)
         if _gate(yn - pred, gs, gc):
             return m0, m1, m2, 0.0, 0.0, 0.0, xc, wv0, wv1, 1.0
     if started:
-        n0 = c[0] * m0 + c[1] * m1 + c[2] * m2 + c[9] * yp + c[12] * yn
-        n1 = c[3] * m0 + c[4] * m1 + c[5] * m2 + c[10] * yp + c[13] * yn
-        n2 = c[6] * m0 + c[7] * m1 + c[8] * m2 + c[11] * yp + c[14] * yn
+        n0 = (c[_D_FM] * m0 + c[_D_FM + 1] * m1 + c[_D_FM + 2] * m2 + c[_D_GP] * yp
+              + c[_D_GN] * yn)
+        n1 = (c[_D_FM + 3] * m0 + c[_D_FM + 4] * m1 + c[_D_FM + 5] * m2 + c[_D_GP + 1] * yp
+              + c[_D_GN + 1] * yn)
+        n2 = (c[_D_FM + 6] * m0 + c[_D_FM + 7] * m1 + c[_D_FM + 8] * m2 + c[_D_GP + 2] * yp
+              + c[_D_GN + 2] * yn)
     else:
-        n0, n1, n2 = yn, yn / c[16], 0.0
-    yf = n0 if c[17] > 0.5 else yn
-    l1, l2, dt = c[15], c[16], c[18]
+        n0, n1, n2 = yn, yn / c[_D_L2], 0.0
+    yf = n0 if c[_D_LOWPASS] > 0.5 else yn
+    l1, l2, dt = c[_D_L1], c[_D_L2], c[_D_DT]
     e = 0.0
     for i in range(4):
         thn[i] = th[i]
@@ -589,8 +684,9 @@ def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, a
         phi[3] = wv0
         z = yf - l1 * n2 - l2 * n1
         if adapt > 1:
-            e = _estimate(ec, th, P, phi, z, dt, c[21:25], c[25:29], c[19], c[20], c[29] > 0.5,
-                          c[30], aux, thn, Pn, np.empty(4), np.empty((4, 4)))
+            e = _estimate(ec, th, P, phi, z, dt, c[_D_LO:_D_LO_END], c[_D_UP:_D_UP_END],
+                          c[_D_BETA], c[_D_PMAX], c[_D_NORMALIZE] > 0.5, c[_D_DZ], aux, thn, Pn,
+                          np.empty(4), np.empty((4, 4)))
         else:  # enable off: the excitation monitor only
             _monitor(ec, phi, aux)
             e = z - (phi[0] * th[0] + phi[1] * th[1] + phi[2] * th[2] + phi[3] * th[3])
@@ -600,114 +696,7 @@ def _digital_measured(c, m0, m1, m2, yp, started, yn, rn, wv0, wv1, xc, th, P, a
     return n0, n1, n2, e, V, Va, xn, v0n, v1n, 0.0
 
 
-if AVAILABLE:
-    _digital_prediction = njit(cache=True, fastmath=False, nogil=True)(_digital_prediction)
-    _digital_law = njit(cache=True, fastmath=False, nogil=True)(_digital_law)
-    _digital_voltage_filter = njit(cache=True, fastmath=False, nogil=True)(_digital_voltage_filter)
-    _digital = njit(cache=True, fastmath=False, nogil=True)(_digital_measured)
-else:  # pragma: no cover
-    _digital = None
-
-
-_digital_ready = []  # non-empty once the kernel is compiled or loaded in this process
-
-
-def digital_ready() -> bool:
-    """Whether :func:`digital_measured` is compiled or loaded in this process already.
-
-    Returns
-    -------
-    bool
-        True after its first call in the process (:meth:`polyctl.regulator.DigitalSTR.warm_up`).
-
-    Examples
-    --------
-    >>> from polyctl import compiled
-    >>> isinstance(compiled.digital_ready(), bool)
-    True
-    """
-    return bool(_digital_ready)
-
-
-def digital_measured(*args) -> tuple:
-    """:func:`_digital_measured`, compiled (numba is then required). The first call in a process
-    compiles the kernel, saying so, or loads it from numba's cache.
-
-    Parameters
-    ----------
-    *args
-        The arguments of :func:`_digital_measured`: the constant vector of
-        :data:`DIGITAL_CONSTANTS`, the controller's states (scaled units) and the buffers it
-        writes; :class:`~polyctl.regulator.DigitalSTR` passes them.
-
-    Returns
-    -------
-    tuple
-        ``(m0, m1, m2, e, V, Va, xc, wv0, wv1, rejected)`` of :func:`_digital_measured`: the
-        measurement filter, the prediction error [1], the commanded and applied voltage [V], the
-        law's state, the voltage's regressor filter and 1.0 for a sample the gate rejected.
-
-    Examples
-    --------
-    :meth:`DigitalSTR.step <polyctl.regulator.DigitalSTR.step>` calls it with
-    ``backend="numba"``; its constant vector has one entry per name:
-
-    >>> from polyctl import compiled
-    >>> len(compiled.DIGITAL_CONSTANTS), compiled.DIGITAL_CONSTANTS[:3]
-    (45, ('Fm00', 'Fm01', 'Fm02'))
-    """
-    if _digital_ready:
-        return _digital(*args)
-    out = _first_call(_digital, "DigitalSTR's step", args)
-    _digital_ready.append(True)
-    return out
-
-
-def gate_sample(d: float, gs: np.ndarray, gc: np.ndarray) -> bool:
-    """The outlier gate of one sample in Python (the source of the compiled :func:`_gate`, for a
-    caller stepping one sample at a time). ``gs`` (``[S, W, run]``) is updated in place.
-
-    Parameters
-    ----------
-    d : float
-        Innovation, measurement minus prediction (scaled units [1]).
-    gs : ndarray, shape (3,)
-        The gate's state ``[S, W, run]`` (:func:`~polyctl.regulator.kernels.gate_step`), updated
-        in place.
-    gc : ndarray, shape (9,)
-        Its constants (:func:`polyctl.regulator.kernels.gate_constants`).
-
-    Returns
-    -------
-    bool
-        Whether the sample is rejected.
-
-    Examples
-    --------
-    >>> from polyctl import compiled
-    >>> from polyctl.regulator.kernels import gate_constants
-    >>> gc = gate_constants(5.0, 1.0, 0.2, 0.01, 1e-4)
-    >>> gs = np.zeros(3)
-    >>> compiled.gate_sample(0.5, gs, gc), np.round(gs, 5)
-    (False, array([0.00249, 0.00995, 0.     ]))
-    """
-    return bool(_gate_python(d, gs, gc))
-
-
-def numba_version() -> str | None:
-    return None if numba is None else numba.__version__
-
-
 # -- the physical-model controller, one sample ------------------------------------------------------
-
-def _named_slices(sizes) -> dict:
-    out, i = {}, 0
-    for name, size in sizes:
-        out[name] = slice(i, i + size)
-        i += size
-    out["size"] = i
-    return out
-
 
 #: Layout of the constant vector of :func:`_physical_step` (``{name: slice}``): the sample time
 #: ``dt`` [s]; ``G_m``'s exact first-order-hold step ``Phi`` (2 x 2, row by row), ``G0``, ``G1``;
@@ -1185,11 +1174,7 @@ def _physical_step(c, x, r, y, xn, S):
             fd = 1.0
             dzv = c[_C_DZ]
             if dzv > 0.0:
-                qe = (e_n * vs) / dzv
-                qq = qe * qe
-                q4 = qq * qq * qq * qq
-                if math.isfinite(q4):
-                    fd = q4 / (1.0 + q4)
+                fd = _dead_zone_factor(e_n * vs, dzv)
         for i in range(4):
             xn[oth + i] = x[oth + i] + fd * (S[_S_TH, i] - x[oth + i])
         t = oP
@@ -1276,24 +1261,6 @@ def _physical_sample(c, x, r, y, gs, gc, xn, S):
 
 # the physical controller's step in plain Python: the same source, with its helpers in plain
 # Python too (a namespace of its own, so that the compiled helpers below do not replace them)
-_python_names = dict(globals())
-for _name in ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
-              "_physical_prediction", "_physical_sample"):
-    _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
-_python_names["_gate"] = _gate_python
-_physical_step_python = _python_names["_physical_step"]
-
-if AVAILABLE:
-    # division by zero gives inf or NaN as in NumPy (the guard then keeps the last good state),
-    # no ZeroDivisionError, and no test on every division
-    _njit_numpy = njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
-    _psum_block = _njit_numpy(_psum_block)
-    _psum_part = _njit_numpy(_psum_part)
-    _psum = _njit_numpy(_psum)
-    _physical_solve = _njit_numpy(_physical_solve)
-    _physical_step = _njit_numpy(_physical_step)
-    _physical_prediction = _njit_numpy(_physical_prediction)
-    _physical_sample = _njit_numpy(_physical_sample)
 
 
 def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_th, ev_has_th,
@@ -1375,12 +1342,243 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
             sb[nl + 1] = noise[b, k + 1]
 
 
+# -- how the scalar source runs ----------------------------------------------------------------------
+#
+# Every per-sample function above is one source with two runners: compiled by numba below (when it
+# is installed) and the same code as plain Python in the namespace ``_python_names`` (``prange``
+# there is ``range``), which the NumPy backend and installations without numba run. A function of
+# that namespace calls only the plain-Python forms of the others.
+_SCALAR_STR = ("_dead_zone_factor", "_monitor", "_estimate", "_gate", "_predict", "_law",
+               "_plant_outputs", "_plant_step", "_kernel", "_digital_prediction", "_digital_law",
+               "_digital_voltage_filter", "_digital_measured")
+_SCALAR_PHYSICAL = ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
+                    "_physical_prediction", "_physical_sample", "_physical_kernel")
+_python_names = dict(globals())
+_python_names["prange"] = range
+for _name in _SCALAR_STR + _SCALAR_PHYSICAL:
+    _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
+# the plant's product (no algorithm of the controller) as NumPy's in the plain-Python run
+_python_names["_plant_outputs"] = _plant_outputs_numpy
+_python_names["_plant_step"] = _plant_step_numpy
+_gate_python = _python_names["_gate"]
+_physical_step_python = _python_names["_physical_step"]
+
 if AVAILABLE:
+    _njit = njit(cache=True, fastmath=False, nogil=True)
+    for _name in _SCALAR_STR:
+        if _name != "_kernel":
+            globals()[_name] = _njit(globals()[_name])
+    # one run: a serial loop (no thread pool to start, nothing left spinning against BLAS);
+    # a batch: one scenario per thread
+    _serial = _njit(_kernel)
+    _parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True)(_kernel)
+    _digital = _digital_measured
+    # the physical step: division by zero gives inf or NaN as in NumPy (the guard then keeps
+    # the last good state), no ZeroDivisionError, and no test on every division
+    _njit_numpy = njit(cache=True, fastmath=False, nogil=True, error_model="numpy")
+    for _name in _SCALAR_PHYSICAL:
+        if _name != "_physical_kernel":
+            globals()[_name] = _njit_numpy(globals()[_name])
     _physical_serial = _njit_numpy(_physical_kernel)
     _physical_parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True,
                               error_model="numpy")(_physical_kernel)
 else:  # pragma: no cover
+    _serial = _parallel = _digital = None
     _physical_serial = _physical_parallel = None
+
+
+_said = set()
+
+
+def advance(*args, backend: str = "numba") -> None:
+    """Run :func:`_kernel`: compiled (serial for one scenario, parallel for a batch) or, with
+    ``backend="numpy"``, the same source as plain Python. The first compiled call in a process
+    that compiles says so once on stderr; later processes load numba's cache.
+
+    Parameters
+    ----------
+    *args
+        The arguments of :func:`_kernel`, arrays it updates in place (the state and the
+        records of every scenario of the batch); :func:`polyctl.sim.sampled.simulate_batch`
+        assembles them.
+    backend : {"numba", "numpy"}
+        Compiled, or the plain-Python run of the same source (one scenario after the other).
+
+    Examples
+    --------
+    :func:`~polyctl.sim.sampled.simulate_batch` calls it; with ``backend="numpy"`` the same
+    loop runs without numba, to the same numbers:
+
+    >>> from polyctl.sim.sampled import simulate_batch
+    >>> runs = simulate_batch([pc.scenarios.paper(t_end=1.0, change_at=0.5)], backend="numpy")
+    >>> runs[0]["y"].shape
+    (101,)
+    """
+    if backend == "numpy":
+        _python_names["_kernel"](*args)
+        return
+    _call_compiled(_serial if args[5].shape[0] == 1 else _parallel, "the sampled engine", args)
+
+
+def _call_compiled(fn, what: str, args) -> None:
+    """``fn(*args)``; the first call of a process that compiles ``fn`` (numba's cache empty)
+    says so on stderr, once, with the time it took."""
+    if id(fn) in _said or fn.signatures:
+        fn(*args)
+        return
+    _said.add(id(fn))
+    _first_call(fn, what, args)
+
+
+def _first_call(fn, what: str, args):
+    """``fn(*args)``, saying on stderr that numba compiles ``fn`` and how long it took when its
+    on-disk cache does not hold it."""
+    if _cached(fn):
+        return fn(*args)
+    print(f"polyctl: compiling {what} with numba (once; later runs and processes use the "
+          f"cache)...", file=sys.stderr, end="", flush=True)
+    t0 = time.perf_counter()
+    out = fn(*args)
+    print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
+    return out
+
+
+def _cached(fn) -> bool:
+    """Whether numba's on-disk cache already holds ``fn`` (then the first call only loads it)."""
+    try:
+        return os.path.exists(fn._cache._cache_file._index_path)
+    except AttributeError:  # another numba layout: say nothing rather than guess
+        return True
+
+
+_digital_ready = []  # non-empty once the kernel is compiled or loaded in this process
+
+
+def digital_ready() -> bool:
+    """Whether :func:`digital_measured` is compiled or loaded in this process already.
+
+    Returns
+    -------
+    bool
+        True after its first call in the process (:meth:`polyctl.regulator.DigitalSTR.warm_up`).
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> isinstance(compiled.digital_ready(), bool)
+    True
+    """
+    return bool(_digital_ready)
+
+
+def digital_measured(*args, backend: str = "numba") -> tuple:
+    """:func:`_digital_measured`, compiled (numba is then required), or with ``backend="numpy"``
+    the same source as plain Python. The first compiled call in a process compiles the kernel,
+    saying so, or loads it from numba's cache.
+
+    Parameters
+    ----------
+    *args
+        The arguments of :func:`_digital_measured`: the constant vector of
+        :data:`DIGITAL_CONSTANTS`, the controller's states (scaled units) and the buffers it
+        writes; :class:`~polyctl.regulator.DigitalSTR` passes them.
+    backend : {"numba", "numpy"}
+        Compiled, or the plain-Python run of the same source.
+
+    Returns
+    -------
+    tuple
+        ``(m0, m1, m2, e, V, Va, xc, wv0, wv1, rejected)`` of :func:`_digital_measured`: the
+        measurement filter, the prediction error [1], the commanded and applied voltage [V], the
+        law's state, the voltage's regressor filter and 1.0 for a sample the gate rejected.
+
+    Examples
+    --------
+    :meth:`DigitalSTR.step <polyctl.regulator.DigitalSTR.step>` calls it with
+    its backend; its constant vector is laid out by :data:`DIGITAL_CONSTANTS`:
+
+    >>> from polyctl import compiled
+    >>> compiled.DIGITAL_CONSTANTS["size"], compiled.DIGITAL_CONSTANTS["b1_min"]
+    (45, slice(35, 36, None))
+    """
+    if backend == "numpy":
+        return _python_names["_digital_measured"](*args)
+    if _digital_ready:
+        return _digital(*args)
+    out = _first_call(_digital, "DigitalSTR's step", args)
+    _digital_ready.append(True)
+    return out
+
+
+def python_kernel(name: str):
+    """One of this module's scalar per-sample functions as plain Python (the source numba
+    compiles, run by the interpreter; it calls the plain-Python forms of the others).
+
+    Parameters
+    ----------
+    name : str
+        Its name, e.g. ``"_estimate"``, ``"_law"``, ``"_gate"``, ``"_kernel"``,
+        ``"_digital_measured"``, ``"_physical_step"``.
+
+    Returns
+    -------
+    function
+        The plain-Python function.
+
+    Raises
+    ------
+    ValueError
+        ``name`` is not a scalar per-sample function of this module.
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> law = compiled.python_kernel("_law")
+    >>> inf = float("inf")
+    >>> V, Va, xc = law(0.0, 1.0, 0.0, [0.0, 0.0, 0.5, 0.5], 0.01, 3.0, 2.25, 0.0, 2.25, 1e-3,
+    ...                 1e-3, inf, inf)
+    >>> V, Va, round(xc, 6)
+    (0.0, 0.0, 0.022388)
+    """
+    if name not in _SCALAR_STR + _SCALAR_PHYSICAL:
+        raise ValueError(f"name must be one of {list(_SCALAR_STR + _SCALAR_PHYSICAL)}, got "
+                         f"{name!r}")
+    return _python_names[name]
+
+
+def gate_sample(d: float, gs: np.ndarray, gc: np.ndarray) -> bool:
+    """The outlier gate of one sample in Python (the source of the compiled :func:`_gate`, for a
+    caller stepping one sample at a time). ``gs`` (``[S, W, run]``) is updated in place.
+
+    Parameters
+    ----------
+    d : float
+        Innovation, measurement minus prediction (scaled units [1]).
+    gs : ndarray, shape (3,)
+        The gate's state ``[S, W, run]`` (:func:`~polyctl.regulator.kernels.gate_step`), updated
+        in place.
+    gc : ndarray, shape (9,)
+        Its constants (:func:`polyctl.regulator.kernels.gate_constants`).
+
+    Returns
+    -------
+    bool
+        Whether the sample is rejected.
+
+    Examples
+    --------
+    >>> from polyctl import compiled
+    >>> from polyctl.regulator.kernels import gate_constants
+    >>> gc = gate_constants(5.0, 1.0, 0.2, 0.01, 1e-4)
+    >>> gs = np.zeros(3)
+    >>> compiled.gate_sample(0.5, gs, gc), np.round(gs, 5)
+    (False, array([0.00249, 0.00995, 0.     ]))
+    """
+    return bool(_gate_python(d, gs, gc))
+
+
+def numba_version() -> str | None:
+    return None if numba is None else numba.__version__
 
 
 def physical_advance(*args) -> None:

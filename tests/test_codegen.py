@@ -297,7 +297,8 @@ def test_settings_json_round_trip(tmp_path):
     d = pc.DigitalSTR(P, dt=1e-3, v_limit=0.3)
     path = codegen.save_settings(d, tmp_path / "str.json")
     desc = codegen.load_settings(path)
-    assert desc["c"][37] == 0.3 and desc["c"][38] == 0.3
+    L = pc.compiled.DIGITAL_CONSTANTS
+    assert desc["c"][L["v_limit"]] == [0.3] and desc["c"][L["v_clamp"]] == [0.3]
     h1 = codegen.generate(codegen.describe(d))
     assert codegen.generate(desc) == h1
     with pytest.raises(ValueError, match="format"):

@@ -57,8 +57,7 @@ FORMAT = "polyctl-codegen/1"
 
 _IDENT = re.compile(r"^[A-Za-z][A-Za-z0-9_]{0,30}$")
 
-_GATE_NAMES = ("gate", "retain", "hold", "y_scale", "huber_consistency", "huber2_consistency",
-               "gate_warm", "gate_floor", "gate_coarse")
+_GATE_NAMES = compiled.entry_names(compiled.GATE_CONSTANTS)
 
 
 def _jsonable(v):
@@ -125,6 +124,8 @@ def describe(regulator) -> dict:
     >>> desc = pc.codegen.describe(d)
     >>> desc["kind"], len(desc["c"]), desc["settings"]["estimator"]
     ('str', 45, 'rls')
+    >>> desc["c"][pc.compiled.DIGITAL_CONSTANTS["dt"]]
+    [0.001]
     """
     if isinstance(regulator, DigitalSTR):
         return _describe_str(regulator)
@@ -385,7 +386,13 @@ def _str_kernels() -> list[KernelSpec]:
     r, b, i = "real", "bool", "int"
     return [
         KernelSpec(compiled._gate, {"d": r, "gs": A, "gc": A}),
+        KernelSpec(compiled._dead_zone_factor, {"e": r, "dz": r}),
         KernelSpec(compiled._monitor, {"ec": A, "phi": A, "aux": A}),
+        KernelSpec(compiled._predict, {"wy0": r, "wy1": r, "wv0": r, "wv1": r, "th": A, "l1": r,
+                                       "l2": r}),
+        KernelSpec(compiled._law, {"xc": r, "rn": r, "yf": r, "th": A, "dt": r, "am1": r,
+                                   "am2": r, "bm1": r, "bm2": r, "b1min": r, "b2min": r,
+                                   "vlim": r, "vclamp": r}),
         KernelSpec(compiled._estimate, {
             "ec": A, "th": A, "P": M, "phi": A, "z": r, "dt": r, "lo": A, "up": A, "beta": r,
             "pmax": r, "normalize": b, "dz": r, "aux": A, "thn": A, "Pn": M, "Pphi": A, "Rm": M}),
@@ -627,7 +634,7 @@ def _generate_str(desc: dict, name: str, single: bool) -> tuple[str, str]:
     est_names = list(EST_CONSTANTS)
     consts = "\n\n".join([
         "/* The measurement filter, the law and the limits (polyctl.compiled.DIGITAL_CONSTANTS) */",
-        _array(tr, f"{P}_C", desc["c"], compiled.DIGITAL_CONSTANTS),
+        _array(tr, f"{P}_C", desc["c"], compiled.entry_names(compiled.DIGITAL_CONSTANTS)),
         "/* The estimator (polyctl.regulator.estimators.EST_CONSTANTS) */",
         _array(tr, f"{P}_EC", desc["ec"], est_names),
         "/* The outlier gate (polyctl.regulator.kernels.gate_constants; gate = 0: off) */",
@@ -662,6 +669,7 @@ def _physical_kernels(rows: int, cols: int) -> list[KernelSpec]:
     r, i = "real", "int"
     return [
         KernelSpec(compiled._gate, {"d": r, "gs": A, "gc": A}),
+        KernelSpec(compiled._dead_zone_factor, {"e": r, "dz": r}),
         KernelSpec(compiled._psum_block, {"S": S, "row": i, "i0": i, "n": i}),
         KernelSpec(compiled._psum_part, {"S": S, "row": i, "i0": i, "n": i}),
         KernelSpec(compiled._psum, {"S": S, "row": i, "i0": i, "n": i}),

@@ -592,6 +592,10 @@ class Translator:
             l = self._expr(node.left)
             r = self._expr(node.right)
             cl, cr, k = self._unify2(l, r, node.left, node.right)
+            if k == "int" and sym in ("+", "*") and cl.isdigit() and cr.isdigit():
+                # an offset into a constant vector (a named offset plus a literal): one literal,
+                # no operation without effect (such as ``0 + 1``) left for the C compiler
+                return str(int(cl) + int(cr) if sym == "+" else int(cl) * int(cr)), "int"
             if sym == "/" and k == "int":
                 cl, cr, k = (self._as(cl, "int", node.left, "real"),
                              self._as(cr, "int", node.right, "real"), "real")

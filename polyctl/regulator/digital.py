@@ -307,18 +307,31 @@ class DigitalSTR:
         self.recovery = recovery
         self._n_recovery = int(math.ceil(recovery / dt - 1e-9)) if dropout == "hold" else 0
 
-        self._w = np.zeros(4)  # regressor filter states, passed to the kernels
         self._x_every = _excitation_every(dt)  # samples between two excitation records
         self.backend = compiled.resolve_backend(backend)
         self._enable = True
-        self._cvec = np.array(
-            [v for row in self._Fm for v in row] + list(self._Gp) + list(self._Gn)
-            + [l1, l2, float(self._lowpass), dt, self._beta, self._p_max, *self._lo, *self._up,
-               float(self._normalize), 0.0 if self._dead_zone is None else self._dead_zone,
-               *self._am, *self._bm, self._b1_min, self._b2_min,
-               np.inf if self._vlim is None else self._vlim,
-               np.inf if self._vclamp is None else self._vclamp,
-               *self._Fv[0], *self._Fv[1], *self._Gv], float)
+        L = compiled.DIGITAL_CONSTANTS  # the constant vector of the scalar sample, by name
+        c = np.empty(L["size"])
+        c[L["Fm"]] = [v for row in self._Fm for v in row]
+        c[L["Gp"]], c[L["Gn"]] = self._Gp, self._Gn
+        c[L["l1"]], c[L["l2"]], c[L["lowpass"]], c[L["dt"]] = l1, l2, float(self._lowpass), dt
+        c[L["beta"]], c[L["p_max"]] = self._beta, self._p_max
+        c[L["lo"]], c[L["up"]] = self._lo, self._up
+        c[L["normalize"]] = float(self._normalize)
+        c[L["dead_zone"]] = 0.0 if self._dead_zone is None else self._dead_zone
+        c[L["am"]], c[L["bm"]] = self._am, self._bm
+        c[L["b1_min"]], c[L["b2_min"]] = self._b1_min, self._b2_min
+        c[L["v_limit"]] = np.inf if self._vlim is None else self._vlim
+        c[L["v_clamp"]] = np.inf if self._vclamp is None else self._vclamp
+        c[L["Fv"]] = [*self._Fv[0], *self._Fv[1]]
+        c[L["Gv"]] = self._Gv
+        self._cvec = c
+        # the plain-Python runs read the constants as Python floats (the same values)
+        self._clist = c.tolist()
+        self._eclist = self._ec.tolist()
+        self._prediction_kernel = compiled.python_kernel("_digital_prediction")
+        self._law_kernel = compiled.python_kernel("_digital_law")
+        self._vfilter_kernel = compiled.python_kernel("_digital_voltage_filter")
         self.reset()
         if check_bool(warm_up, "warm_up") and self.backend == "numba" and not compiled.digital_ready():
             self.warm_up()
@@ -584,73 +597,27 @@ class DigitalSTR:
         return self._missing(rn)
 
     def _measured(self, yn: float, rn: float):
-        """The update for a valid sample; None (nothing changed but the gate's scale) if the
-        outlier gate rejects it or the update would be non-finite."""
-        if self.backend == "numba":
-            return self._measured_compiled(yn, rn)
-        if self._gated and compiled.gate_sample(yn - self._prediction()[0], self._gs, self._gc):
-            return None
-        if self._started:
-            m0, m1, m2 = self._m
-            yp = self._y_prev
-            (f00, f01, f02), (f10, f11, f12), (f20, f21, f22) = self._Fm
-            gp0, gp1, gp2 = self._Gp
-            gn0, gn1, gn2 = self._Gn
-            m = (f00 * m0 + f01 * m1 + f02 * m2 + gp0 * yp + gn0 * yn,
-                 f10 * m0 + f11 * m1 + f12 * m2 + gp1 * yp + gn1 * yn,
-                 f20 * m0 + f21 * m1 + f22 * m2 + gp2 * yp + gn2 * yn)
-        else:  # as if the output had always been yn
-            m = (yn, yn / self._l2, 0.0)
-        yf = m[0] if self._lowpass else yn
-        th = self._theta
-        th_new, P_new, e = th, self._P, 0.0
-        aux = None
-        recovering = self._recovery_left > 0
-        if self.adapt and not recovering:
-            w = self._w
-            w[0], w[1] = m[1], m[2]
-            w[2], w[3] = self._wv
-            phi, z = K.regressor(w, yf, self._l1, self._l2)
-            a = self._aux
-            old = (a[0], a[2:].reshape(K.N_THETA, K.N_THETA), a[1])
-            if self._enable:
-                th_new, P_new, e, aux = self._est.step(th, P_new, old, phi, z)
-            else:  # frozen: the monitor only
-                aux = self._est.monitor_step(old, phi)
-                e = z - phi @ th
-            e = float(e)
-        V, Va, xc = self._law(rn, yf, th)
-        # |y| <= Y_MAX keeps every filter state and regressor entry far from overflow; this
-        # catches anything else before it reaches the state
-        if not math.isfinite(V + xc + e):
-            return None
-        # commit
-        self._m = m
-        self._y_prev = yn
-        self._started = True
-        if recovering:
-            self._recovery_left -= 1
-        self._theta, self._P = th_new, P_new
-        if aux is not None:
-            new = np.empty(N_AUX)
-            new[0], new[1] = aux[0], aux[2]
-            new[2:] = np.reshape(aux[1], -1)
-            self._aux = new
-        self.last_error = float(e) * self._ys
-        return self._finish(V, Va, xc)
-
-    def _measured_compiled(self, yn: float, rn: float):
-        """:meth:`_measured` on the compiled kernel (:func:`polyctl.compiled.digital_measured`)."""
+        """The update for a valid sample (:func:`polyctl.compiled.digital_measured`, compiled
+        or run as plain Python by the backend), the state updated in place; None (nothing
+        changed but the gate's scale) if the outlier gate rejects it or the update would be
+        non-finite."""
         recovering = self._recovery_left > 0
         m0, m1, m2 = self._m
         wv0, wv1 = self._wv
         mode = (2 if self._enable else 1) if self.adapt and not recovering else 0
         auxn = self._auxn
         auxn[:] = self._aux
-        n0, n1, n2, e, V, Va, xc, v0, v1, rejected = compiled.digital_measured(
-            self._cvec, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1, self._xc,
-            self._theta, self._P, mode, self._thn, self._Pn, self._ec, auxn, self._gs,
-            self._gc if self._gated else self._gc_off)
+        gc = self._gc if self._gated else self._gc_off
+        if self.backend == "numba":
+            out = compiled.digital_measured(
+                self._cvec, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1, self._xc,
+                self._theta, self._P, mode, self._thn, self._Pn, self._ec, auxn, self._gs, gc)
+        else:
+            out = compiled.digital_measured(
+                self._clist, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1,
+                self._xc, self._theta, self._P, mode, self._thn, self._Pn, self._eclist, auxn,
+                self._gs, gc, backend="numpy")
+        n0, n1, n2, e, V, Va, xc, v0, v1, rejected = (float(v) for v in out)
         if rejected or not math.isfinite(V + xc + e):
             return None
         self._aux, self._auxn = auxn, self._aux
@@ -670,18 +637,13 @@ class DigitalSTR:
 
     def _prediction(self):
         """``(y_f, wy0, wy1, held)``: the model's one-step prediction of the filtered output
-        (:func:`~polyctl.regulator.kernels.prediction`, scaled) with the regressor filter of the
-        output advanced on its last input held over the sample."""
-        m0, m1, m2 = self._m if self._started else (0.0, 0.0, 0.0)  # before any: at rest
-        held = m0 if self._lowpass else self._y_prev
-        F, G = self._Fv, self._Gv
-        wy0 = F[0][0] * m1 + F[0][1] * m2 + G[0] * held
-        wy1 = F[1][0] * m1 + F[1][1] * m2 + G[1] * held
-        th = self._theta
+        (scaled) with the regressor filter of the output advanced on its last input held over
+        the sample (:func:`polyctl.compiled.digital_measured`'s prediction, as plain Python)."""
+        m0, m1, m2 = self._m
         wv0, wv1 = self._wv
-        yf = (-wy1 * th[0] - wy0 * th[1] + wv1 * th[2] + wv0 * th[3]
-              + self._l1 * wy1 + self._l2 * wy0)
-        return float(yf), wy0, wy1, held
+        yf, wy0, wy1, held = self._prediction_kernel(self._clist, m0, m1, m2, self._y_prev,
+                                                     self._started, wv0, wv1, self._theta)
+        return float(yf), float(wy0), float(wy1), float(held)
 
     def _missing(self, rn: float, dropout: bool = True) -> float:
         """A dropout (or, ``dropout=False``, a rejected sample): estimates and covariance held;
@@ -706,19 +668,15 @@ class DigitalSTR:
         return self._finish(V, Va, xc)
 
     def _law(self, rn: float, yf: float, th: np.ndarray):
-        """``(V_cmd, V_applied, xc_next)`` of the law for this sample (floats, scaled units in)."""
-        V, Va = K.control_output(self._xc, rn, yf, th, self._am, self._bm, self._b1_min,
-                                 self._vlim)
-        V, Va = float(V), float(Va)
-        xc = float(K.control_step(self._xc, rn, yf, th, V, Va, self._am, self._bm, self._b1_min,
-                                  self._b2_min, self.dt, self._vclamp))
-        return V, Va, xc
+        """``(V_cmd, V_applied, xc_next)`` of the law for this sample (floats, scaled units in):
+        the scalar law of the compiled sample, as plain Python."""
+        V, Va, xc = self._law_kernel(self._clist, self._xc, rn, yf, th)
+        return float(V), float(Va), float(xc)
 
     def _finish(self, V: float, Va: float, xc: float) -> float:
         self._xc = xc
-        F, G = self._Fv, self._Gv
         v0, v1 = self._wv
-        self._wv = (F[0][0] * v0 + F[0][1] * v1 + G[0] * Va, F[1][0] * v0 + F[1][1] * v1 + G[1] * Va)
+        self._wv = tuple(float(v) for v in self._vfilter_kernel(self._clist, v0, v1, Va))
         self.saturated = Va != V
         self.last_V_cmd = V
         return Va
@@ -867,7 +825,6 @@ class DigitalSTR:
             raise ValueError(f"inputs must be two signal names (measurement, reference), got "
                              f"{inputs!r}")
         worker = copy.copy(self)
-        worker._w = np.zeros(4)
         worker._thn, worker._Pn = np.empty(K.N_THETA), np.empty((K.N_THETA, K.N_THETA))
         worker._aux, worker._auxn = self._aux.copy(), np.zeros(N_AUX)
 

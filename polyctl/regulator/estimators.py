@@ -53,6 +53,7 @@ import numbers
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import compiled
 from .._validate import (
     MAGNITUDE,
     _short,
@@ -482,17 +483,24 @@ class SampledEstimator:
         >>> SampledEstimator(st, 0.01).constants().shape
         (1, 31)
         """
+        L = compiled.ESTIMATOR_CONSTANTS
         out = np.zeros((self.B, N_EST_CONSTANTS))
+        dt = self.dt
         for b, st in enumerate(self.settings):
-            dt = self.dt
-            row = [self.code, st.forgetting_factor_at(dt), st.gradient_gain * dt,
-                   math.exp(-st.leakage * dt), st.reset_threshold / st.y_scale,
-                   max(1, math.ceil(st.reset_time / dt - 1e-9)), st.p0,
-                   math.exp(-dt / st.excitation_window), st.excitation_floor,
-                   float(self.monitor), 1.0]
-            out[b, :len(row)] = row
-            out[b, 11:15] = st.scaled(st.theta0)
-            out[b, 15:] = (dt * st.process_noise_matrix).reshape(-1)
+            row = out[b]
+            row[L["code"]] = self.code
+            row[L["lam"]] = st.forgetting_factor_at(dt)
+            row[L["gain_dt"]] = st.gradient_gain * dt
+            row[L["retain"]] = math.exp(-st.leakage * dt)
+            row[L["reset_threshold"]] = st.reset_threshold / st.y_scale
+            row[L["reset_samples"]] = max(1, math.ceil(st.reset_time / dt - 1e-9))
+            row[L["p0"]] = st.p0
+            row[L["x_retain"]] = math.exp(-dt / st.excitation_window)
+            row[L["x_floor"]] = st.excitation_floor
+            row[L["monitor"]] = float(self.monitor)
+            row[L["noise_variance"]] = 1.0
+            row[L["theta0"]] = st.scaled(st.theta0)
+            row[L["Q"]] = (dt * st.process_noise_matrix).reshape(-1)
         return out
 
     @staticmethod
@@ -519,10 +527,11 @@ class SampledEstimator:
         (1, 18)
         """
         count, R, lam = aux
+        L = compiled.ESTIMATOR_STATE
         out = np.zeros((B, N_AUX))
-        out[:, 0] = np.broadcast_to(np.asarray(count, float), (B,))
-        out[:, 1] = np.broadcast_to(np.asarray(lam, float), (B,))
-        out[:, 2:] = np.broadcast_to(np.asarray(R, float), (B, 4, 4)).reshape(B, 16)
+        out[:, L["reset_count"]] = np.broadcast_to(np.asarray(count, float), (B,))[:, None]
+        out[:, L["excitation"]] = np.broadcast_to(np.asarray(lam, float), (B,))[:, None]
+        out[:, L["R"]] = np.broadcast_to(np.asarray(R, float), (B, 4, 4)).reshape(B, 16)
         return out
 
 

@@ -408,7 +408,6 @@ def _run(scs, sts, mode, dt, progress, backend):
     disc = _Discretisation(scs, sts, levels, n_modes, dt)
     first = disc.at(0)
     nl = first[0][1].shape[0]
-    j = nl - 4
     if single:
         M, C = first[0][1], first[0][2]
     else:
@@ -454,17 +453,13 @@ def _run(scs, sts, mode, dt, progress, backend):
     adaptive = mode == "str"
     # the estimator's step, with its excitation monitor always on (recorded)
     est = SampledEstimator(sts, dt, single=single, monitor=True) if adaptive else None
-    aux = est.initial_aux() if adaptive else None
     # the outlier gate: one constants row per scenario (kernels.gate_constants)
     gcs = np.array([K.gate_constants(st.outlier_gate, st.outlier_window, st.outlier_hold, dt,
                                      st.y_scale) for st in sts])
-    gate, g_retain, g_hold = (per(gcs[:, i]) for i in range(3))
-    gated = bool(np.any(gate > 0))
     # judging from the first sample: the prior scale, or the scenario's noise where larger
     prior = [K.gate_prior(sc.noise_std, st.y_scale) for sc, st in zip(scs, sts)]
     g_state = tuple(K.gate_initial(prior[0] if single else prior).T)
     x_every = excitation_every(dt)
-    ysp = per(gcs[:, 3])
     oracle_at = {}
     if mode == "oracle":
         for b, (st, (idx, lev)) in enumerate(zip(sts, levels)):
@@ -481,100 +476,18 @@ def _run(scs, sts, mode, dt, progress, backend):
     if single:  # 1-D inputs: the kernels then see NumPy scalars
         noise, rn = noise[:, 0], rn[:, 0]
 
-    # -- state and records ----------------------------------------------------------------------
+    # -- state ----------------------------------------------------------------------------------
     # s = [x, V, noise]: the next state is M @ s, the outputs [y, y_f/ys] are C @ s
     shape = () if single else (B,)
     s = np.zeros(shape + (nl + 2,))
-    nxt = np.zeros_like(s)
     s[..., nl + 1] = noise[0]
     xc = 0.0 if single else np.zeros(B)
     N = nsteps + 1
-    # per-sample records as lists of the arrays the kernels return (new objects every sample)
-    L_o, L_V, L_Vc, L_th, L_e, L_P = [], [], [], [], [], []
-    rec_Pd = np.empty((N, B, 4)) if adaptive and not single else None
-    rec_rej = np.zeros((N, B), bool)
-    rec_x = np.zeros((N, B))
 
-    if backend == "numba":
-        rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x = _loop_compiled(
-            B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn, noise,
-            dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min, b2_min,
-            progress, est, (gcs, x_every, np.stack(g_state, axis=-1)))
-    else:
-        steps = range(N)
-        if progress is not None:
-            steps = progress(steps)
-        next_switch = switches[0] if switches else -1
-        si = 0
-        for k in steps:
-            if k == next_switch:
-                if k in disc.events:
-                    for b, Mb, Cb in disc.at(k):
-                        if single:
-                            M, C = Mb, Cb
-                        else:
-                            M[b], C[b] = Mb, Cb
-                if k in oracle_at:
-                    th = th.copy()  # earlier samples keep their estimates
-                    for b, v in oracle_at[k]:
-                        if single:
-                            th = v
-                        else:
-                            th[b] = v
-                si += 1
-                next_switch = switches[si] if si < len(switches) else -1
-            if gated:  # the measurement y + noise against the model's one-step prediction
-                pred = K.prediction(s[..., j:j + 4], th, l1, l2)
-                y_now = (C[..., 0, :] * s).sum(axis=-1)
-                d = (y_now + s[..., nl + 1]) / ysp - pred
-                rej, *g_state = K.gate_step(d, *g_state, gate, g_retain, g_hold, K.GATE_FLOOR)
-                if np.any(rej):  # replaced by the prediction: the noise input that gives it
-                    s[..., nl + 1] = np.where(rej, pred * ysp - y_now, s[..., nl + 1])
-                    rec_rej[k] = rej
-            if single:
-                o = C @ s
-                yn = o[1]
-            else:
-                o = (C @ s[:, :, None])[:, :, 0]
-                yn = o[:, 1]
-            rk = rn[k]
-            if adaptive:
-                phi, z = K.regressor(s[..., j:j + 4], yn, l1, l2)
-                th_new, P_new, e, aux_new = est.step(th, P, aux, phi, z)
-                if k % x_every == 0:
-                    rec_x[k:k + x_every] = est.excitation(aux_new).reshape(-1)
-                L_e.append(e)
-                if single:
-                    L_P.append(P)
-                else:
-                    rec_Pd[k] = P.diagonal(0, -2, -1)
-            V, Va = K.control_output(xc, rk, yn, th, am, bm, b1_min, vlim)
-            L_o.append(o)
-            L_V.append(Va)
-            L_Vc.append(V)
-            L_th.append(th)
-            if k == nsteps:
-                break
-            xc = K.control_step(xc, rk, yn, th, V, Va, am, bm, b1_min, b2_min, dt, vclamp)
-            if single:
-                s[nl] = Va
-                np.dot(M, s, out=nxt[:nl])
-                nxt[nl + 1] = noise[k + 1]
-            else:
-                s[:, nl] = Va
-                nxt[:, :nl] = (M @ s[:, :, None])[:, :, 0]
-                nxt[:, nl + 1] = noise[k + 1]
-            s, nxt = nxt, s
-            if adaptive:
-                th, P, aux = th_new, P_new, aux_new
-
-        rec_o = np.array(L_o).reshape(N, B, 2)
-        rec_V = np.array(L_V, dtype=float).reshape(N, B)
-        rec_Vc = np.array(L_Vc, dtype=float).reshape(N, B)
-        rec_th = np.array(L_th).reshape(N, B, 4)
-        rec_e = np.array(L_e, dtype=float).reshape(N, B) if adaptive else np.zeros((N, B))
-        if adaptive and single:
-            rec_Pd = np.array(L_P).diagonal(0, -2, -1).reshape(N, 1, 4)
+    rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x = _loop(
+        B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn, noise,
+        dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min, b2_min,
+        progress, est, (gcs, x_every, np.stack(g_state, axis=-1)), backend)
     # -- per scenario ---------------------------------------------------------------------------
     filters = {}
     out = []
@@ -603,14 +516,16 @@ def _run(scs, sts, mode, dt, progress, backend):
 _WINDOW_EVENTS = 2048
 
 
-def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn,
-                   noise, dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min,
-                   b2_min, progress, est=None, gating=None):
-    """The per-sample loop on :func:`polyctl.compiled.advance`, window by window of events.
+def _loop(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_at, switches, rn,
+          noise, dt, am, bm, lo, up, beta, pmax, norm, dz, l1, l2, vlim, vclamp, b1_min,
+          b2_min, progress, est=None, gating=None, backend="numba"):
+    """The per-sample loop, :func:`polyctl.compiled.advance` (compiled, or its plain-Python run
+    for ``backend="numpy"``), window by window of events.
 
-    Same state, inputs and constants as the NumPy loop (scalars of a single run broadcast to one
-    row), ``gating = (gate constants (B, 9), x_every, first gate state (B, 3))``; returns the records
-    ``(o, V, V_cmd, theta, e, P_diag, rejected, excitation)`` of shapes ``(N, B, ...)``.
+    State, inputs and constants of one run are scalars and 1-D arrays, broadcast here to one
+    row; ``gating = (gate constants (B, 9), x_every, first gate state (B, 3))``; returns the
+    records ``(o, V, V_cmd, theta, e, P_diag, rejected, excitation)`` of shapes ``(N, B, ...)``.
+    With ``progress``, a window is run in pieces of about 1% of the run, one tick each.
     """
     def rows(x, width=None):
         a = np.asarray(x, float)
@@ -647,14 +562,21 @@ def _loop_compiled(B, N, nsteps, nl, adaptive, s, xc, th, P, M, C, disc, oracle_
     rec_rej = np.zeros((B, N))
     rec_x = np.zeros((B, N))
     ticks = iter(progress(range(N))) if progress is not None else None
+    piece = N if ticks is None else max(1, N // 100)
     for k0, k1, (ev_k, ev_M, ev_C, ev_th, ev_has_th, ev_lo, ev_hi) in _event_windows(
             switches, oracle_at, disc, M, C, N):
-        compiled.advance(k0, k1, nsteps, nl, adaptive, s, xc, th, P, M, C, ev_k, ev_M, ev_C,
-                         ev_th, ev_has_th, ev_lo, ev_hi, rn2, noise2, *consts, gc, gs,
-                         int(x_every), rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej, rec_x)
-        if ticks is not None:
-            for _ in range(k1 - k0):
-                next(ticks, None)
+        for a in range(k0, k1, piece):
+            # each scenario's first event at or after the piece's start
+            lo_a = ev_lo if a == k0 else np.array(
+                [i + np.searchsorted(ev_k[i:h], a) for i, h in zip(ev_lo, ev_hi)], np.int64)
+            b_ = min(a + piece, k1)
+            compiled.advance(a, b_, nsteps, nl, adaptive, s, xc, th, P, M, C, ev_k, ev_M,
+                             ev_C, ev_th, ev_has_th, lo_a, ev_hi, rn2, noise2, *consts, gc, gs,
+                             int(x_every), rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd, rec_rej,
+                             rec_x, backend=backend)
+            if ticks is not None:
+                for _ in range(b_ - a):
+                    next(ticks, None)
     # (N, B, ...) views, the layout of the NumPy loop's records
     return tuple(np.moveaxis(a, 0, 1) for a in (rec_o, rec_V, rec_Vc, rec_th, rec_e, rec_Pd,
                                                  rec_rej > 0.5, rec_x))
