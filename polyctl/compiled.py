@@ -442,18 +442,31 @@ def _predict(wy0, wy1, wv0, wv1, th, l1, l2):
             + l1 * wy1 + l2 * wy0)
 
 
-def _law(xc, rn, yf, th, dt, am1, am2, bm1, bm2, b1min, b2min, vlim, vclamp):
-    """The law of one sample in scalar code (:func:`~polyctl.regulator.kernels.control_output`
-    with the signed floor of ``b1_hat``, then :func:`~polyctl.regulator.kernels.control_step`
-    with that of ``b2_hat``): ``(V, Va, xc_next)``, the commanded and the applied voltage and
-    the law's state after the sample; ``vlim``, ``vclamp`` inf for none."""
-    sg1 = 1.0 if b1min > 0 else (-1.0 if b1min < 0 else 0.0)
-    b1h = sg1 * max(sg1 * th[2], sg1 * b1min)
+def _signed_floor(x, floor):
+    """:func:`polyctl.regulator.kernels.signed_floor` of one value: ``x`` kept at least
+    ``|floor|`` from zero on the side of ``floor``."""
+    sg = 1.0 if floor > 0 else (-1.0 if floor < 0 else 0.0)
+    return sg * max(sg * x, sg * floor)
+
+
+def _law_output(xc, rn, yf, th, am1, bm1, b1min, vlim):
+    """The law's output (:func:`~polyctl.regulator.kernels.control_output`): ``(V, Va)``, the
+    commanded voltage ``(xc + u1)/b1_hat`` and the applied one, limited to ``+-vlim`` (inf:
+    none)."""
+    b1h = _signed_floor(th[2], b1min)
     u1 = bm1 * rn - (am1 - th[0]) * yf
     V = (xc + u1) / b1h
     Va = min(max(V, -vlim), vlim)
-    sg2 = 1.0 if b2min > 0 else (-1.0 if b2min < 0 else 0.0)
-    b2h = sg2 * max(sg2 * th[3], sg2 * b2min)
+    return V, Va
+
+
+def _law_state(xc, rn, yf, th, V, Va, dt, am2, bm2, b1min, b2min, vclamp):
+    """The law's state after one sample with the voltage held
+    (:func:`~polyctl.regulator.kernels.control_step`): the exact sample of the first-order
+    filter while free, Euler at the limit, then clamped to where the command sits at ``vclamp``
+    (inf: no clamp)."""
+    b1h = _signed_floor(th[2], b1min)
+    b2h = _signed_floor(th[3], b2min)
     zz = dt * b2h / b1h
     length = -math.expm1(-zz) / zz * dt
     free = V == Va
@@ -465,6 +478,15 @@ def _law(xc, rn, yf, th, dt, am1, am2, bm1, bm2, b1min, b2min, vlim, vclamp):
         u1c = V * b1h - xc
         lim = vclamp * abs(b1h)
         xn = min(max(xn, -lim - u1c), lim - u1c)
+    return xn
+
+
+def _law(xc, rn, yf, th, dt, am1, am2, bm1, bm2, b1min, b2min, vlim, vclamp):
+    """The law of one sample in scalar code: :func:`_law_output`, then :func:`_law_state`;
+    ``(V, Va, xc_next)``, the commanded and the applied voltage and the law's state after the
+    sample; ``vlim``, ``vclamp`` inf for none."""
+    V, Va = _law_output(xc, rn, yf, th, am1, bm1, b1min, vlim)
+    xn = _law_state(xc, rn, yf, th, V, Va, dt, am2, bm2, b1min, b2min, vclamp)
     return V, Va, xn
 
 
@@ -1348,7 +1370,8 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
 # is installed) and the same code as plain Python in the namespace ``_python_names`` (``prange``
 # there is ``range``), which the NumPy backend and installations without numba run. A function of
 # that namespace calls only the plain-Python forms of the others.
-_SCALAR_STR = ("_dead_zone_factor", "_monitor", "_estimate", "_gate", "_predict", "_law",
+_SCALAR_STR = ("_dead_zone_factor", "_monitor", "_estimate", "_gate", "_predict",
+               "_signed_floor", "_law_output", "_law_state", "_law",
                "_plant_outputs", "_plant_step", "_kernel", "_digital_prediction", "_digital_law",
                "_digital_voltage_filter", "_digital_measured")
 _SCALAR_PHYSICAL = ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",

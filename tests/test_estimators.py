@@ -460,7 +460,7 @@ def test_a_batch_of_mixed_estimators_equals_single_runs(backend):
                      sc.name)
 
 
-def test_default_settings_take_todays_step_bit_for_bit():
+def test_default_settings_take_the_bounded_trace_step():
     st = pc.STRSettings.default(P_ACT)
     est = SampledEstimator(st, 0.01)
     assert est.plain
@@ -471,8 +471,19 @@ def test_default_settings_take_todays_step_bit_for_bit():
         phi, z = rng.standard_normal(4), rng.standard_normal()
         a = est.step(th, P, aux, phi, z)
         b = K.rls_step(th, P, phi, z, 0.01, st.beta, st.p_max, est.lo, est.up, st.normalize)
-        np.testing.assert_array_equal(a[0], b[0])
-        np.testing.assert_array_equal(a[1], b[1])
+        # the same operations but P phi (BLAS here, a scalar loop there): a few ulps of the
+        # largest entry, 1e-14 of it is 45 ulps
+        for x, y in zip(a[:2], b[:2]):
+            np.testing.assert_allclose(x, y, rtol=0, atol=1e-14 * np.abs(y).max())
+        if compiled.AVAILABLE:  # the compiled run of the same source: bit for bit
+            ec = est.constants()[0]
+            thn, Pn, rows = np.empty(4), np.empty((4, 4)), est.pack_aux(aux, 1)[0]
+            e = compiled._estimate(ec, th, P, phi, z, 0.01, est.lo, est.up, est.beta, est.p_max,
+                                   st.normalize, 0.0, rows, thn, Pn, np.empty(4),
+                                   np.empty((4, 4)))
+            assert e == a[2]
+            np.testing.assert_array_equal(thn, a[0])
+            np.testing.assert_array_equal(Pn, a[1])
         th, P, aux = a[0], a[1], a[3]
 
 

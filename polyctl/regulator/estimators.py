@@ -72,6 +72,10 @@ __all__ = ["ESTIMATORS", "FORGETTING", "METHODS", "method_code", "estimator_key"
            "continuous_derivative", "RecursiveEstimator", "EXCITATION_RECORD_DT",
            "excitation_every"]
 
+# the scalar source of the estimator step (one loop at a time), as plain Python
+_py_estimate = compiled.python_kernel("_estimate")
+_py_monitor = compiled.python_kernel("_monitor")
+
 #: ``(estimator, forgetting)`` -> code of the compiled kernels (forgetting None unless "rls").
 METHODS = {("rls", "bounded_trace"): 0, ("rls", "exponential"): 1, ("rls", "directional"): 2,
            ("kalman", None): 3, ("gradient", None): 4}
@@ -274,9 +278,10 @@ class SampledEstimator:
                       per([st.excitation_floor for st in sts]))
         self.x_retain = per([math.exp(-dt / st.excitation_window) for st in sts])
         self.monitor = bool(monitor) or self.floor is not None
-        #: today's estimator and nothing around it: :func:`~.kernels.rls_step` as it always was
+        #: today's estimator and nothing around it: the bounded-trace RLS step alone
         self.plain = (self.code == 0 and self.retain is None and self.thr is None
                       and self.floor is None)
+        self._ec = self.constants()
 
     # -- state ------------------------------------------------------------------------------
     def initial_aux(self) -> tuple:
@@ -335,20 +340,13 @@ class SampledEstimator:
         >>> np.round(th1, 4), round(float(e), 4)
         (array([3.6671, 0.3548, 1.3249, 3.8299]), -0.9321)
         """
-        c, dt = self.code, self.dt
-        if c == 0:
-            return K.rls_step(th, P, phi, z, dt, self.beta, self.p_max, self.lo, self.up,
-                              self.normalize)
-        if c == 1:
-            return K.rls_exponential_step(th, P, phi, z, dt, self.lam, self.p_max, self.lo,
-                                          self.up, self.normalize)
-        if c == 2:
-            return K.rls_directional_step(th, P, phi, z, dt, self.lam, self.p_max, self.lo,
-                                          self.up, self.normalize)
-        if c == 3:
-            return K.kalman_step(th, P, phi, z, dt, self.Q, self.p_max, self.lo, self.up,
-                                 self.normalize)
-        return K.gradient_step(th, P, phi, z, dt, self.gain, self.lo, self.up, self.normalize)
+        L = compiled.ESTIMATOR_CONSTANTS
+        ec = self._ec.copy()  # the method alone: no monitor, leakage or reset, no dead zone
+        ec[:, L["monitor"]] = 0.0
+        ec[:, L["retain"]] = 1.0
+        ec[:, L["reset_threshold"]] = 0.0
+        th_n, P_n, e, _ = self._run(ec, th, P, None, phi, z, dead_zone=False)
+        return th_n, P_n, e
 
     def monitor_step(self, aux: tuple, phi: np.ndarray) -> tuple:
         """Only the excitation monitor (the estimator paused): the new ``aux``.
@@ -376,7 +374,11 @@ class SampledEstimator:
         """
         if not self.monitor:
             return aux
-        return aux[0], K.excitation_update(aux[1], phi, self.x_retain), aux[2]
+        rows = self.pack_aux(aux, self.B)
+        phi = np.broadcast_to(np.asarray(phi, float), (self.B, K.N_THETA))
+        for b in range(self.B):
+            _py_monitor(self._ec[b], phi[b], rows[b])
+        return self._unpack_aux(rows)
 
     def step(self, th: np.ndarray, P: np.ndarray, aux: tuple, phi: np.ndarray, z
              ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple]:
@@ -414,32 +416,44 @@ class SampledEstimator:
         >>> np.round(th1, 4)
         array([3.6671, 0.3548, 1.3249, 3.8299])
         """
-        if self.plain:
-            th_n, P_n, e = K.rls_step(th, P, phi, z, self.dt, self.beta, self.p_max, self.lo,
-                                      self.up, self.normalize, self.dz)
-            return th_n, P_n, e, self.monitor_step(aux, phi)
-        th_n, P_n, e = self.method_step(th, P, phi, z)
-        count, R, lam = aux
-        f = None if self.dz is None else K.dead_zone_factor(e, self.dz)
-        if self.monitor:
-            R = K.excitation_update(R, phi, self.x_retain)
-        if self.floor is not None:
-            lam = K.smallest_eigenvalue(R)
-            g = K.excitation_factor(lam, self.floor)
-            f = g if f is None else f * g
-        if f is not None:
-            th_n, P_n = K.blend(th, P, th_n, P_n, f)
-        if self.retain is not None:
-            leaky = np.asarray(self.retain < 1.0)[..., None]
-            th_n = np.where(leaky, K.leak(th_n, self.th0, self.retain), th_n)
-        if self.thr is not None:
-            count = K.reset_count(count, e, self.thr)
-            hit = count >= self.n_reset
-            P_n = np.where(np.asarray(hit)[..., None, None], self.P0, P_n)
-            count = np.where(hit, 0.0, count)
-            if self.single:
-                count = float(count)
-        return th_n, P_n, e, (count, R, lam)
+        th_n, P_n, e, rows = self._run(self._ec, th, P, aux, phi, z)
+        return th_n, P_n, e, self._unpack_aux(rows)
+
+    def _run(self, ec, th, P, aux, phi, z, dead_zone=True):
+        """The scalar estimator step (:func:`polyctl.compiled.python_kernel` ``"_estimate"``,
+        the source the compiled engines run) for each loop: ``(theta, P, e, aux rows)``."""
+        B, n = self.B, K.N_THETA
+        th = np.broadcast_to(np.asarray(th, float), (B, n))
+        P = np.broadcast_to(np.asarray(P, float), (B, n, n))
+        phi = np.broadcast_to(np.asarray(phi, float), (B, n))
+        z = np.broadcast_to(np.asarray(z, float), (B,))
+        rows = (np.zeros((B, N_AUX)) if aux is None else self.pack_aux(aux, B))
+        lo = np.broadcast_to(np.asarray(self.lo, float), (B, n))
+        up = np.broadcast_to(np.asarray(self.up, float), (B, n))
+        beta = np.broadcast_to(np.asarray(self.beta, float), (B,))
+        p_max = np.broadcast_to(np.asarray(self.p_max, float), (B,))
+        dz = np.broadcast_to(np.asarray(0.0 if self.dz is None or not dead_zone else self.dz,
+                                        float), (B,))
+        th_n, P_n, e = np.empty((B, n)), np.empty((B, n, n)), np.empty(B)
+        Pphi, Rm = np.empty(n), np.empty((n, n))
+        for b in range(B):
+            e[b] = _py_estimate(ec[b], th[b], P[b], phi[b], float(z[b]), self.dt, lo[b], up[b],
+                                float(beta[b]), float(p_max[b]), self.normalize, float(dz[b]),
+                                rows[b], th_n[b], P_n[b], Pphi, Rm)
+        if self.single:
+            return th_n[0], P_n[0], e[0], rows
+        return th_n, P_n, e, rows
+
+    def _unpack_aux(self, rows: np.ndarray) -> tuple:
+        """``(count, R, excitation)`` of :meth:`initial_aux`'s form from rows of
+        :data:`AUX_NAMES`."""
+        L = compiled.ESTIMATOR_STATE
+        count = rows[:, L["reset_count"].start].copy()
+        x = rows[:, L["excitation"].start].copy()
+        R = rows[:, L["R"]].reshape(-1, K.N_THETA, K.N_THETA).copy()
+        if self.single:
+            return float(count[0]), R[0], float(x[0])
+        return count, R, x
 
     def excitation(self, aux: tuple) -> np.ndarray:
         """The monitor's excitation [1] (smallest eigenvalue of its information matrix); NaN where

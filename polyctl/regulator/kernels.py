@@ -27,6 +27,7 @@ import math
 import numpy as np
 from numpy.typing import ArrayLike
 
+from .. import compiled
 from .._validate import check_float
 
 __all__ = [
@@ -78,6 +79,38 @@ N_THETA = 4
 #: Upper-triangle indices of the 4 x 4 covariance, row by row.
 TRIU = np.triu_indices(N_THETA)
 N_TRI = len(TRIU[0])  # 10
+
+
+# the scalar per-sample source (polyctl.compiled) these functions run, one element at a time
+_py_dead_zone = compiled.python_kernel("_dead_zone_factor")
+_py_predict = compiled.python_kernel("_predict")
+_py_gate = compiled.python_kernel("_gate")
+_py_law_output = compiled.python_kernel("_law_output")
+_py_law_state = compiled.python_kernel("_law_state")
+
+
+def _elementwise(fn, args, theta=None, n_out=1):
+    """``fn`` of the scalar source over the broadcast of ``args`` (and of ``theta``'s leading
+    axes; ``fn`` gets one row of ``theta`` last): a float (a tuple of them) for scalar inputs,
+    else arrays of the broadcast shape."""
+    arrs = [np.asarray(a, float) for a in args]
+    th = None if theta is None else np.asarray(theta, float)
+    shapes = [a.shape for a in arrs] + ([] if th is None else [th.shape[:-1]])
+    shape = np.broadcast_shapes(*shapes)
+    extra = () if th is None else (th,)
+    if shape == ():
+        return fn(*(float(a) for a in arrs), *extra)
+    bs = [np.broadcast_to(a, shape) for a in arrs]
+    thb = None if th is None else np.broadcast_to(th, shape + th.shape[-1:])
+    outs = [np.empty(shape) for _ in range(n_out)]
+    for idx in np.ndindex(shape):
+        got = fn(*(float(b[idx]) for b in bs), *(() if thb is None else (thb[idx],)))
+        if n_out == 1:
+            outs[0][idx] = got
+        else:
+            for o, v in zip(outs, got):
+                o[idx] = v
+    return outs[0] if n_out == 1 else tuple(outs)
 
 
 def pack_sym(P: np.ndarray) -> np.ndarray:
@@ -252,13 +285,12 @@ def dead_zone_factor(e: ArrayLike, dead_zone: ArrayLike) -> np.ndarray:
     >>> np.round(K.dead_zone_factor(np.array([0.25, 1.0, 4.0]), 1.0), 4)
     array([0. , 0.5, 1. ])
     """
-    dz = np.asarray(dead_zone)
-    with np.errstate(divide="ignore", invalid="ignore", over="ignore"):
-        q = (e / dz) ** 2
-        q4 = q * q * q * q
-        # an error so far beyond the dead zone that q^4 overflows: the factor is 1, not inf/inf
-        f = np.where(np.isinf(q4), 1.0, q4 / (1.0 + q4))
-    return np.where(dz > 0, f, 1.0)
+    # the scalar source of the sampled estimators (an error so far beyond the dead zone that q^4
+    # overflows gives 1, not inf/inf), element by element
+    with np.errstate(over="ignore"):
+        f = _elementwise(lambda ei, dzi: _py_dead_zone(ei, dzi) if dzi > 0 else 1.0,
+                         (e, dead_zone))
+    return np.asarray(f)
 
 
 def rls_derivative(theta: np.ndarray, P: np.ndarray, phi: np.ndarray, z: ArrayLike, beta: float,
@@ -1124,9 +1156,9 @@ def prediction(w: ArrayLike, theta: np.ndarray, l1: float, l2: float) -> np.ndar
     8.7
     """
     w = np.asarray(w, float)
-    wy0, wy1, wv0, wv1 = w[..., 0], w[..., 1], w[..., 2], w[..., 3]
-    return (-wy1 * theta[..., 0] - wy0 * theta[..., 1] + wv1 * theta[..., 2] + wv0 * theta[..., 3]
-            + l1 * wy1 + l2 * wy0)
+    return np.asarray(_elementwise(
+        lambda wy0, wy1, wv0, wv1, a, b, th: _py_predict(wy0, wy1, wv0, wv1, th, a, b),
+        (w[..., 0], w[..., 1], w[..., 2], w[..., 3], l1, l2), theta))
 
 
 def gate_step(d: ArrayLike, S: ArrayLike, W: ArrayLike, run: ArrayLike, gate: ArrayLike,
@@ -1184,24 +1216,19 @@ def gate_step(d: ArrayLike, S: ArrayLike, W: ArrayLike, run: ArrayLike, gate: Ar
     >>> bool(reject), float(run)
     (True, 1.0)
     """
-    S, W = np.asarray(S, float), np.asarray(W, float)
-    d2 = d * d
-    with np.errstate(divide="ignore", invalid="ignore"):
-        var = np.where(W > 0, S / (W * HUBER_CONSISTENCY), d2)
-    sigma = np.sqrt(var)
-    warm = W >= GATE_WARM
-    # while warming up only gross errors are judged, against GATE_COARSE output scales
-    out = np.abs(d) > np.where(warm, gate * np.maximum(sigma, floor), GATE_COARSE)
-    flagged = (np.asarray(gate) > 0) & out
-    restart = flagged & (run >= hold)
-    reject = flagged & ~restart
-    # the plain mean square while warming up (the scale is not known yet, nothing to clip at)
-    clipped = np.where(warm, np.minimum(d2, (HUBER * HUBER * HUBER_CONSISTENCY) * var), d2)
-    S_new = np.where(reject & ~warm, S, retain * S + (1.0 - retain) * clipped)
-    W_new = np.where(reject & ~warm, W, retain * W + (1.0 - retain))
-    S_new = np.where(restart, W_new * HUBER_CONSISTENCY * d2, S_new)
-    run_new = np.where(reject, run + 1.0, 0.0)
-    return reject, S_new, W_new, run_new
+    # the scalar source of the compiled gate (polyctl.compiled._gate), element by element:
+    # warming up, only gross errors are judged (against GATE_COARSE output scales) and the scale
+    # is the plain mean square (nothing to clip at yet)
+    def one(di, Si, Wi, ri, gi, ki, hi, fi):
+        gs = [Si, Wi, ri]
+        gc = [gi, ki, hi, 1.0, HUBER_CONSISTENCY, HUBER * HUBER * HUBER_CONSISTENCY, GATE_WARM,
+              fi, GATE_COARSE]
+        rej = _py_gate(di, gs, gc)
+        return (1.0 if rej else 0.0), gs[0], gs[1], gs[2]
+
+    rej, S_new, W_new, run_new = _elementwise(one, (d, S, W, run, gate, retain, hold, floor),
+                                              n_out=4)
+    return np.asarray(rej) > 0.5, np.asarray(S_new), np.asarray(W_new), np.asarray(run_new)
 
 
 def check_gate(gate, window, hold) -> tuple[float, float, float]:
@@ -1411,12 +1438,10 @@ def control_output(xc: ArrayLike, r: ArrayLike, y: ArrayLike, theta: np.ndarray,
     >>> float(V), float(Va)
     (-0.5, -0.5)
     """
-    a1h = theta[..., 0]
-    b1h = signed_floor(theta[..., 2], b1_min)
-    u1 = bm[0] * r - (am[0] - a1h) * y
-    V = (xc + u1) / b1h
-    Va = V if v_limit is None else np.minimum(np.maximum(V, -v_limit), v_limit)
-    return V, Va
+    # the law of the sampled regulators (polyctl.compiled._law_output), element by element
+    vlim = math.inf if v_limit is None else v_limit
+    return _elementwise(lambda x, ri, yi, a, b, f, v, th: _py_law_output(x, ri, yi, th, a, b, f, v),
+                        (xc, r, y, am[0], bm[0], b1_min, vlim), theta, n_out=2)
 
 
 #: Rate [1/s] of the continuous back-calculation anti-windup (tracking time 20 ms).
@@ -1525,18 +1550,11 @@ def control_step(xc: ArrayLike, r: ArrayLike, y: ArrayLike, theta: np.ndarray, V
     >>> round(float(xc), 6)
     0.034826
     """
-    # z > 0 always (dt > 0; b1_min, b2_min nonzero of one sign), and expm1 is accurate down to
-    # the smallest z
-    z = dt * signed_floor(theta[..., 3], b2_min) / signed_floor(theta[..., 2], b1_min)
-    length = -np.expm1(-z) / z * dt
-    free = np.equal(V, V_applied)
-    limited = not free.all()
-    if limited:
-        length = np.where(free, length, dt)
-    xn = xc + length * control_derivative(r, y, theta, V_applied, am, bm, b2_min)
-    if v_limit is not None and limited:
-        b1 = signed_floor(theta[..., 2], b1_min)
-        u1 = V * b1 - xc          # V = (xc + u1) / b1: |V| <= v_limit <=> |xc + u1| <= v_limit |b1|
-        lim = v_limit * np.abs(b1)
-        xn = np.where(free, xn, np.minimum(np.maximum(xn, -lim - u1), lim - u1))
-    return xn
+    # the law of the sampled regulators (polyctl.compiled._law_state), element by element;
+    # z = dt b2_hat/b1_hat > 0 always (dt > 0; b1_min, b2_min nonzero of one sign), and expm1 is
+    # accurate down to the smallest z
+    vclamp = math.inf if v_limit is None else v_limit
+    return _elementwise(
+        lambda x, ri, yi, Vi, Vai, a, b, f1, f2, d, c, th: _py_law_state(
+            x, ri, yi, th, Vi, Vai, d, a, b, f1, f2, c),
+        (xc, r, y, V, V_applied, am[1], bm[1], b1_min, b2_min, dt, vclamp), theta)
