@@ -193,8 +193,11 @@ class SampledEstimator:
 
     Works in the scaled units of :mod:`polyctl.regulator.kernels`; the batch must share the
     estimator, the forgetting and ``normalize`` (:func:`polyctl.sim.sampled.simulate_batch` splits
-    mixed batches). With the default settings (``"rls"``, ``"bounded_trace"``, no leakage, no
-    reset, no excitation floor) :meth:`step` is exactly :func:`~.kernels.rls_step`, bit for bit.
+    mixed batches). Its steps run the scalar source the compiled engines run
+    (:func:`polyctl.compiled.python_kernel` ``"_estimate"``), one loop after the other: the
+    engines take only its :meth:`constants`. With the default settings (``"rls"``,
+    ``"bounded_trace"``, no leakage, no reset, no excitation floor) :meth:`step` is the
+    bounded-trace step of :func:`~.kernels.rls_step`, to rounding.
 
     Parameters
     ----------

@@ -18,6 +18,15 @@ and, for any number of parameters, :func:`rls_exponential_step`, :func:`rls_dire
 around them (:func:`blend`, :func:`leak`, :func:`reset_count`, the excitation monitor
 :func:`excitation_update` / :func:`smallest_eigenvalue` / :func:`excitation_factor`).
 :mod:`polyctl.regulator.estimators` puts them together.
+
+The sampled regulators (the sampled engine, :class:`~polyctl.regulator.DigitalSTR`) do not run
+these: they run the scalar per-sample source of :mod:`polyctl.compiled`, each algorithm written
+once there (compiled by numba, or the same code as plain Python). Where a function here is the
+same algorithm, it is that source run element by element: :func:`control_output`,
+:func:`control_step`, :func:`prediction`, :func:`gate_step` and :func:`dead_zone_factor` (which
+the continuous-time estimators share). The ``*_step`` estimators here are the general form for
+any number of parameters (:class:`~polyctl.regulator.estimators.RecursiveEstimator`), the
+``*_derivative`` functions the continuous-time laws the python-control blocks integrate.
 """
 
 from __future__ import annotations

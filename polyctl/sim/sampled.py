@@ -6,24 +6,23 @@ Everything in the loop but the estimator and the law's gains is linear. Per samp
    block driven by the held voltage and noise; it is discretised *exactly* (zero-order hold through
    a matrix exponential) once per distinct plant parameter set, so a step schedule costs two
    exponentials and a drift one per hold of :attr:`~polyctl.Scenario.plant_schedule`;
-2. the estimator and the law take one step of the same kernels the python-control blocks integrate
-   (:func:`polyctl.regulator.kernels.regressor`, :func:`~polyctl.regulator.kernels.rls_step`,
-   :func:`~polyctl.regulator.kernels.control_output`, :func:`~polyctl.regulator.kernels.control_derivative`);
+2. the estimator and the law take one step of the scalar per-sample source of
+   :mod:`polyctl.compiled` (:func:`~polyctl.compiled.advance`: the regressor, the estimator step
+   and its post-step pipeline, the outlier gate, the law), the sampled form of the kernels the
+   python-control blocks integrate;
 3. the reference model is applied to the reference afterwards (it is outside the loop).
 
 This is the form a sampled controller has anyway, and it converges to the continuous loop as ``dt``
 shrinks (first order). Many scenarios that share ``t_end``, ``dt`` and the number of modes run as one
 batch of arrays, so the per-sample cost is shared.
 
-Where the time goes. With one scenario the cost is the Python and NumPy call overhead of a sample
-(about a dozen array operations besides the kernels), so the single-scenario path keeps the state
-as one 1-D buffer ``s = [x, V, noise]``: the next state is one product ``M @ s`` with
-``M = [Ad | Bd]``, the two outputs the loop needs (``y`` and the filtered ``y_f``) one product
-``C @ s``. The kernels then see 1-D arrays and NumPy scalars, their cheapest inputs. A batch runs the
-same loop with a leading axis. Parameter levels are built for many parameter sets at once (the
-linear block is affine in ``D``, ``1/(R C)``, ``1/R`` and ``Cm``; checked against
-:func:`linear_block` on each new configuration) and discretised by one stacked exponential per
-chunk of levels.
+Both backends run one loop body, ``polyctl.compiled._kernel``: compiled by numba
+(``backend="numba"``, one scenario per thread for a batch) or the same source as plain Python
+(``backend="numpy"``, the scenarios one after the other; only the plant's product ``M @ s`` is a
+NumPy product there), so they differ only in how it runs. Parameter levels are built for many
+parameter sets at once (the linear block is affine in ``D``, ``1/(R C)``, ``1/R`` and ``Cm``;
+checked against :func:`linear_block` on each new configuration) and discretised by one stacked
+exponential per chunk of levels.
 """
 
 from __future__ import annotations
