@@ -1374,6 +1374,8 @@ _SCALAR_STR = ("_dead_zone_factor", "_monitor", "_estimate", "_gate", "_predict"
                "_signed_floor", "_law_output", "_law_state", "_law",
                "_plant_outputs", "_plant_step", "_kernel", "_digital_prediction", "_digital_law",
                "_digital_voltage_filter", "_digital_measured")
+_INLINED = ("_dead_zone_factor", "_predict", "_signed_floor", "_law_output", "_law_state", "_law",
+            "_plant_outputs", "_plant_step")
 _SCALAR_PHYSICAL = ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
                     "_physical_prediction", "_physical_sample", "_physical_kernel")
 _python_names = dict(globals())
@@ -1388,8 +1390,13 @@ _physical_step_python = _python_names["_physical_step"]
 
 if AVAILABLE:
     _njit = njit(cache=True, fastmath=False, nogil=True)
+    # the small helpers are inlined into their callers by numba itself, so that the compiled
+    # loops are the code they were with these lines written out in them
+    _njit_inline = njit(cache=True, fastmath=False, nogil=True, inline="always")
     for _name in _SCALAR_STR:
-        if _name != "_kernel":
+        if _name in _INLINED:
+            globals()[_name] = _njit_inline(globals()[_name])
+        elif _name != "_kernel":
             globals()[_name] = _njit(globals()[_name])
     # one run: a serial loop (no thread pool to start, nothing left spinning against BLAS);
     # a batch: one scenario per thread
