@@ -461,7 +461,8 @@ class DigitalSTR:
         (:func:`~polyctl.regulator.kernels.excitation_update`). In ``[0, 1)``; near 0 while some
         direction of the parameters gets no information (a constant set point), when
         ``settings.excitation_floor`` freezes the estimator."""
-        return float(K.smallest_eigenvalue(self._aux[2:].reshape(K.N_THETA, K.N_THETA)))
+        R = self._aux[compiled.ESTIMATOR_STATE["R"]].reshape(K.N_THETA, K.N_THETA)
+        return float(K.smallest_eigenvalue(R))
 
     @property
     def state_names(self) -> tuple:

@@ -1339,7 +1339,7 @@ def gate_initial(prior: ArrayLike = GATE_PRIOR) -> np.ndarray:
 def gate_constants(gate: float, window: float, hold: float, dt: float, y_scale: float
                    ) -> np.ndarray:
     """The constants row of the outlier gate at sample time ``dt``, in the layout of the compiled
-    gate (:func:`polyctl.compiled.gate_sample`): ``[gate, retain, hold, y_scale,
+    gate (:data:`polyctl.compiled.GATE_CONSTANTS`): ``[gate, retain, hold, y_scale,
     HUBER_CONSISTENCY, HUBER^2 HUBER_CONSISTENCY, GATE_WARM, GATE_FLOOR, GATE_COARSE]``, with
     ``retain = exp(-dt/window)`` and ``hold`` in whole samples (at least one).
 
@@ -1365,9 +1365,14 @@ def gate_constants(gate: float, window: float, hold: float, dt: float, y_scale: 
     >>> round(float(gc[1]), 6), float(gc[2])
     (0.995012, 20.0)
     """
-    return np.array([gate, math.exp(-dt / window), max(1, math.ceil(hold / dt - 1e-9)), y_scale,
-                     HUBER_CONSISTENCY, HUBER * HUBER * HUBER_CONSISTENCY, GATE_WARM, GATE_FLOOR,
-                     GATE_COARSE], float)
+    L = compiled.GATE_CONSTANTS
+    gc = np.empty(L["size"])
+    gc[L["gate"]], gc[L["retain"]] = gate, math.exp(-dt / window)
+    gc[L["hold"]], gc[L["y_scale"]] = max(1, math.ceil(hold / dt - 1e-9)), y_scale
+    gc[L["huber_consistency"]] = HUBER_CONSISTENCY
+    gc[L["huber2_consistency"]] = HUBER * HUBER * HUBER_CONSISTENCY
+    gc[L["warm"]], gc[L["floor"]], gc[L["coarse"]] = GATE_WARM, GATE_FLOOR, GATE_COARSE
+    return gc
 
 
 def signed_floor(x: ArrayLike, floor: ArrayLike) -> np.ndarray:
