@@ -618,6 +618,7 @@ class DigitalSTR:
                 self._clist, m0, m1, m2, self._y_prev, self._started, yn, rn, wv0, wv1,
                 self._xc, self._theta, self._P, mode, self._thn, self._Pn, self._eclist, auxn,
                 self._gs, gc, backend="numpy")
+            out = [float(v) for v in out]  # NumPy scalars from the arrays: Python floats out
         n0, n1, n2, e, V, Va, xc, v0, v1, rejected = out
         if rejected or not math.isfinite(V + xc + e):
             return None
