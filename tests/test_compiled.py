@@ -130,3 +130,34 @@ def test_digital_str_compiled_equals_numpy():
         for key in ("y", "V", "theta", "P_trace", "e"):
             x, y = np.asarray(getattr(a, key)), np.asarray(getattr(b, key))
             assert np.max(np.abs(x - y)) <= RTOL * max(np.max(np.abs(y)), 1e-300), (sc.name, key)
+
+
+def test_both_backends_run_one_source():
+    # every per-sample function of the plain-Python run is the code numba compiles, but the
+    # plant's product (M @ s, the plant, not an algorithm of the controller)
+    for name in compiled._SCALAR_STR + compiled._SCALAR_PHYSICAL:
+        fn = getattr(compiled, name)
+        fn = getattr(fn, "py_func", fn)
+        same = compiled.python_kernel(name).__code__ is fn.__code__
+        assert same == (name not in ("_plant_outputs", "_plant_step")), name
+    with pytest.raises(ValueError, match="name"):
+        compiled.python_kernel("rls_step")
+
+
+def test_the_digital_constants_are_read_by_name():
+    d = pc.DigitalSTR(P, dt=1e-3, v_limit=0.3, dead_zone=1e-7, backend="numpy")
+    L, c = compiled.DIGITAL_CONSTANTS, d._cvec
+    assert len(c) == L["size"] == 45
+    assert c[L["dt"]].tolist() == [1e-3] and c[L["v_limit"]].tolist() == [0.3]
+    assert c[L["v_clamp"]].tolist() == [0.3]  # anti_windup "clamp", the default
+    assert c[L["dead_zone"]].tolist() == [1e-7 / d.settings.y_scale]
+    assert c[L["lo"]].tolist() == d.settings.scaled(d.settings.lower).tolist()
+    names = compiled.entry_names(L)
+    assert len(names) == L["size"] and names[L["b1_min"].start] == "b1_min"
+    assert names[L["Fm"].start + 8] == "Fm[8]" and names[-1] == "Gv[1]"
+    # the layouts cover their vectors without a gap
+    for layout in (L, compiled.ESTIMATOR_CONSTANTS, compiled.ESTIMATOR_STATE,
+                   compiled.GATE_CONSTANTS):
+        spans = sorted((s.start, s.stop) for k, s in layout.items() if k != "size")
+        assert spans[0][0] == 0 and spans[-1][1] == layout["size"]
+        assert all(a[1] == b[0] for a, b in zip(spans, spans[1:]))
