@@ -188,7 +188,7 @@ def main(quick: bool = False):
     print()
 
     print("4. Time against the number of scenarios in one batch (simulate_batch, STR)")
-    sizes = (1, 8, 64) if quick else (1, 8, 256, 1000)
+    sizes = (1, 8, 64) if quick else (1, 8, 64, 256, 1000)
     print(f"{'batch':>6} {'backend':>8} {'time [s]':>10} {'per scenario [ms]':>18} "
           f"{'stock BDF / this':>17}")
     batches = {B: [sc.replace(schedule=pc.schedules.StepChange(p, at=sc.change_times[0], D=f))
@@ -196,8 +196,8 @@ def main(quick: bool = False):
     for be in ("numba", "numpy") if pc.compiled.AVAILABLE else ("numpy",):
         simulate_batch(batches[sizes[1]], backend=be)
         for B in sizes:
-            if be == "numpy" and B > 256:
-                continue
+            if be == "numpy" and B > 64:  # the plain-Python run: one scenario after the other,
+                continue                   # so larger batches cost B single runs
             tb = best_of({B: (lambda scs=batches[B], be=be: simulate_batch(scs, backend=be), 1)},
                          1 if B >= 256 else 3)[0][B]
             print(f"{B:>6} {be:>8} {tb:>10.3f} {1e3 * tb / B:>18.3f} {t_b / (tb / B):>16.0f}x")

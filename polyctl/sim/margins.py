@@ -79,7 +79,7 @@ from ..regulator.settings import STRSettings
 from .loops import PADE_ORDER
 from .scenario import Scenario, physical_settings
 from .simulation import simulate
-from .studies import LAB_EFFECT_NAMES, lab_effects
+from .studies import LAB_EFFECT_NAMES, ScenarioTable, lab_effects
 
 __all__ = ["MARGIN_CONTROLLERS", "Margins", "MarginSeries", "MarginsTable", "frozen_controller",
            "frozen_plant", "frozen_loop", "frozen_closed_loop", "loop_margins", "margins",
@@ -707,7 +707,7 @@ def margins(result, times: ArrayLike | None = None) -> MarginSeries:
 
 # -- the table ---------------------------------------------------------------------------------------
 
-class MarginsTable(list):
+class MarginsTable(ScenarioTable):
     """The rows of :func:`margins_table`, one dict per (scenario, controller); printable.
 
     Each row has ``scenario``, ``controller``, ``t`` [s] and the fields of :class:`Margins`
@@ -724,26 +724,6 @@ class MarginsTable(list):
     ------  -----------------------
     ideal   12.0 dB  60.0 deg  0.80
     """
-
-    def controllers(self) -> list[str]:
-        """The controllers, in the order of the rows.
-
-        Returns
-        -------
-        list of str
-            Controller names.
-        """
-        return list(dict.fromkeys(r["controller"] for r in self))
-
-    def scenarios(self) -> list[str]:
-        """The scenarios, in the order of the rows.
-
-        Returns
-        -------
-        list of str
-            Scenario names.
-        """
-        return list(dict.fromkeys(r["scenario"] for r in self))
 
     def times(self) -> list[float]:
         """The instants [s] of the margins, in the order of the rows.

@@ -31,7 +31,7 @@ from .scenarios import paper
 from .sweeps import SweepFailure, SweepWarning, metrics_only, sweep
 
 __all__ = ["LabEffect", "LabEffectsTable", "bender_mode", "sensor_lag", "lab_effects",
-           "physical_design_for",
+           "physical_design_for", "ScenarioTable",
            "lab_effects_table", "LAB_EFFECT_NAMES", "DIVERGED_PCT", "STUDY_CONTROLLERS"]
 
 #: Controllers the study compares by default.
@@ -204,24 +204,17 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     return out
 
 
-class LabEffectsTable(list):
-    """The rows of :func:`lab_effects_table`, one dict per (scenario, controller); printable.
-
-    Each row has ``scenario``, ``effect``, ``controller``, ``rms_err_pct`` (RMS of
-    ``y - G_m r`` from 15 s [% of the reference]), ``peak_V`` (largest ``|V|`` [V]),
-    ``diverged`` (bool), ``failure`` (the error of a run that raised, else ``""``) and
-    ``fallback`` (the first failure the supervisor declared, ``"limit_cycle at 3.19 s"``, after
-    which its fallback law ran; ``""`` for none). A run that raised has no metrics: its
-    ``rms_err_pct`` and ``peak_V`` are NaN and ``diverged`` is True, so a NaN is never silent.
+class ScenarioTable(list):
+    """Rows of a study, one dict per (scenario, controller) with at least ``scenario`` and
+    ``controller``: the base of :class:`LabEffectsTable` and
+    :class:`~polyctl.sim.margins.MarginsTable`.
 
     Examples
     --------
-    >>> t = LabEffectsTable([dict(scenario="ideal", effect="none", controller="str",
-    ...                           rms_err_pct=1.39, peak_V=0.503, diverged=False, failure="")])
-    >>> print(t)
-    effect  str
-    ------  ------------
-    ideal   1.39% 0.50 V
+    >>> t = ScenarioTable([dict(scenario="ideal", controller="str"),
+    ...                    dict(scenario="ideal", controller="fixed")])
+    >>> t.scenarios(), t.controllers()
+    (['ideal'], ['str', 'fixed'])
     """
 
     def controllers(self) -> list[str]:
@@ -243,6 +236,27 @@ class LabEffectsTable(list):
             Scenario names.
         """
         return list(dict.fromkeys(r["scenario"] for r in self))
+
+
+class LabEffectsTable(ScenarioTable):
+    """The rows of :func:`lab_effects_table`, one dict per (scenario, controller); printable.
+
+    Each row has ``scenario``, ``effect``, ``controller``, ``rms_err_pct`` (RMS of
+    ``y - G_m r`` from 15 s [% of the reference]), ``peak_V`` (largest ``|V|`` [V]),
+    ``diverged`` (bool), ``failure`` (the error of a run that raised, else ``""``) and
+    ``fallback`` (the first failure the supervisor declared, ``"limit_cycle at 3.19 s"``, after
+    which its fallback law ran; ``""`` for none). A run that raised has no metrics: its
+    ``rms_err_pct`` and ``peak_V`` are NaN and ``diverged`` is True, so a NaN is never silent.
+
+    Examples
+    --------
+    >>> t = LabEffectsTable([dict(scenario="ideal", effect="none", controller="str",
+    ...                           rms_err_pct=1.39, peak_V=0.503, diverged=False, failure="")])
+    >>> print(t)
+    effect  str
+    ------  ------------
+    ideal   1.39% 0.50 V
+    """
 
     def row(self, scenario: str, controller: str) -> dict:
         """The row of one scenario and controller.
