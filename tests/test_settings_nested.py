@@ -82,8 +82,16 @@ def test_the_default_constants_are_those_of_every_estimator():
     """Today's default settings and the nested defaults give the kernels the same constants."""
     for name, cls in (("rls", RLSSettings), ("kalman", KalmanSettings),
                       ("gradient", GradientSettings)):
-        _same_constants(pc.STRSettings.default(P, estimator=name),
-                        pc.STRSettings.default(P, estimator=cls()))
+        flat, nested = pc.STRSettings.default(P, estimator=name), pc.STRSettings.default(P, estimator=cls())
+        assert flat.estimator == nested.estimator == name
+        a, b = _constants(flat), _constants(nested)
+        assert len(a) == len(b) == 7
+        for x, y in zip(a, b):
+            assert np.array_equal(x, y), (name, x, y)  # bit for bit: no arithmetic differs
+    # and the comparison sees a difference where there is one
+    changed = _constants(pc.STRSettings.default(P, estimator=KalmanSettings(process_noise=10.0)))
+    assert not all(np.array_equal(x, y) for x, y in
+                   zip(changed, _constants(pc.STRSettings.default(P, estimator="kalman"))))
 
 
 def test_a_nested_run_is_the_flat_run():
