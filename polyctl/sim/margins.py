@@ -735,33 +735,6 @@ class MarginsTable(ScenarioTable):
         """
         return list(dict.fromkeys(r.get("t", math.nan) for r in self))
 
-    def row(self, scenario: str, controller: str, t: float | None = None) -> dict:
-        """The row of one scenario and controller (at the instant ``t`` [s]; None: the first).
-
-        Parameters
-        ----------
-        scenario, controller : str
-            Their names.
-        t : float, optional
-            The instant of the margins [s], for a table of several.
-
-        Returns
-        -------
-        dict
-            The row.
-
-        Raises
-        ------
-        KeyError
-            No such row.
-        """
-        for r in self:
-            if (r["scenario"] == scenario and r["controller"] == controller
-                    and (t is None or r.get("t") == t)):
-                return r
-        raise KeyError(f"no row for scenario {scenario!r} and controller {controller!r}"
-                       + ("" if t is None else f" at t={t!r} s"))
-
     @staticmethod
     def cell(row: dict) -> str:
         """``"GM dB  PM deg  disk margin"``, ``"unstable"`` with the gain margin, ``*`` where the

@@ -237,6 +237,33 @@ class ScenarioTable(list):
         """
         return list(dict.fromkeys(r["scenario"] for r in self))
 
+    def row(self, scenario: str, controller: str, t: float | None = None) -> dict:
+        """The row of one scenario and controller (at the instant ``t`` [s]; None: the first).
+
+        Parameters
+        ----------
+        scenario, controller : str
+            Their names.
+        t : float, optional
+            The instant of the margins [s], for a table of several.
+
+        Returns
+        -------
+        dict
+            The row.
+
+        Raises
+        ------
+        KeyError
+            No such row.
+        """
+        for r in self:
+            if (r["scenario"] == scenario and r["controller"] == controller
+                    and (t is None or r.get("t") == t)):
+                return r
+        raise KeyError(f"no row for scenario {scenario!r} and controller {controller!r}"
+                       + ("" if t is None else f" at t={t!r} s"))
+
 
 class LabEffectsTable(ScenarioTable):
     """The rows of :func:`lab_effects_table`, one dict per (scenario, controller); printable.
@@ -257,29 +284,6 @@ class LabEffectsTable(ScenarioTable):
     ------  ------------
     ideal   1.39% 0.50 V
     """
-
-    def row(self, scenario: str, controller: str) -> dict:
-        """The row of one scenario and controller.
-
-        Parameters
-        ----------
-        scenario, controller : str
-            Their names.
-
-        Returns
-        -------
-        dict
-            The row.
-
-        Raises
-        ------
-        KeyError
-            No such row.
-        """
-        for r in self:
-            if r["scenario"] == scenario and r["controller"] == controller:
-                return r
-        raise KeyError(f"no row for scenario {scenario!r} and controller {controller!r}")
 
     @staticmethod
     def cell(row: dict) -> str:
