@@ -388,7 +388,9 @@ COLUMNS = {"time": ("time", "t"), "V": ("v", "voltage"), "y": ("y", "displacemen
            "current": ("current", "i")}
 
 
-def _read_measurements(path: str, parser) -> dict:
+def _csv_rows(path: str, parser):
+    """``(rows, line numbers, lower-case header)`` of a CSV without its ``#`` comment lines; a
+    parser error for a file that cannot be read or has no data rows."""
     try:
         with open(path, newline="") as fh:
             rows = list(csv.reader(fh))
@@ -399,14 +401,12 @@ def _read_measurements(path: str, parser) -> dict:
     if len(rows) < 2:
         parser.error(f"argument DATA: {path!r} needs a header line and data rows")
     head = [h.strip().lower() for h in rows[0]]
-    cols = {}
-    for role, names in COLUMNS.items():
-        idx = [head.index(n) for n in names if n in head]
-        if idx:
-            cols[role] = idx[0]
-        elif role != "current":
-            parser.error(f"argument DATA: {path!r} has no column {role!r} (header {rows[0]}); "
-                         f"expected columns time, V, y and optionally current")
+    return rows, lines, head
+
+
+def _csv_columns(path: str, parser, rows, lines, cols: dict) -> dict:
+    """``{role: column}`` of the numbers in the columns ``cols`` (``{role: index}``) of the data
+    rows; a parser error naming the line and the column for anything not a finite number."""
     names = {role: rows[0][i].strip() for role, i in cols.items()}
     data = np.empty((len(rows) - 1, len(cols)))
     for k, (line, r) in enumerate(zip(lines[1:], rows[1:])):
@@ -422,6 +422,19 @@ def _read_measurements(path: str, parser) -> dict:
                 parser.error(f"argument DATA: {path!r} line {line}: column {names[role]!r} is "
                              f"{cell!r}, not a finite number")
     return {role: data[:, k] for k, role in enumerate(cols)}
+
+
+def _read_measurements(path: str, parser) -> dict:
+    rows, lines, head = _csv_rows(path, parser)
+    cols = {}
+    for role, names in COLUMNS.items():
+        idx = [head.index(n) for n in names if n in head]
+        if idx:
+            cols[role] = idx[0]
+        elif role != "current":
+            parser.error(f"argument DATA: {path!r} has no column {role!r} (header {rows[0]}); "
+                         f"expected columns time, V, y and optionally current")
+    return _csv_columns(path, parser, rows, lines, cols)
 
 
 #: The library's words in the messages of :func:`polyctl.identify.fit_step_response` and what
@@ -505,16 +518,7 @@ IMPEDANCE_COLUMNS = {"f": ("frequency", "f", "freq", "f_hz"), "re": ("z_re", "zr
 
 def _read_impedance(path: str, parser) -> dict:
     """The columns of an impedance CSV by role (``f`` and ``re``/``im`` or ``mag``/``phase``)."""
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        parser.error(f"argument DATA: cannot read {path!r}: {exc.strerror}")
-    lines = [k + 1 for k, r in enumerate(rows) if r and not r[0].lstrip().startswith("#")]
-    rows = [rows[k - 1] for k in lines]
-    if len(rows) < 2:
-        parser.error(f"argument DATA: {path!r} needs a header line and data rows")
-    head = [h.strip().lower() for h in rows[0]]
+    rows, lines, head = _csv_rows(path, parser)
     cols = {}
     for role, names in IMPEDANCE_COLUMNS.items():
         idx = [head.index(n) for n in names if n in head]
@@ -527,21 +531,7 @@ def _read_impedance(path: str, parser) -> dict:
                      f"phase [deg]")
     if {"re", "im"} <= set(cols):
         cols.pop("mag", None), cols.pop("phase", None)
-    names = {role: rows[0][i].strip() for role, i in cols.items()}
-    data = np.empty((len(rows) - 1, len(cols)))
-    for k, (line, r) in enumerate(zip(lines[1:], rows[1:])):
-        for j, (role, i) in enumerate(cols.items()):
-            cell = r[i].strip() if i < len(r) else None
-            try:
-                data[k, j] = float(cell)
-            except (TypeError, ValueError):
-                got = "nothing" if cell is None else repr(cell)
-                parser.error(f"argument DATA: {path!r} line {line}: column {names[role]!r} is "
-                             f"{got}, not a number")
-            if not math.isfinite(data[k, j]):
-                parser.error(f"argument DATA: {path!r} line {line}: column {names[role]!r} is "
-                             f"{cell!r}, not a finite number")
-    return {role: data[:, k] for k, role in enumerate(cols)}
+    return _csv_columns(path, parser, rows, lines, cols)
 
 
 def _identify_impedance(args, parser) -> int:
