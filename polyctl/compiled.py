@@ -1422,14 +1422,6 @@ for _name in _SCALAR_STR + _SCALAR_PHYSICAL:
 _python_names["_plant_outputs"] = _plant_outputs_numpy
 _python_names["_plant_step"] = _plant_step_numpy
 _gate_python = _python_names["_gate"]
-#: :func:`_physical_step` as plain Python (:func:`polyctl.regulator.physical.sampled_step`).
-physical_step_python = _python_names["_physical_step"]
-_physical_step_python = physical_step_python
-#: :func:`_physical_sample` as plain Python (the NumPy backend of DigitalPhysical).
-physical_sample_python = _python_names["_physical_sample"]
-#: :func:`_physical_prediction` as plain Python.
-physical_prediction_python = _python_names["_physical_prediction"]
-_physical_kernel_python = _python_names["_physical_kernel"]
 
 if AVAILABLE:
     _njit = njit(cache=True, fastmath=False, nogil=True)
@@ -1681,7 +1673,7 @@ def physical_advance(*args, backend: str = "numba") -> None:
     (101,)
     """
     if backend == "numpy":
-        _physical_kernel_python(*args)
+        _python_names["_physical_kernel"](*args)
         return
     _call_compiled(_physical_serial if args[5].shape[0] == 1 else _physical_parallel,
                    "the physical controllers' sampled loop", args)

@@ -144,7 +144,7 @@ def test_constant_layout_is_named_and_complete():
 def test_a_non_finite_sample_keeps_the_last_good_state(kernel):
     if kernel == "compiled" and getattr(compiled, "TURNED_OFF", False):
         pytest.skip("run with --without-numba")
-    fn = compiled._physical_step if kernel == "compiled" else compiled.physical_step_python
+    fn = compiled._physical_step if kernel == "compiled" else compiled.python_kernel("_physical_step")
     st = ph.PhysicalSettings.from_params(P)
     step = scalar_step(st, fn)
     x = ph.initial_state(st)

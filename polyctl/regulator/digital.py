@@ -892,7 +892,8 @@ def physical_prediction(x, r, dt: float, settings: phys.PhysicalSettings) -> np.
     shape = np.broadcast_shapes(x.shape[:-1], r.shape)
     xs = np.broadcast_to(x, shape + x.shape[-1:]).reshape(-1, x.shape[-1])
     rs = np.broadcast_to(r, shape).ravel()
-    out = np.array([compiled.physical_prediction_python(c, xs[i], float(rs[i]))
+    predict = compiled.python_kernel("_physical_prediction")
+    out = np.array([predict(c, xs[i], float(rs[i]))
                     for i in range(len(xs))])
     return out.reshape(shape)
 
@@ -1128,7 +1129,7 @@ class DigitalPhysical:
         (:func:`polyctl.compiled.physical_sample`, compiled, or its plain-Python run for the
         NumPy backend), the state updated in place."""
         sample = (compiled.physical_sample if self.backend == "numba"
-                  else compiled.physical_sample_python)
+                  else compiled.python_kernel("_physical_sample"))
         V, _, rejected = sample(self._c, self._x, rv, yv, self._gs, self._gc, self._xn, self._S)
         if rejected:
             self.rejected += 1

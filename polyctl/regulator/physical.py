@@ -1118,8 +1118,9 @@ def sampled_step(x, r, y, dt: float, settings: PhysicalSettings):
     S = compiled.physical_scratch(st.n_modes)
     xn = np.empty(n)
     V = np.empty(len(xs))
+    step = compiled.python_kernel("_physical_step")
     for i in range(len(xs)):
-        V[i], ok = compiled.physical_step_python(c, xs[i], float(rs[i]), float(ys[i]), xn, S)
+        V[i], ok = step(c, xs[i], float(rs[i]), float(ys[i]), xn, S)
         if not ok:  # returned as it is (the step's guard would keep the last good state)
             xs[i] = xn
             V[i] = xn[-5]
