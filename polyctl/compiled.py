@@ -62,7 +62,8 @@ __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measu
            "DIGITAL_CONSTANTS", "ESTIMATOR_CONSTANTS", "ESTIMATOR_STATE", "GATE_CONSTANTS",
            "entry_names", "python_kernel", "gate_sample", "PHYSICAL_CONSTANTS", "PHYSICAL_SCRATCH",
            "physical_constants_layout", "physical_scratch", "physical_sample", "physical_ready",
-           "physical_advance"]
+           "physical_advance", "LARGE_SIGNAL_CONSTANTS", "large_signal_advance",
+           "large_signal_output"]
 
 #: Backends of the sampled engine.
 BACKENDS = ("numba", "numpy")
@@ -1400,6 +1401,195 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
             sb[nl + 1] = noise[b, k + 1]
 
 
+# -- the large-signal actuator's integration ---------------------------------------------------------
+
+#: Layout of the large-signal plant's constant vector (:class:`~polyctl.sim.plants.LargeSignalPlant`):
+#: the curves' level range [C], the state scale [C], ``1 + h/delta``, the modal remainder ``r``,
+#: ``2/(h delta)``, the integrals at level 0 of the elastance and of ``Cm``, the curves' slopes
+#: ``[D, R, 1/C, Cm]`` below and above the range, the mechanics' feedthrough and the step
+#: control's tolerances (relative; absolute per state, in :func:`_ls_advance`'s ``atol``).
+LARGE_SIGNAL_CONSTANTS = _named_slices((
+    ("lo", 1), ("hi", 1), ("qs", 1), ("H", 1), ("r", 1), ("kd", 1), ("i0V", 1), ("i0y", 1),
+    ("slope_lo", 4), ("slope_hi", 4), ("Dm", 1), ("rtol", 1), ("max_steps", 1)))
+_L_LO = LARGE_SIGNAL_CONSTANTS["lo"].start
+_L_HI = LARGE_SIGNAL_CONSTANTS["hi"].start
+_L_QS = LARGE_SIGNAL_CONSTANTS["qs"].start
+_L_H = LARGE_SIGNAL_CONSTANTS["H"].start
+_L_R = LARGE_SIGNAL_CONSTANTS["r"].start
+_L_KD = LARGE_SIGNAL_CONSTANTS["kd"].start
+_L_I0V = LARGE_SIGNAL_CONSTANTS["i0V"].start
+_L_I0Y = LARGE_SIGNAL_CONSTANTS["i0y"].start
+_L_SLO = LARGE_SIGNAL_CONSTANTS["slope_lo"].start
+_L_SHI = LARGE_SIGNAL_CONSTANTS["slope_hi"].start
+_L_DM = LARGE_SIGNAL_CONSTANTS["Dm"].start
+_L_RTOL = LARGE_SIGNAL_CONSTANTS["rtol"].start
+_L_MAXS = LARGE_SIGNAL_CONSTANTS["max_steps"].start
+
+# Dormand and Prince's 5(4) pair (the tableau of scipy's RK45): nodes, stages, 5th-order weights
+# and the difference of the embedded 4th-order ones
+_DP_C = (0.0, 1.0 / 5.0, 3.0 / 10.0, 4.0 / 5.0, 8.0 / 9.0, 1.0)
+_DP_A = ((0.0, 0.0, 0.0, 0.0, 0.0),
+         (1.0 / 5.0, 0.0, 0.0, 0.0, 0.0),
+         (3.0 / 40.0, 9.0 / 40.0, 0.0, 0.0, 0.0),
+         (44.0 / 45.0, -56.0 / 15.0, 32.0 / 9.0, 0.0, 0.0),
+         (19372.0 / 6561.0, -25360.0 / 2187.0, 64448.0 / 6561.0, -212.0 / 729.0, 0.0),
+         (9017.0 / 3168.0, -355.0 / 33.0, 46732.0 / 5247.0, 49.0 / 176.0, -5103.0 / 18656.0))
+_DP_B = (35.0 / 384.0, 0.0, 500.0 / 1113.0, 125.0 / 192.0, -2187.0 / 6784.0, 11.0 / 84.0)
+_DP_E = (71.0 / 57600.0, 0.0, -71.0 / 16695.0, 71.0 / 1920.0, -17253.0 / 339200.0, 22.0 / 525.0,
+         -1.0 / 40.0)
+
+
+def _ls_curves(q, knots, c, ci, lc):
+    """``(D, R, 1/C, Cm, V_0, y)`` at the level ``q`` [C]: the piecewise cubics of the curves
+    (coefficients ``c[i, power, curve]``, highest power first) and of their integrals ``ci``,
+    held at their end values beyond ``[lo, hi]`` (the integrals continued with the end slopes),
+    the integrals taken from level 0."""
+    lo = lc[_L_LO]
+    hi = lc[_L_HI]
+    qc = lo if q < lo else (hi if q > hi else q)
+    a = 0
+    b = knots.shape[0] - 1
+    while b - a > 1:  # the interval [knots[a], knots[a + 1]) holding qc
+        m = (a + b) // 2
+        if knots[m] <= qc:
+            a = m
+        else:
+            b = m
+    dx = qc - knots[a]
+    D = ((c[a, 0, 0] * dx + c[a, 1, 0]) * dx + c[a, 2, 0]) * dx + c[a, 3, 0]
+    R = ((c[a, 0, 1] * dx + c[a, 1, 1]) * dx + c[a, 2, 1]) * dx + c[a, 3, 1]
+    E = ((c[a, 0, 2] * dx + c[a, 1, 2]) * dx + c[a, 2, 2]) * dx + c[a, 3, 2]
+    G = ((c[a, 0, 3] * dx + c[a, 1, 3]) * dx + c[a, 2, 3]) * dx + c[a, 3, 3]
+    iE = (((ci[a, 0, 2] * dx + ci[a, 1, 2]) * dx + ci[a, 2, 2]) * dx + ci[a, 3, 2]) * dx \
+        + ci[a, 4, 2]
+    iG = (((ci[a, 0, 3] * dx + ci[a, 1, 3]) * dx + ci[a, 2, 3]) * dx + ci[a, 3, 3]) * dx \
+        + ci[a, 4, 3]
+    extra = q - qc
+    if extra > 0.0:
+        iE += extra * lc[_L_SHI + 2]
+        iG += extra * lc[_L_SHI + 3]
+    elif extra < 0.0:
+        iE += extra * lc[_L_SLO + 2]
+        iG += extra * lc[_L_SLO + 3]
+    return D, R, E, G, (iE - lc[_L_I0V]) / lc[_L_H], iG - lc[_L_I0Y]
+
+
+def _ls_rhs(x, u, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, f):
+    """``f = dx/dt`` of the large-signal model with the voltage ``u`` [V]: the level and the
+    ``n`` modes' charges (in units of ``lc``'s state scale, the model of
+    :meth:`~polyctl.model.large_signal.LargeSignalActuator.functions`), then the mechanics'
+    states (``Am, Bm``, driven by the displacement) and the sensor's (``As, Bs``, driven by the
+    displacement after the mechanics, ``Cm z + Dm y``)."""
+    qs = lc[_L_QS]
+    q = qs * x[0]
+    s = 0.0
+    for i in range(n):
+        s += x[1 + i]
+    D, R, E, G, V0, y = _ls_curves(q, knots, c, ci, lc)
+    QC = (q - qs * s) / (1.0 + lc[_L_R])
+    f[0] = (u - (V0 + (QC - q / lc[_L_H]) * E)) / R / qs
+    g = lc[_L_KD] * QC / qs
+    for i in range(n):
+        f[1 + i] = D * (g - mu2[i] * x[1 + i])
+    o = n + 1
+    nm = Am.shape[0]
+    yt = lc[_L_DM] * y
+    for i in range(nm):
+        yt += Cm[i] * x[o + i]
+    for i in range(nm):
+        acc = Bm[i] * y
+        for j in range(nm):
+            acc += Am[i, j] * x[o + j]
+        f[o + i] = acc
+    o += nm
+    ns = As.shape[0]
+    for i in range(ns):
+        acc = Bs[i] * yt
+        for j in range(ns):
+            acc += As[i, j] * x[o + j]
+        f[o + i] = acc
+
+
+def _ls_output(x, n, knots, c, ci, lc, Cm, Cs, Ds):
+    """``(y, y_true, y_sensor)`` of the state ``x`` (layout of :func:`_ls_rhs`): the
+    actuator's displacement [m], after the mechanics and after the sensor (``Cs zs + Ds
+    y_true``)."""
+    y = _ls_curves(lc[_L_QS] * x[0], knots, c, ci, lc)[5]
+    o = n + 1
+    nm = Cm.shape[0]
+    yt = lc[_L_DM] * y
+    for i in range(nm):
+        yt += Cm[i] * x[o + i]
+    o += nm
+    ys = Ds * yt
+    for i in range(Cs.shape[0]):
+        ys += Cs[i] * x[o + i]
+    return y, yt, ys
+
+
+def _ls_advance(x, u, dt, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, atol, work, h0):
+    """``x`` (updated in place) over ``dt`` [s] with the voltage ``u`` held: :func:`_ls_rhs`
+    integrated by the Dormand-Prince 5(4) pair with error control (the RMS over the states of
+    the local error over ``atol[i] + rtol |x_i|`` at most 1). ``work`` has 9 rows of the
+    state's size; ``h0[0]`` is the first step tried, left at the last one accepted. Returns the
+    number of steps taken, or minus it when ``max_steps`` were not enough (``x`` then holds the
+    state where the integration stopped)."""
+    N = x.shape[0]
+    rtol = lc[_L_RTOL]
+    max_steps = int(lc[_L_MAXS])
+    k = work[:7]
+    xs = work[7]
+    xn = work[8]
+    t = 0.0
+    h = h0[0]
+    if not h > 0.0 or h > dt:
+        h = dt
+    _ls_rhs(x, u, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, k[0])
+    steps = 0
+    while t < dt:
+        if steps >= max_steps:
+            return -steps
+        last = t + h >= dt * (1.0 - 1e-12)
+        if last:
+            h = dt - t
+        for s in range(1, 6):
+            for i in range(N):
+                acc = x[i]
+                for j in range(s):
+                    acc += h * _DP_A[s][j] * k[j, i]
+                xs[i] = acc
+            _ls_rhs(xs, u, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, k[s])
+        for i in range(N):
+            acc = x[i]
+            for j in range(6):
+                acc += h * _DP_B[j] * k[j, i]
+            xn[i] = acc
+        _ls_rhs(xn, u, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, k[6])
+        err = 0.0
+        for i in range(N):
+            e = 0.0
+            for j in range(7):
+                e += _DP_E[j] * k[j, i]
+            sc = atol[i] + rtol * max(abs(x[i]), abs(xn[i]))
+            err += (h * e / sc) ** 2
+        err = math.sqrt(err / N)
+        steps += 1
+        if err <= 1.0:
+            t = dt if last else t + h
+            for i in range(N):
+                x[i] = xn[i]
+                k[0, i] = k[6, i]  # the last stage is the next step's first (FSAL)
+            if not last:
+                h0[0] = h
+            grow = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** -0.2)
+            h = h * grow
+        elif err != err or err == math.inf:
+            h = 0.2 * h
+        else:
+            h = h * max(0.2, 0.9 * err ** -0.2)
+    return steps
+
+
 # -- how the scalar source runs ----------------------------------------------------------------------
 #
 # Every per-sample function above is one source with two runners: compiled by numba below (when it
@@ -1414,9 +1604,10 @@ _INLINED = ("_dead_zone_factor", "_predict", "_signed_floor", "_law_output", "_l
             "_plant_outputs", "_plant_step")
 _SCALAR_PHYSICAL = ("_psum_block", "_psum_part", "_psum", "_physical_solve", "_physical_step",
                     "_physical_prediction", "_physical_sample", "_physical_kernel")
+_SCALAR_PLANT = ("_ls_curves", "_ls_rhs", "_ls_output", "_ls_advance")
 _python_names = dict(globals())
 _python_names["prange"] = range
-for _name in _SCALAR_STR + _SCALAR_PHYSICAL:
+for _name in _SCALAR_STR + _SCALAR_PHYSICAL + _SCALAR_PLANT:
     _python_names[_name] = types.FunctionType(globals()[_name].__code__, _python_names, _name)
 # the plant's product (no algorithm of the controller) as NumPy's in the plain-Python run
 _python_names["_plant_outputs"] = _plant_outputs_numpy
@@ -1447,6 +1638,8 @@ if AVAILABLE:
     _physical_serial = _njit_numpy(_physical_kernel)
     _physical_parallel = njit(cache=True, parallel=True, fastmath=False, nogil=True,
                               error_model="numpy")(_physical_kernel)
+    for _name in _SCALAR_PLANT:
+        globals()[_name] = _njit_numpy(globals()[_name])
 else:  # pragma: no cover
     _serial = _parallel = _digital = None
     _physical_serial = _physical_parallel = None
@@ -1605,9 +1798,9 @@ def python_kernel(name: str):
     >>> V, Va, round(xc, 6)
     (0.0, 0.0, 0.022388)
     """
-    if name not in _SCALAR_STR + _SCALAR_PHYSICAL:
-        raise ValueError(f"name must be one of {list(_SCALAR_STR + _SCALAR_PHYSICAL)}, got "
-                         f"{name!r}")
+    names = _SCALAR_STR + _SCALAR_PHYSICAL + _SCALAR_PLANT
+    if name not in names:
+        raise ValueError(f"name must be one of {list(names)}, got {name!r}")
     return _python_names[name]
 
 
@@ -1734,3 +1927,77 @@ def physical_sample(*args) -> tuple:
     out = _first_call(_physical_sample, "DigitalPhysical's step", args)
     _physical_ready.append(True)
     return out
+
+
+def large_signal_advance(*args, backend: str = "numba") -> int:
+    """:func:`_ls_advance`, compiled, or with ``backend="numpy"`` the same source as plain
+    Python: one sample of the large-signal actuator (with its mechanics and sensor) integrated
+    with the voltage held. The first compiled call in a process compiles it, saying so, or
+    loads it from numba's cache.
+
+    Parameters
+    ----------
+    *args
+        The arguments of :func:`_ls_advance` (the state, updated in place, the voltage [V], the
+        interval [s], the model's arrays and constants laid out by
+        :data:`LARGE_SIGNAL_CONSTANTS`, the absolute tolerances, a work array and the step
+        size); :class:`~polyctl.sim.plants.LargeSignalPlant` passes them.
+    backend : {"numba", "numpy"}
+        Compiled, or plain Python (no numba needed; the same arithmetic, slower).
+
+    Returns
+    -------
+    int
+        The steps taken; negative when the step budget ran out.
+
+    Examples
+    --------
+    :meth:`LargeSignalPlant.advance <polyctl.sim.plants.LargeSignalPlant.advance>` calls it:
+
+    >>> from polyctl.sim.plants import LargeSignalPlant
+    >>> big = pc.model.LargeSignalActuator.illustrative(pc.ActuatorParams.paper())
+    >>> G = LargeSignalPlant(big, 0.01, n_modes=3, backend="numpy")
+    >>> x = G.advance(G.start(), 0.5, 0)
+    >>> bool(G.output(x, 1) > 0)
+    True
+    """
+    if backend == "numpy":
+        return _python_names["_ls_advance"](*args)
+    if _plant_ready:
+        return _ls_advance(*args)
+    out = _first_call(_ls_advance, "the large-signal plant", args)
+    _plant_ready.append(True)
+    return out
+
+
+_plant_ready = []  # non-empty once the large-signal plant is compiled or loaded in this process
+
+
+def large_signal_output(*args, backend: str = "numba") -> tuple:
+    """:func:`_ls_output`, compiled (when :func:`large_signal_advance` has run compiled in this
+    process) or as plain Python: the displacements of a large-signal plant's state.
+
+    Parameters
+    ----------
+    *args
+        The arguments of :func:`_ls_output`.
+    backend : {"numba", "numpy"}
+        As :func:`large_signal_advance`.
+
+    Returns
+    -------
+    tuple of float
+        ``(y, y_true, y_sensor)`` [m]: the actuator's displacement, after the mechanics, after
+        the sensor.
+
+    Examples
+    --------
+    >>> from polyctl.sim.plants import LargeSignalPlant
+    >>> big = pc.model.LargeSignalActuator.illustrative(pc.ActuatorParams.paper())
+    >>> G = LargeSignalPlant(big, 0.01, n_modes=3, backend="numpy")
+    >>> G.output(G.start(), 0)
+    0.0
+    """
+    if backend == "numpy" or not _plant_ready:
+        return _python_names["_ls_output"](*args)
+    return _ls_output(*args)

@@ -110,9 +110,14 @@ def test_the_element_on_a_plant_of_your_own_and_on_the_large_signal_actuator():
     assert np.max(np.abs(c.y - d.y)) < 0.01 * 2.5e-4
 
 
-def test_the_sampled_engine_refuses_the_element():
-    with pytest.raises(ValueError, match="hysteresis element.*engine='digital'"):
-        pc.simulate(pc.Scenario(P, t_end=2.0, hysteresis=H), controller="str", engine="sampled")
+def test_the_sampled_engine_runs_the_element_in_the_digital_loop():
+    sc = pc.Scenario(P, t_end=2.0, hysteresis=H)
+    a = pc.simulate(sc, controller="str", engine="sampled")
+    b = pc.simulate(sc, controller="str", engine="digital", supervisor=False)
+    # the same loop (the digital engine's, unsupervised): the same arithmetic
+    assert a.engine == "sampled" and np.array_equal(a.y, b.y) and np.array_equal(a.V, b.V)
+    with pytest.raises(ValueError, match="oracle.*hysteresis element"):
+        pc.simulate(sc, controller="oracle", engine="sampled")
     with pytest.raises(TypeError, match="hysteresis must be a polyctl.model.Hysteresis"):
         pc.Scenario(P, t_end=2.0, hysteresis=0.1)
 

@@ -6,6 +6,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import polyctl as pc
+from polyctl import compiled
 from polyctl.model.large_signal import LargeSignalActuator
 from polyctl.sim.plants import LargeSignalPlant
 
@@ -141,8 +142,9 @@ def test_the_sampled_plant_is_exact_to_its_stated_tolerance(big):
             y.append(G.output(x, k + 1))
         runs.append(np.array(y))
     stroke = np.max(np.abs(runs[1]))
-    # LARGE_SIGNAL_RTOL's docstring: within 1e-6 of the stroke
-    assert np.max(np.abs(runs[0] - runs[1])) < 1e-6 * stroke
+    # LARGE_SIGNAL_RTOL's docstring: within 1e-8 of the stroke (measured 6.5e-12: the error
+    # control's local bound is conservative on this smooth, well-damped model)
+    assert np.max(np.abs(runs[0] - runs[1])) < 1e-8 * stroke
     assert G.parameters()["R"].shape == (100,)
 
 
@@ -182,10 +184,34 @@ def test_the_large_stroke_differs_from_the_small_signal_plant(stroke_runs):
     assert np.max(np.abs(y_big - y_small)) > 0.01 * 2.5e-4
 
 
-def test_the_batched_sampled_engine_refuses_it_naming_the_engines_that_run_it():
+@pytest.mark.parametrize("controller", ["str", "physical"])
+def test_the_sampled_engine_runs_it_in_the_digital_loop(controller):
     sc = pc.scenarios.large_stroke(t_end=2.0)
-    with pytest.raises(ValueError, match="engine='digital'.*engine='interconnect'"):
-        pc.simulate(sc, controller="str", engine="sampled")
+    batch = [sc, pc.scenarios.paper(t_end=2.0), sc.replace(name="again")]
+    runs = pc.sweep(batch, controller=controller, engine="sampled")
+    b = pc.simulate(sc, controller=controller, engine="digital", supervisor=False)
+    # the large-signal runs of a mixed batch are the digital engine's loop, unsupervised: the
+    # same arithmetic; the linear one is the batched loop's, in its place (with the mode count
+    # the sweep gives every scenario that leaves it to the default: polyctl.sim.sweeps.common_modes)
+    for i in (0, 2):
+        assert np.array_equal(runs[i].y, b.y) and np.array_equal(runs[i].V, b.V)
+    lin = pc.simulate(batch[1].replace(n_modes=sc.plant_modes), controller=controller,
+                      engine="sampled")
+    assert np.array_equal(runs[1].y, lin.y)
+    with pytest.raises(ValueError, match="oracle.*large-signal actuator"):
+        pc.simulate(sc, controller="oracle", engine="sampled")
+
+
+@pytest.mark.skipif(getattr(compiled, "TURNED_OFF", False), reason="run with --without-numba")
+def test_the_compiled_integration_is_the_plain_python_one():
+    G = {b: LargeSignalPlant(pc.model.LargeSignalActuator.illustrative(P), 0.01, n_modes=6,
+                             backend=b) for b in ("numba", "numpy")}
+    xs = {b: G[b].start() for b in G}
+    for k, v in enumerate(0.9 * np.sin(np.arange(40) * 0.3)):
+        xs = {b: G[b].advance(xs[b], v, k) for b in G}
+    # one source, two runners: the same steps, the same arithmetic up to the compiler's
+    # rounding (a few ulp per operation, carried over 40 samples of some 100 steps each)
+    assert np.max(np.abs(xs["numba"] - xs["numpy"])) < 1e-12 * np.max(np.abs(xs["numpy"]))
 
 
 def test_scenario_keeps_the_model_and_refuses_a_schedule(big):
@@ -232,5 +258,6 @@ def test_the_sampled_plant_agrees_with_python_control_integrating_the_io_system(
     for k in range(100):
         x = G.advance(x, 0.6, k)
         y.append(G.output(x, k + 1))
-    # two integrations of one model, at 1e-9 and 1e-11: within 1e-6 of the stroke
-    assert np.max(np.abs(np.array(y) - resp.outputs[0])) < 1e-6 * np.max(np.abs(y))
+    # two integrations of one model (the compiled Dormand-Prince pair at 1e-9, LSODA through
+    # python-control at 1e-11): within 1e-8 of the stroke (measured 7.6e-11)
+    assert np.max(np.abs(np.array(y) - resp.outputs[0])) < 1e-8 * np.max(np.abs(y))

@@ -34,7 +34,6 @@ antiderivatives; beyond the grid each parameter is held at its end value.
 
 from __future__ import annotations
 
-import bisect
 import math
 from collections.abc import Callable, Mapping
 
@@ -42,6 +41,7 @@ import control as ct
 import numpy as np
 from scipy.interpolate import CubicSpline, PchipInterpolator
 
+from .. import compiled
 from .._validate import check_float, check_int, check_str
 from .params import ActuatorParams, check_params
 from .plant import MAX_MODES, mode_count_for_accuracy, remainder_fraction
@@ -55,6 +55,9 @@ LITERATURE = ("Y. Fang, X. Tan, G. Alici, 'Redox level-dependent impedance model
 
 #: The parameters that depend on the level, in the order of the model's curves.
 CURVE_FIELDS = ("D", "R", "C", "Cm")
+
+_curves_py = compiled.python_kernel("_ls_curves")
+_rhs_py = compiled.python_kernel("_ls_rhs")
 
 _UNITS = {"D": "m^2/s", "R": "ohm", "C": "F", "Cm": "m/C"}
 
@@ -201,9 +204,9 @@ class LargeSignalActuator:
         self._slope_hi = table[-1]
         self._i0 = self._integral_raw(0.0)
         # per-interval coefficients for the scalar evaluation of the time-domain model
-        self._knot_list = levels.tolist()
         self._c = np.ascontiguousarray(np.moveaxis(self._pp.c, 1, 0))   # (K-1, 4, 4)
         self._ci = np.ascontiguousarray(np.moveaxis(self._ipp.c, 1, 0))  # (K-1, 5, 4)
+        self._lc = self._constants(0)
         self.params = self.linearize(0.0)
         if n_modes is None:
             pick = np.unique(np.linspace(0, len(levels) - 1, min(9, len(levels))).round().astype(int))
@@ -367,21 +370,9 @@ class LargeSignalActuator:
 
     def _scalar(self, q: float):
         """``(D, R, 1/C, Cm, V_0, y)`` at one level: the curves and their integrals (the same
-        values as :meth:`_curves` and :meth:`_integrals`, without their array overhead)."""
-        lo, hi = self.level_range
-        qc = lo if q < lo else (hi if q > hi else q)
-        knots = self._knot_list
-        i = min(max(bisect.bisect_right(knots, qc) - 1, 0), len(knots) - 2)
-        dx = qc - knots[i]
-        c = self._c[i]
-        v = ((c[0] * dx + c[1]) * dx + c[2]) * dx + c[3]
-        ci = self._ci[i]
-        iv = (((ci[0] * dx + ci[1]) * dx + ci[2]) * dx + ci[3]) * dx + ci[4]
-        extra = q - qc
-        if extra:
-            iv = iv + extra * (self._slope_hi if extra > 0 else self._slope_lo)
-        iv = iv - self._i0
-        return v[0], v[1], v[2], v[3], iv[2] / self.h_ratio, iv[3]
+        values as :meth:`_curves` and :meth:`_integrals`, without their array overhead; the
+        scalar source of :func:`polyctl.compiled._ls_curves`)."""
+        return _curves_py(q, self._knots, self._c, self._ci, self._lc)
 
     def _integrals(self, q):
         """``(V_0(q), y(q))``: the rest bias [V] and the displacement [m] of the level ``q``."""
@@ -522,6 +513,54 @@ class LargeSignalActuator:
         return self._integrals(np.asarray(level, float))[1]
 
     # -- the time-domain model ------------------------------------------------------------------
+    def _constants(self, n_modes: int) -> np.ndarray:
+        """The constant vector of :data:`polyctl.compiled.LARGE_SIGNAL_CONSTANTS` with
+        ``n_modes`` modes (0: the curves alone), no mechanics (feedthrough 1) and the default
+        step control (filled in by the sampled plant)."""
+        L = compiled.LARGE_SIGNAL_CONSTANTS
+        lc = np.zeros(L["size"])
+        g = self.geometry
+        lc[L["lo"]], lc[L["hi"]] = self.level_range
+        lc[L["qs"]] = g.C
+        lc[L["H"]] = self.h_ratio
+        if n_modes:
+            lc[L["r"]] = remainder_fraction(g.h / g.delta, n_modes)
+        lc[L["kd"]] = 2.0 / (g.h * g.delta)
+        lc[L["i0V"]] = self._i0[2]
+        lc[L["i0y"]] = self._i0[3]
+        lc[L["slope_lo"]] = self._slope_lo
+        lc[L["slope_hi"]] = self._slope_hi
+        lc[L["Dm"]] = 1.0
+        lc[L["rtol"]] = 1e-9
+        lc[L["max_steps"]] = 1e5
+        return lc
+
+    def packed(self, n_modes: int | None = None) -> tuple:
+        """The model as the arrays of the scalar source in :mod:`polyctl.compiled`
+        (:func:`~polyctl.compiled._ls_rhs`): ``(n, mu2, knots, c, ci, lc)``.
+
+        Parameters
+        ----------
+        n_modes : int, optional
+            Diffusion modes; None is :attr:`n_modes`.
+
+        Returns
+        -------
+        tuple
+            The mode count, the modes' ``mu_n^2`` [1/m^2], the curves' knots [C], the
+            coefficients of the curves and of their integrals per interval, and the constant
+            vector (:data:`~polyctl.compiled.LARGE_SIGNAL_CONSTANTS`).
+
+        Examples
+        --------
+        >>> big = pc.model.LargeSignalActuator.illustrative(pc.ActuatorParams.paper())
+        >>> n, mu2, knots, c, ci, lc = big.packed(3)
+        >>> n, mu2.shape, c.shape[1:], ci.shape[1:]
+        (3, (3,), (4, 4), (5, 4))
+        """
+        n, mu2, _, _ = self._modal(self.n_modes if n_modes is None else n_modes)
+        return n, mu2, self._knots, self._c, self._ci, self._constants(n)
+
     def _modal(self, n_modes):
         n = check_int(n_modes, "n_modes", 1, MAX_MODES)
         g = self.geometry
@@ -568,32 +607,22 @@ class LargeSignalActuator:
         >>> bool(rhs(np.zeros(4), 1.0)[0] > 0), output(np.zeros(4)), current(np.zeros(4), 1.5)
         (True, 0.0, 0.1)
         """
-        n, mu2, kd, r = self._modal(self.n_modes if n_modes is None else n_modes)
+        n, mu2, knots, c, ci, lc = self.packed(n_modes)
         qs = self.state_scale()
-        H = self.h_ratio
-
-        scalar = self._scalar
-
-        def parts(x, V):
-            q = qs * float(x[0])
-            xn = x[1:]
-            D, R, E, Cm, V0, _ = scalar(q)
-            QC = (q - qs * float(xn.sum())) / (1.0 + r)
-            I = (V - (V0 + (QC - q / H) * E)) / R
-            return I, D, QC, xn
+        none, none2 = np.zeros(0), np.zeros((0, 0))
+        curves = self._scalar
 
         def rhs(x, V):
-            I, D, QC, xn = parts(x, V)
             out = np.empty(n + 1)
-            out[0] = I / qs
-            out[1:] = D * (kd * QC / qs - mu2 * xn)
+            _rhs_py(np.asarray(x, float), float(V), n, mu2, knots, c, ci, lc, none2, none, none,
+                    none2, none, out)
             return out
 
         def output(x):
-            return float(scalar(qs * float(x[0]))[5])
+            return float(curves(qs * float(x[0]))[5])
 
-        def current(x, V):
-            return float(parts(x, V)[0])
+        def current(x, V):  # I = dq/dt
+            return float(rhs(x, V)[0] * qs)
 
         return rhs, output, current
 

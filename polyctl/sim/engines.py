@@ -69,7 +69,7 @@ from .scenario import Scenario, parameter_series, prepare_level_reductions
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
            "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS", "SAMPLED_POLE_DT",
-           "SAMPLED_GAIN_DT", "sampling_models", "fastest_pole", "check_sampling"]
+           "SAMPLED_GAIN_DT", "sampling_models", "fastest_pole", "check_sampling", "nonlinear_plant"]
 
 #: Largest ``|pole| dt`` [1] of the loop's models the sampled engines accept when the law's
 #: feedback of ``y`` is strong too (module docstring, :func:`check_sampling`).
@@ -492,11 +492,43 @@ def _preflight(scenario, dt: float) -> None:
     check_sampling(scenario, dt)
 
 
+def nonlinear_plant(scenario: Scenario) -> bool:
+    """Whether the scenario's plant is nonlinear (a large-signal actuator or a hysteresis
+    element), which the sampled engine runs in the digital engine's sampled-data loop.
+
+    Parameters
+    ----------
+    scenario : Scenario
+        The scenario.
+
+    Returns
+    -------
+    bool
+        True for a :attr:`~polyctl.Scenario.large_signal` actuator or a
+        :attr:`~polyctl.Scenario.hysteresis` element.
+
+    Examples
+    --------
+    >>> from polyctl.sim.engines import nonlinear_plant
+    >>> nonlinear_plant(pc.scenarios.paper()), nonlinear_plant(pc.scenarios.large_stroke())
+    (False, True)
+    """
+    return scenario.large_signal is not None or scenario.hysteresis is not None
+
+
 class SampledEngine(Engine):
     """The loop at the sample time ``dt`` with exact discretisation of every linear part; batched
     over scenarios that share ``t_end``, ``dt`` and the plant's mode count. The per-sample loop is
     compiled with numba when it is installed (``backend="numba"``, :mod:`polyctl.compiled`),
     else the NumPy reference (``backend="numpy"``); both give the same numbers to 1e-12.
+
+    A nonlinear plant (:func:`nonlinear_plant`: a large-signal actuator, a hysteresis element)
+    has no exact linear block: its scenarios run, one by one, the sampled-data loop of the
+    ``"digital"`` engine without its supervisor (the named controller's digital form against the
+    plant integrated over each sample, :class:`~polyctl.sim.plants.LargeSignalPlant`). Its
+    regulator filters the sampled measurement, where the batched loop integrates its filters
+    with the continuous displacement: on linear plants the two agree to 1e-5 of the reference
+    amplitude (``tests/test_sampled_lab.py``).
 
     Examples
     --------
@@ -555,13 +587,9 @@ class SampledEngine(Engine):
             delay that is not a whole number of samples, or a plant of the scenario's own that
             is not a continuous-time LTI system (:func:`polyctl.sim.sampled.check_plant`).
         """
-        if scenario.large_signal is not None or scenario.hysteresis is not None:
-            what = ("a large-signal actuator" if scenario.large_signal is not None
-                    else "a hysteresis element")
-            raise ValueError(f"scenario {scenario.name or 'scenario'!r} has {what}, which the "
-                             f"batched sampled engine (linear modal plants) does not run: run "
-                             f"engine='digital' (the sampled-data loop, the full model "
-                             f"integrated over each sample) or engine='interconnect'")
+        if nonlinear_plant(scenario):  # the sampled-data loop of the digital engine
+            DigitalEngine.preflight(DigitalEngine(), scenario, {"dt": options.get("dt")})
+            return
         dt = scenario.dt if options.get("dt") is None else options["dt"]
         sampled.check_plant([scenario], dt)
         if scenario.plant is not None:
@@ -593,7 +621,26 @@ class SampledEngine(Engine):
         """
         for sc in scenarios:
             self.preflight(sc, options)
-        return controllers.sampled_batch(scenarios, controller, options)
+        odd = [i for i, sc in enumerate(scenarios) if nonlinear_plant(sc)]
+        if not odd:
+            return controllers.sampled_batch(scenarios, controller, options)
+        if controller not in controllers.DIGITAL_FACTORIES:
+            sc = scenarios[odd[0]]
+            raise ValueError(f"controller {controller!r} needs the parameters of a linear "
+                             f"plant; scenario {sc.name or 'scenario'!r} has a large-signal "
+                             f"actuator or a hysteresis element: run one of "
+                             f"{list(controllers.DIGITAL_FACTORIES)}")
+        rest = [sc for i, sc in enumerate(scenarios) if i not in odd]
+        linear = iter(controllers.sampled_batch(rest, controller, options) if rest else [])
+        out = []
+        for i, sc in enumerate(scenarios):
+            if i not in odd:
+                out.append(next(linear))
+                continue
+            dt = sc.dt if options.get("dt") is None else options["dt"]
+            ctrl = controllers.digital_controller(controller, sc, dt)
+            out.append(digital_loop.run_loop(sc, ctrl, dt))
+        return out
 
 
 #: Methods of :func:`scipy.integrate.solve_ivp` the interconnect engine accepts.

@@ -28,7 +28,8 @@ of whole samples on the voltage):
 - :class:`NonlinearPlant`: a continuous-time SISO :class:`control.NonlinearIOSystem`,
   integrated over each sample interval by :func:`scipy.integrate.solve_ivp`;
 - :class:`LargeSignalPlant`: the :class:`~polyctl.model.large_signal.LargeSignalActuator`
-  integrated over each sample interval (a transport delay of whole samples as above);
+  integrated over each sample interval by a compiled Dormand-Prince pair with error control
+  (:func:`polyctl.compiled.large_signal_advance`; a transport delay of whole samples as above);
 - :class:`HysteresisPlant`: any of them followed by a
   :class:`~polyctl.model.hysteresis.Hysteresis` element on its output.
 
@@ -46,6 +47,7 @@ import control as ct
 import numpy as np
 from scipy.integrate import solve_ivp
 
+from .. import compiled
 from .._validate import check_float, check_int
 from ..discretize import zoh
 from ..model.hysteresis import Hysteresis
@@ -55,7 +57,7 @@ from ..model.plant import modal_matrices
 
 __all__ = ["SampledPlant", "ModalActuatorPlant", "LTIPlant", "NonlinearPlant", "ZOHCache",
            "ExtraDynamics", "LargeSignalPlant", "HysteresisPlant", "LARGE_SIGNAL_RTOL",
-           "check_user_plant", "sampled_user_plant", "parameter_series"]
+           "LARGE_SIGNAL_ATOL", "check_user_plant", "sampled_user_plant", "parameter_series"]
 
 
 def parameter_series(levels, index) -> dict:
@@ -693,20 +695,46 @@ def sampled_user_plant(plant, dt: float, extra: ExtraDynamics | None = None):
     return NonlinearPlant(plant, dt)
 
 
-#: Relative tolerance of :class:`LargeSignalPlant`'s integration (LSODA); measured against an
-#: integration at 1e-12 in ``tests/test_large_signal.py``: the displacement within 1e-6 of the
-#: stroke over a large-stroke run.
+#: Relative tolerance of :class:`LargeSignalPlant`'s integration; measured against an
+#: integration at 1e-12 and against LSODA at 1e-11 in ``tests/test_large_signal.py``: the
+#: displacement within 1e-8 of the stroke (measured 7e-12 and 8e-11).
 LARGE_SIGNAL_RTOL = 1e-9
+
+#: Absolute tolerance of :class:`LargeSignalPlant`'s integration, in units of each state's scale
+#: (the charge ``C`` times 1 V for the level and the modes; for a state of the mechanics or the
+#: sensor, its largest response over frequency to the displacement of that charge).
+LARGE_SIGNAL_ATOL = 1e-9
+
+
+_ls_rhs_py = compiled.python_kernel("_ls_rhs")
+
+
+def _state_scales(A, B, unit):
+    """The largest magnitude of each state of ``x' = A x + B u`` over frequency (0 to 10 times
+    its fastest pole), per ``unit`` of a sinusoidal ``u``: the scale its tolerance is taken of."""
+    n = A.shape[0]
+    if n == 0:
+        return np.zeros(0)
+    fast = max(float(np.max(np.abs(np.linalg.eigvals(A)))), 1e-12)
+    out = np.zeros(n)
+    for w in np.concatenate([[0.0], np.logspace(-4, 1, 200) * fast]):
+        try:
+            z = np.linalg.solve(1j * w * np.eye(n) - A, B)
+        except np.linalg.LinAlgError:  # a pole on the axis at this frequency: skip it
+            continue
+        out = np.maximum(out, np.abs(z))
+    scale = out * unit
+    return np.where(scale > 0, scale, max(float(np.max(scale)), unit))
 
 
 class LargeSignalPlant:
     """The large-signal actuator integrated over each sample with the voltage held.
 
-    :func:`scipy.integrate.solve_ivp` (LSODA, relative tolerance :data:`LARGE_SIGNAL_RTOL`,
-    absolute 1e-9 state units, that is 1e-9 of ``C`` times 1 V) over each interval of the full
-    model of :meth:`~polyctl.model.large_signal.LargeSignalActuator.functions`, with the
-    mechanics and the sensor of ``extra`` (continuous LTI systems driven by the displacement)
-    integrated with it.
+    The full model of :meth:`~polyctl.model.large_signal.LargeSignalActuator.functions`, with
+    the mechanics and the sensor of ``extra`` (continuous LTI systems driven by the displacement)
+    integrated with it, by the Dormand-Prince 5(4) pair with error control
+    (:func:`polyctl.compiled._ls_advance`: relative tolerance :data:`LARGE_SIGNAL_RTOL`, absolute
+    :data:`LARGE_SIGNAL_ATOL` of each state's scale), compiled by numba or run as plain Python.
 
     Parameters
     ----------
@@ -722,6 +750,15 @@ class LargeSignalPlant:
         Relative tolerance [1].
     extra : ExtraDynamics, optional
         Mechanics, sensor and delay.
+    backend : {None, "numba", "numpy"}
+        The integration compiled or as plain Python (:func:`polyctl.compiled.resolve_backend`;
+        the same source, the same numbers to rounding).
+
+    Raises
+    ------
+    FloatingPointError
+        From :meth:`advance`, when an interval takes more than 100000 steps (a plant far stiffer
+        than an actuator and its sensor: the message names the sample).
 
     Examples
     --------
@@ -737,60 +774,45 @@ class LargeSignalPlant:
 
     def __init__(self, model: LargeSignalActuator, dt: float, n_modes: int | None = None,
                  delay_samples: int = 0, rtol: float = LARGE_SIGNAL_RTOL,
-                 extra: ExtraDynamics | None = None):
+                 extra: ExtraDynamics | None = None, backend: str | None = None):
         if not isinstance(model, LargeSignalActuator):
             raise TypeError(f"model must be a LargeSignalActuator, got {type(model).__name__}")
         self.model = model
         self.dt = check_float(dt, "dt", "s", positive=True)
         self.n_modes = model.n_modes if n_modes is None else check_int(n_modes, "n_modes", 1)
         self.rtol = check_float(rtol, "rtol", "1", positive=True)
-        self._rhs, self._out, _ = model.functions(self.n_modes)
+        self.backend = compiled.resolve_backend(backend)
+        n, mu2, knots, c, ci, lc = model.packed(self.n_modes)
+        L = compiled.LARGE_SIGNAL_CONSTANTS
+        lc[L["rtol"]] = self.rtol
         self._qs = model.state_scale()
+        unit = model.params.Cm * self._qs  # the displacement of one state unit at rest [m]
         n_delay = check_int(delay_samples, "delay_samples", 0)
-        self._lti = []  # (A, B, C, D, slice of the state) of the mechanics, then the sensor
-        self._sensor = None
-        k = self.n_modes + 1
+        empty = (np.zeros((0, 0)), np.zeros(0), np.zeros(0), 1.0)  # a unit feedthrough
+        mech = sens = empty
+        atol = [np.full(n + 1, LARGE_SIGNAL_ATOL)]
         if extra is not None:
             n_delay += extra.delay_samples
             for g, is_sensor in ((extra.mechanics, False), (extra.sensor, True)):
                 if g is None:
                     continue
-                mats = [np.asarray(M, float) for M in (g.A, g.B, g.C, g.D)]
-                entry = (mats[0], mats[1][:, 0], mats[2][0], float(mats[3][0, 0]),
-                         slice(k, k + g.nstates))
-                k += g.nstates
+                A, B, C, D = (np.asarray(M, float) for M in (g.A, g.B, g.C, g.D))
+                entry = (np.ascontiguousarray(A), np.ascontiguousarray(B[:, 0]),
+                         np.ascontiguousarray(C[0]), float(D[0, 0]))
+                atol.append(LARGE_SIGNAL_ATOL * _state_scales(A, B[:, 0], unit))
                 if is_sensor:
-                    self._sensor = entry
+                    sens = entry
                 else:
-                    self._lti.append(entry)
-        self._n = k
+                    mech = entry
+        lc[L["Dm"]] = mech[3]
+        self._args = (n, mu2, knots, c, ci, lc, mech[0], mech[1], mech[2], sens[0], sens[1],
+                      np.concatenate(atol))
+        self._out_args = (n, knots, c, ci, lc, mech[2], sens[2], sens[3])
+        self._n = n + 1 + mech[0].shape[0] + sens[0].shape[0]
+        self._work = np.zeros((9, self._n))
+        self._h = np.zeros(1)
         self._delay = _Delay(n_delay)
         self._levels = []
-
-    def _signals(self, x):
-        """``(y_true, dz_mechanics)`` of the state ``x``: the displacement after the mechanics
-        and the mechanics' state derivative."""
-        y = self._out(x[: self.n_modes + 1])
-        dz = None
-        for A, B, C, D, sl in self._lti:
-            z = x[sl]
-            dz = A @ z + B * y
-            y = float(C @ z) + D * y
-        return y, dz
-
-    def _f(self, x, u):
-        n = self.n_modes + 1
-        if self._n == n:
-            return self._rhs(x, u)
-        out = np.empty(self._n)
-        out[:n] = self._rhs(x[:n], u)
-        y, dz = self._signals(x)
-        for _, _, _, _, sl in self._lti:
-            out[sl] = dz
-        if self._sensor is not None:
-            A, B, _, _, sl = self._sensor
-            out[sl] = A @ x[sl] + B * y
-        return out
 
     def start(self) -> np.ndarray:
         """The state at ``t = 0``: rest.
@@ -798,11 +820,44 @@ class LargeSignalPlant:
         Returns
         -------
         numpy.ndarray
-            The state (level and modes, scaled).
+            The state: the level and the modes (scaled), then the mechanics' and the sensor's.
         """
         self._delay.reset()
         self._levels = []
+        self._h[0] = 0.0
         return np.zeros(self._n)
+
+    def derivative(self, x: np.ndarray, V: float) -> np.ndarray:
+        """``dx/dt`` of the plant's state (the actuator, the mechanics, the sensor) under the
+        voltage ``V`` applied: what :meth:`advance` integrates, for an integration of your own.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state.
+        V : float
+            The voltage applied [V] (after the delay).
+
+        Returns
+        -------
+        numpy.ndarray
+            The derivative.
+
+        Examples
+        --------
+        >>> from polyctl.sim.plants import LargeSignalPlant
+        >>> big = pc.model.LargeSignalActuator.illustrative(pc.ActuatorParams.paper())
+        >>> G = LargeSignalPlant(big, 0.01, n_modes=3)
+        >>> bool(G.derivative(G.start(), 0.5)[0] > 0)
+        True
+        """
+        f = np.empty(self._n)
+        _ls_rhs_py(np.asarray(x, float), float(V), *self._args[:11], f)
+        return f
+
+    def _outputs(self, x):
+        return compiled.large_signal_output(np.asarray(x, float), *self._out_args,
+                                            backend=self.backend)
 
     def output(self, x: np.ndarray, k: int) -> float:
         """The displacement at the sample ``t_k``.
@@ -819,7 +874,7 @@ class LargeSignalPlant:
         float
             The displacement [m] (after the mechanics, where there are any).
         """
-        return self._signals(x)[0] if self._lti else self._out(x[: self.n_modes + 1])
+        return float(self._outputs(x)[1])
 
     def measured(self, x: np.ndarray, k: int) -> float:
         """What the sensor reads at ``t_k``, before the noise.
@@ -836,11 +891,7 @@ class LargeSignalPlant:
         float
             The reading [m] (the true output without a sensor).
         """
-        y = self.output(x, k)
-        if self._sensor is None:
-            return y
-        _, _, C, D, sl = self._sensor
-        return float(C @ x[sl]) + D * y
+        return float(self._outputs(x)[2])
 
     def advance(self, x: np.ndarray, V: float, k: int) -> np.ndarray:
         """The state at ``t_{k+1}`` with ``V`` held on ``[t_k, t_{k+1})`` (after the delay).
@@ -858,16 +909,22 @@ class LargeSignalPlant:
         -------
         numpy.ndarray
             The state at ``t_{k+1}``.
+
+        Raises
+        ------
+        FloatingPointError
+            The step budget of the interval ran out, or the state left the float range.
         """
         self._levels.append(float(x[0]) * self._qs)
         u = float(self._delay(V))
-        f = self._f
-        sol = solve_ivp(lambda t, z: f(z, u), (0.0, self.dt), x, method="LSODA",
-                        rtol=self.rtol, atol=1e-9)
-        if not sol.success:
-            raise FloatingPointError(f"the large-signal plant's integration failed on sample "
-                                     f"{k}: {sol.message}")
-        return sol.y[:, -1]
+        xn = np.array(x, dtype=float)
+        steps = compiled.large_signal_advance(xn, u, self.dt, *self._args, self._work, self._h,
+                                              backend=self.backend)
+        if steps < 0 or not np.all(np.isfinite(xn)):
+            why = ("took more than 100000 steps" if steps < 0 else "left the float range")
+            raise FloatingPointError(f"the large-signal plant's integration {why} on sample {k} "
+                                     f"(V={u!r} V held): a plant this stiff needs a shorter dt")
+        return xn
 
     def parameters(self) -> dict:
         """The parameters at the level at the start of each sample interval run so far.

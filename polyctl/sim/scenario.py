@@ -182,7 +182,8 @@ class Scenario:
         hysteresis-free displacement and its displacement (before ``mechanics``). It runs on the
         ``"digital"`` engine (without a sensor or mechanics) and on the ``"interconnect"``
         engine (the actuator without schedule, a large-signal actuator, or a continuous LTI
-        plant of your own); the batched sampled engine refuses it.
+        plant of your own); the sampled engine runs it in the digital engine's loop
+        (:class:`~polyctl.sim.engines.SampledEngine`).
 
     Attributes
     ----------
