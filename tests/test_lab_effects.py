@@ -10,7 +10,12 @@ import pytest
 
 import polyctl as pc
 from polyctl.sim import studies
-from polyctl.sim.studies import LAB_EFFECT_NAMES, lab_effects, lab_effects_table
+from polyctl.sim.studies import (
+    LAB_EFFECT_NAMES,
+    NONLINEAR_EFFECT_NAMES,
+    lab_effects,
+    lab_effects_table,
+)
 
 CONTROLLERS = ("str", "fixed", "physical", "physical_fixed")
 NAMES = ("ideal", "mode 5 Hz", "delay 20", "mode 2 Hz")
@@ -27,7 +32,14 @@ def test_the_family_has_every_effect_on_the_paper_case():
     by = {e.name: e.scenario for e in effects}
     for e in effects:
         assert e.scenario.name == e.name and e.effect
-        assert e.scenario.change_times == (10.0,)           # the paper's D x 0.8 at 10 s
+        if e.name not in NONLINEAR_EFFECT_NAMES or e.name == "hysteresis":
+            assert e.scenario.change_times == (10.0,)       # the paper's D x 0.8 at 10 s
+    # the nonlinear plants: a large-signal actuator follows its level (no schedule of D)
+    for name in ("large signal", "large stroke", "lab actuator"):
+        assert by[name].large_signal is not None and by[name].change_times == ()
+    assert by["hysteresis"].hysteresis is not None and by["lab actuator"].hysteresis is not None
+    lab = by["lab actuator"]
+    assert lab.mechanics is not None and lab.sensor is not None and lab.delay_samples() == 3
     assert [by[f"delay {n}"].delay_samples() for n in (1, 3, 10, 20)] == [1, 3, 10, 20]
     assert not by["ideal"].has_extra_dynamics and by["ideal"].noise_std == 0
     assert by["noise 3%"].noise_std == pytest.approx(0.03 * by["ideal"].reference_amplitude)
@@ -120,3 +132,19 @@ def test_the_physical_law_is_the_best_on_the_ideal_plant(table):
     # at 20 s, 0.040% against 1.39% at 30 s)
     assert table.row("ideal", "physical")["rms_err_pct"] < 0.2 * table.row("ideal", "str")[
         "rms_err_pct"]
+
+
+def test_the_nonlinear_rows_run_on_both_sampled_data_engines_with_one_error_window():
+    # one mode count for both (a batched sweep gives one to those that leave it to the default)
+    kw = dict(t_end=16.0, names=["large signal", "hysteresis"], n_modes=13)
+    a = lab_effects_table(("str", "physical"), engine="sampled", **kw)
+    b = lab_effects_table(("str", "physical"), supervisor=False, **kw)
+    for ra, rb in zip(a, b):
+        assert math.isfinite(ra["rms_err_pct"]) and not ra["diverged"]
+        # the sampled engine runs them in the digital engine's loop: the same numbers
+        assert ra["rms_err_pct"] == rb["rms_err_pct"] and ra["peak_V"] == rb["peak_V"]
+    # the study's window (from 15 s) is the metrics' window after the paper's change (10 s + 5 s)
+    ideal = lab_effects_table(("str",), t_end=16.0, names=["ideal"], engine="sampled")
+    m = pc.simulate(lab_effects(t_end=16.0, names=["ideal"])[0].scenario, "str").metrics
+    assert ideal.row("ideal", "str")["rms_err_pct"] == pytest.approx(
+        100 * m["rms_err_after_rel"], rel=1e-12)

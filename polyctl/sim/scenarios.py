@@ -151,7 +151,7 @@ def large_stroke(t_end: float = 60.0, amplitude: float = 2.5e-4,
     Two slow sines (0.2 and 0.7 rad/s, weights 0.7 and 0.3) of peak ``amplitude``: 0.25 mm, about
     0.7 V at rest of Table 1, so the level swings over about +-0.7 of the charge one volt stores,
     where the illustrative curves move ``R`` by about 30%, ``D`` by 20%, ``C`` and ``Cm`` by about
-    10%. Runs on the ``"digital"`` and ``"interconnect"`` engines.
+    10%. Runs on every engine (the sampled one in the digital engine's loop).
 
     Parameters
     ----------

@@ -23,16 +23,19 @@ from typing import NamedTuple
 import control as ct
 
 from .._validate import check_bool, check_choice, check_float
+from ..model.hysteresis import Hysteresis
+from ..model.large_signal import LargeSignalActuator
 from ..model.params import ActuatorParams
 from ..regulator.physical_design import PhysicalDesign, design_physical
 from ..regulator.settings import STRSettings
 from .scenario import Scenario, physical_settings
-from .scenarios import paper
+from .scenarios import large_stroke, paper, paper_nominal
 from .sweeps import SweepFailure, SweepWarning, metrics_only, sweep
 
 __all__ = ["LabEffect", "LabEffectsTable", "bender_mode", "sensor_lag", "lab_effects",
            "physical_design_for", "ScenarioTable",
-           "lab_effects_table", "LAB_EFFECT_NAMES", "DIVERGED_PCT", "STUDY_CONTROLLERS"]
+           "lab_effects_table", "LAB_EFFECT_NAMES", "NONLINEAR_EFFECT_NAMES", "DIVERGED_PCT",
+           "STUDY_CONTROLLERS", "ERROR_FROM"]
 
 #: Controllers the study compares by default.
 STUDY_CONTROLLERS = ("str", "fixed", "physical", "physical_fixed")
@@ -48,7 +51,12 @@ MODE_ZETA = 0.05
 #: Names of the scenarios of :func:`lab_effects`, in order.
 LAB_EFFECT_NAMES = ("ideal", "mode 5 Hz", "mode 3 Hz", "mode 2 Hz", "mode 1 Hz",
                     "sensor 30 ms", "sensor 200 ms", "delay 1", "delay 3", "delay 10",
-                    "delay 20", "noise 3%", "limit 0.4 V", "combined")
+                    "delay 20", "noise 3%", "limit 0.4 V", "combined", "large signal",
+                    "hysteresis", "large stroke", "lab actuator")
+
+#: The effects of :data:`LAB_EFFECT_NAMES` whose plant is nonlinear (a large-signal actuator, a
+#: hysteresis element): illustrative curves and loop, not measured.
+NONLINEAR_EFFECT_NAMES = ("large signal", "hysteresis", "large stroke", "lab actuator")
 
 
 class LabEffect(NamedTuple):
@@ -135,8 +143,16 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     (:func:`sensor_lag`) of 30 ms and 200 ms; a transport delay of 1, 3, 10 and 20 samples of
     10 ms; measurement noise of 3% of the reference; a voltage limit of 0.4 V (in the
     :class:`~polyctl.regulator.settings.STRSettings`, which the physical controllers take too:
-    :func:`~polyctl.sim.scenario.physical_settings`); and ``"combined"``: a 5 Hz mode, a 30 ms
-    sensor, 3 samples of delay and 1% noise.
+    :func:`~polyctl.sim.scenario.physical_settings`); ``"combined"``: a 5 Hz mode, a 30 ms
+    sensor, 3 samples of delay and 1% noise; and the nonlinear plants
+    (:data:`NONLINEAR_EFFECT_NAMES`, illustrative, not measured): ``"large signal"``, the
+    illustrative :class:`~polyctl.model.large_signal.LargeSignalActuator` in place of Table 1
+    (on :func:`~polyctl.sim.scenarios.paper_nominal`: its parameters follow its level, there is
+    no change of ``D``), ``"hysteresis"``, the paper's case with
+    :meth:`Hysteresis.illustrative <polyctl.model.hysteresis.Hysteresis.illustrative>` of its
+    reference, ``"large stroke"``, :func:`~polyctl.sim.scenarios.large_stroke` (0.25 mm across
+    the redox range), and ``"lab actuator"``: the large stroke with hysteresis, the 5 Hz mode,
+    the 30 ms sensor, 3 samples of delay and 1% noise.
 
     Parameters
     ----------
@@ -196,11 +212,29 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     specs["combined"] = ("5 Hz mode + 30 ms sensor + 3 samples delay + 1% noise",
                          {"mechanics": bender_mode(5.0), "sensor": sensor_lag(0.03),
                           "delay": 0.03, "noise_std": 0.01 * amp, "seed": seed})
+    big = LargeSignalActuator.illustrative(ActuatorParams.paper())
+    stroke = 2.5e-4  # the peak of large_stroke's reference [m]
+    specs["large signal"] = ("large-signal actuator (illustrative curves), no change of D", {})
+    specs["hysteresis"] = ("Duhem hysteresis (illustrative: half-width 5% of the reference)",
+                           {"hysteresis": Hysteresis.illustrative(amp)})
+    specs["large stroke"] = ("large strokes (0.25 mm) across the redox range, large-signal "
+                             "actuator", {})
+    specs["lab actuator"] = ("large stroke + hysteresis + 5 Hz mode + 30 ms sensor + 3 samples "
+                             "delay + 1% noise",
+                             {"hysteresis": Hysteresis.illustrative(stroke),
+                              "mechanics": bender_mode(5.0), "sensor": sensor_lag(0.03),
+                              "delay": 0.03, "noise_std": 0.01 * stroke, "seed": seed})
     out = []
     for name in wanted:
         effect, fields = specs[name]
-        sc = paper(t_end=t_end, **{**kw, **fields}).replace(name=name)
-        out.append(LabEffect(name, effect, sc))
+        fields = {**kw, **fields}
+        if name == "large signal":  # its parameters follow the level: no schedule of D
+            sc = paper_nominal(t_end=t_end, **fields).replace(params=big)
+        elif name in ("large stroke", "lab actuator"):
+            sc = large_stroke(t_end=t_end, model=big, **fields)
+        else:
+            sc = paper(t_end=t_end, **fields)
+        out.append(LabEffect(name, effect, sc.replace(name=name)))
     return out
 
 
@@ -356,13 +390,30 @@ def _first_failure(events) -> str:
     return ""
 
 
+#: Start of the window of the study's error [s]: 5 s
+#: (:data:`~polyctl.sim.metrics.SETTLE_AFTER_CHANGE`) after the paper's change of ``D`` at 10 s,
+#: for the effects without a change too.
+ERROR_FROM = 15.0
+
+
+def _summary(result) -> dict:
+    """:func:`~polyctl.sim.sweeps.metrics_only` with the RMS of ``y - y_model`` from
+    :data:`ERROR_FROM` in reference amplitudes (``"rms_err_study_rel"``)."""
+    out = metrics_only(result)
+    k = result.time >= ERROR_FROM
+    err = result.y[k] - result.y_model[k]
+    rms = math.sqrt(float(err @ err) / err.size) if err.size else math.nan
+    out["metrics"]["rms_err_study_rel"] = rms / result.scenario.reference_amplitude
+    return out
+
+
 def _row(effect: LabEffect, controller: str, entry) -> dict:
     row = {"scenario": effect.name, "effect": effect.effect, "controller": controller}
     if isinstance(entry, SweepFailure):
         return {**row, "rms_err_pct": math.nan, "peak_V": math.nan, "diverged": True,
                 "failure": entry.error, "fallback": ""}
     m = entry["metrics"]
-    rms = 100.0 * float(m["rms_err_after_rel"])
+    rms = 100.0 * float(m["rms_err_study_rel"])
     peak = float(m["max_abs_V"])
     diverged = bool(m.get("diverged", 0.0)) or not rms <= DIVERGED_PCT
     return {**row, "rms_err_pct": rms, "peak_V": peak, "diverged": diverged, "failure": "",
@@ -496,7 +547,7 @@ def lab_effects_table(controllers: Sequence[str] = STUDY_CONTROLLERS, t_end: flo
         # failed runs are rows of the table (diverged, with the error), not a warning
         warnings.simplefilter("ignore", SweepWarning)
         runs = sweep([e.scenario for e in effects], controllers, progress=progress,
-                     engine=engine, keep=metrics_only, **options)
+                     engine=engine, keep=_summary, **options)
     table = LabEffectsTable()
     for i, e in enumerate(effects):
         for c in controllers:
