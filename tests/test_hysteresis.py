@@ -10,6 +10,8 @@ from scipy.integrate import solve_ivp
 import polyctl as pc
 from polyctl.model.hysteresis import Hysteresis
 from polyctl.regulator.compensation import HysteresisCompensator
+from polyctl.sim import controllers as controllers_mod
+from polyctl.sim.studies import bender_mode, sensor_lag
 
 P = pc.ActuatorParams.paper()
 AMP = 1e-4                       # [m] the default reference's peak
@@ -108,6 +110,181 @@ def test_the_element_on_a_plant_of_your_own_and_on_the_large_signal_actuator():
     c = pc.simulate(big, controller="fixed", engine="interconnect")
     d = pc.simulate(big, controller="fixed", engine="digital", supervisor=False)
     assert np.max(np.abs(c.y - d.y)) < 0.01 * 2.5e-4
+
+
+#: The lab's chain around the element: a 5 Hz bender mode after it, a 30 ms sensor on the
+#: measurement and 3 samples of delay on the voltage.
+LAB = dict(mechanics=bender_mode(5.0), sensor=sensor_lag(0.03), delay=0.03)
+
+
+def _rms(d, peak):
+    return float(np.sqrt(np.mean(np.asarray(d) ** 2))) / peak
+
+
+def test_the_engines_agree_with_the_element_behind_mechanics_a_sensor_and_a_delay():
+    sc = pc.Scenario(P, t_end=10.0, hysteresis=H, **LAB)
+    for c in ("fixed", "str"):
+        a = pc.simulate(sc, controller=c, engine="interconnect")
+        b = pc.simulate(sc, controller=c, engine="digital", supervisor=False)
+        a0 = pc.simulate(sc.replace(hysteresis=None), controller=c, engine="interconnect")
+        b0 = pc.simulate(sc.replace(hysteresis=None), controller=c, engine="digital",
+                         supervisor=False)
+        peak = np.max(np.abs(a.r))
+        with_h, without = _rms(a.y - b.y, peak), _rms(a0.y - b0.y, peak)
+        # the engines differ by their regulators (continuous against sampled) and the delay
+        # (Pade of order 6 against whole samples): 0.3% of the peak at 10 ms, measured RMS
+        # 0.39% (fixed) and 0.31% (str) on this chain without the element; with it 0.34% and
+        # 0.33%. The element adds nothing of its own to that (ratio measured 0.87 and 1.06;
+        # 1.25 leaves room for the element's changed path through the regulators, and is far
+        # below what a dropped sensor or mechanics gives, the readings 1.9% of the peak apart)
+        assert with_h < 1.25 * without, c
+        assert with_h < 0.005, c
+        # and the element, the sensor and the mechanics do change the run (measured 7.2% and
+        # 3.6% of the peak; the reading lags the truth by 1.9%)
+        assert np.max(np.abs(a.y - a0.y)) > 3 * np.max(np.abs(a0.y - b0.y)), c
+        assert np.max(np.abs(b.y_measured - b.y)) / peak > 3 * with_h, c
+
+
+def test_the_lab_chain_around_the_element_on_the_large_signal_actuator_and_a_plant_of_its_own():
+    G = ct.tf([2e-4], [1.0, 1.0])
+    own = pc.Scenario(plant=G, settings=pc.STRSettings.for_plant(G), t_end=5.0,
+                      hysteresis=Hysteresis(1e-5, 5e-5), **LAB)
+    big = pc.scenarios.large_stroke(t_end=2.0, hysteresis=Hysteresis.illustrative(2.5e-4),
+                                    **LAB)
+    for sc in (own, big):
+        gap = {}
+        for h in (sc.hysteresis, None):
+            a = pc.simulate(sc.replace(hysteresis=h), controller="fixed", engine="interconnect")
+            b = pc.simulate(sc.replace(hysteresis=h), controller="fixed", engine="digital",
+                            supervisor=False)
+            gap[h is None] = np.max(np.abs(a.y - b.y)) / np.max(np.abs(a.r))
+        # the engines' agreement on each chain without the element (measured 0.44% of the peak
+        # on the plant of its own, 0.21% on the large-signal actuator) holds with it (0.39%,
+        # 0.19%): the same 1.25 as on the actuator's modal plant
+        assert gap[False] < 1.25 * gap[True], (sc.name, gap)
+
+
+def _continuous_chain(sc):
+    """The scenario's whole chain as one ODE, written out by hand: the actuator's modal plant,
+    the Duhem element driven by its displacement and its rate, the mechanics driven by the
+    element's output and the sensor by the mechanics'. Returns ``f(t, z, V)`` and ``(y, y_s)``
+    of a state."""
+    G = pc.modal_plant(P, sc.plant_modes)
+    A, B, C = (np.asarray(M, float) for M in (G.A, G.B, G.C))
+    B, C = B[:, 0], C[0]
+    CA, CB = C @ A, float(C @ B)
+    mech, sens = (ct.ss(g) for g in (sc.mechanics, sc.sensor))
+    Am, Bm, Cm, Dm = (np.asarray(M, float) for M in (mech.A, mech.B, mech.C, mech.D))
+    As, Bs, Cs, Ds = (np.asarray(M, float) for M in (sens.A, sens.B, sens.C, sens.D))
+    n, m = A.shape[0], Am.shape[0]
+    alpha, beta = sc.hysteresis.alpha, sc.hysteresis.beta
+
+    def split(z):
+        return z[:n], z[n], z[n + 1:n + 1 + m], z[n + 1 + m:]
+
+    def outputs(z):
+        x, w, zm, zs = split(z)
+        y = float(Cm[0] @ zm) + Dm[0, 0] * (C @ x - w)
+        return y, float(Cs[0] @ zs) + Ds[0, 0] * y
+
+    def f(t, z, V):
+        x, w, zm, zs = split(z)
+        du = CA @ x + CB * V
+        yh = C @ x - w
+        y = float(Cm[0] @ zm) + Dm[0, 0] * yh
+        return np.concatenate([A @ x + B * V, [beta * du - alpha * abs(du) * w],
+                               Am @ zm + Bm[:, 0] * yh, As @ zs + Bs[:, 0] * y])
+
+    return f, outputs, n + 1 + m + As.shape[0]
+
+
+def test_the_digital_engine_equals_a_hand_built_loop_of_the_continuous_chain():
+    # the controller stepped on the sensor's reading, a FIFO of three held voltages and the
+    # whole continuous chain integrated over each sample (LSODA at 1e-10): the actuator's own
+    # path between samples, not the straight one the digital engine takes
+    sc = pc.Scenario(P, t_end=4.0, hysteresis=H, **LAB)
+    dt = sc.dt
+    n = int(round(sc.t_end / dt))
+    r, _ = sc.input_samples(np.arange(n + 1) * dt)
+    f, outputs, nz = _continuous_chain(sc)
+    for c in ("fixed", "str"):
+        ctrl = controllers_mod.digital_controller(c, sc, dt)
+        ctrl.reset()
+        z, fifo, ys = np.zeros(nz), [0.0, 0.0, 0.0], []
+        for k in range(n + 1):
+            y, y_s = outputs(z)
+            ys.append(y)
+            fifo.append(float(ctrl.step(y_s, r[k])))
+            sol = solve_ivp(f, (0.0, dt), z, args=(fifo.pop(0),), method="LSODA", rtol=1e-10,
+                            atol=1e-16)
+            z = sol.y[:, -1]
+        d = pc.simulate(sc, controller=c, engine="digital", supervisor=False)
+        peak = np.max(np.abs(r))
+        err = np.max(np.abs(np.array(ys) - d.y)) / peak
+        # the digital engine takes the actuator's displacement straight between samples (the
+        # element's semantics) and holds the element's output linearly into the mechanics;
+        # measured 1.2e-5 (fixed) and 1.4e-5 (str) of the peak (the element's reversals inside
+        # a sample, seen at the next one, the larger part). 1e-4 is a decade above and 30x
+        # below the engines' agreement; the hand-built loop with a delay one sample short is
+        # 5e-3 to 6e-3 away, with the sensor left out 6e-3 to 1.5e-2
+        assert err < 1e-4, (c, err)
+
+
+def test_the_hold_into_the_mechanics_is_within_its_bound():
+    # open loop, 0.5 V from rest: the digital plant against its own semantics integrated (the
+    # element's input straight between samples, its output the exact Duhem response to that
+    # ramp, the mechanics and the sensor integrated along it by DOP853 at 1e-12)
+    sc = pc.Scenario(P, t_end=2.0, hysteresis=H, mechanics=LAB["mechanics"],
+                     sensor=LAB["sensor"])
+    G = sc.sampled_plant()
+    dt, n = sc.dt, int(round(sc.t_end / sc.dt))
+    x, u, w, y, y_s = G.start(), [0.0], [0.0], [], []
+    for k in range(n):
+        y.append(G.output(x, k))
+        y_s.append(G.measured(x, k))
+        x = G.advance(x, 0.5, k)
+        u.append(G.plant.output(x[:-5], k + 1))  # the actuator: all but w, u and 3 states
+        w.append(H.step(w[-1], u[-1] - u[-2]))
+    mech, sens = (ct.ss(g) for g in (sc.mechanics, sc.sensor))
+    Am, Bm, Cm, Dm = (np.asarray(M, float) for M in (mech.A, mech.B, mech.C, mech.D))
+    As, Bs, Cs, Ds = (np.asarray(M, float) for M in (sens.A, sens.B, sens.C, sens.D))
+
+    def element(k, tau):
+        du = u[k + 1] - u[k]
+        return u[k] + du * tau - H.step(w[k], du * tau)
+
+    def post(t, z, k):
+        yh = element(k, t / dt)
+        ym = float(Cm[0] @ z[:2]) + Dm[0, 0] * yh
+        return np.concatenate([Am @ z[:2] + Bm[:, 0] * yh, As @ z[2:] + Bs[:, 0] * ym])
+
+    z, ref, ref_s, dev = np.zeros(3), [], [], 0.0
+    for k in range(n):
+        ym = float(Cm[0] @ z[:2]) + Dm[0, 0] * (u[k] - w[k])
+        ref.append(ym)
+        ref_s.append(float(Cs[0] @ z[2:]) + Ds[0, 0] * ym)
+        z = solve_ivp(post, (0.0, dt), z, args=(k,), method="DOP853", rtol=1e-12,
+                      atol=1e-18).y[:, -1]
+        # the hold's input error on this sample: the element's output off its chord, at most
+        # |w_k - s width| (chord - exp) at the worst tau (analysis: the exponential's chord)
+        lam = H.alpha * abs(u[k + 1] - u[k])
+        if lam > 0:
+            tau = -math.log(-math.expm1(-lam) / lam) / lam
+            s = math.copysign(H.width, u[k + 1] - u[k])
+            dev = max(dev, abs(w[k] - s) * (1 - tau * -math.expm1(-lam) - math.exp(-lam * tau)))
+    # the error of an LTI chain is at most the L1 norm of its impulse response times the sup of
+    # its input's error: the mode's (about 2/(pi zeta) = 12.7; the sensor's is 1)
+    T = np.linspace(0.0, 20.0, 200001)
+    _, h = ct.impulse_response(sc.mechanics, T)
+    l1 = float(np.sum(np.abs(h)) * (T[1] - T[0]))
+    peak = np.max(np.abs(ref))
+    err, err_s = np.max(np.abs(np.array(y) - ref)), np.max(np.abs(np.array(y_s) - ref_s))
+    assert err <= l1 * dev and err_s <= l1 * dev, (err, err_s, l1 * dev)
+    # measured: 1.6e-5 of the peak (1.3e-5 read by the sensor; the first samples' fast rise,
+    # lambda up to 0.4), within the bound, 3.2e-4; a seventh of the straight path's own error
+    # against the continuous chain on this run (1.1e-4)
+    assert l1 * dev < 1e-3 * peak
+    assert err > 0  # the hold is not exact for the exponential: the bound is what is tested
 
 
 def test_the_sampled_engine_refuses_the_element():

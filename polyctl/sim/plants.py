@@ -29,8 +29,10 @@ of whole samples on the voltage):
   integrated over each sample interval by :func:`scipy.integrate.solve_ivp`;
 - :class:`LargeSignalPlant`: the :class:`~polyctl.model.large_signal.LargeSignalActuator`
   integrated over each sample interval (a transport delay of whole samples as above);
-- :class:`HysteresisPlant`: any of them followed by a
-  :class:`~polyctl.model.hysteresis.Hysteresis` element on its output.
+- :class:`HysteresisPlant`: any of them (with its delay, without mechanics or a sensor)
+  followed by a :class:`~polyctl.model.hysteresis.Hysteresis` element on its output, then by
+  the mechanics and the sensor (sampled exactly for an element's output linear over each
+  sample).
 
 :meth:`polyctl.Scenario.sampled_plant` gives the plant of a scenario. The generic loop of
 :func:`polyctl.sim.digital_loop.run_loop` runs any controller against any of them; neither knows
@@ -882,19 +884,47 @@ class LargeSignalPlant:
 
 class HysteresisPlant:
     """A sampled plant whose output passes through a :class:`~polyctl.model.hysteresis.Hysteresis`
-    element: ``y_k = H(u)_k`` of the plant's outputs ``u_k``, the path between samples taken
-    straight (exact while the hysteresis-free output is monotone over each sample; a reversal
-    inside a sample is seen at the next sample).
+    element, then through the bender's mechanics and a sensor: ``y_h = H(u)`` of the plant's
+    output ``u``, the true displacement ``y = M(y_h)`` and the reading ``y_s = S(y)``.
 
-    The state is the plant's with the element's offset and last input appended.
+    The element's input path between samples is taken straight: ``u`` moves linearly from
+    ``u_k`` to ``u_{k+1}``, so ``y_h`` at the samples is the exact Duhem response while ``u`` is
+    monotone over each sample (a reversal inside a sample is seen at the next sample), and
+    between samples it is the exact response to that ramp, ``u_k + du tau - w(tau)``, ``w(tau) =
+    s width + (w_k - s width) exp(-alpha |du| tau)`` (``tau`` in ``[0, 1]``, ``s = sign(du)``).
+
+    The mechanics and the sensor (continuous LTI) are sampled exactly for an input linear over
+    each sample (a first-order hold: a ZOH of the chain behind an integrator of the held slope
+    ``(y_h,k+1 - y_h,k) / dt``). That is exact for the ramp of ``u``; ``w`` is exponential along
+    it, and its deviation from its chord, at most ``|w_k - s width| lambda^2 / 8`` for ``lambda =
+    alpha |du|`` (``width lambda^2 / 4`` at worst), is the input error the mechanics see: the
+    error of their output is at most that times the L1 norm of their impulse response.
+    ``tests/test_hysteresis.py`` measures the hold against this bound (1.6e-5 of the peak on
+    a step from rest, the first samples' fast rise) and the whole against an integration of the
+    continuous chain (the actuator's own path between samples, not its chord; 1.1e-4 on that
+    step, 1.2e-5 to 1.4e-5 in closed loop): the hold is a seventh of the straight path's error
+    or less.
+
+    The state is the plant's with the element's offset and last input appended, then the
+    states of the mechanics and of the sensor.
 
     Parameters
     ----------
     plant : object
-        A sampled plant of the protocol (without a sensor of its own: the element acts on its
-        true output).
+        A sampled plant of the protocol (without mechanics or a sensor of its own: the element
+        acts on its true output; its delay, if any, stays its own).
     hysteresis : Hysteresis
         The element.
+    mechanics : control.TransferFunction or control.StateSpace, optional
+        Continuous-time SISO LTI system after the element (:class:`ExtraDynamics`): its output
+        is the true displacement.
+    sensor : control.TransferFunction or control.StateSpace, optional
+        Continuous-time SISO LTI system on the measured signal only.
+
+    Raises
+    ------
+    TypeError, ValueError
+        Not a Hysteresis element, or mechanics or a sensor that :class:`ExtraDynamics` refuses.
 
     Examples
     --------
@@ -907,15 +937,33 @@ class HysteresisPlant:
     ...     x = G.advance(x, 1.0, k)
     >>> round(G.output(x, 1000), 3)          # 1 - w, w on its way to its saturation 0.1
     0.913
+
+    With a sensor of 0.1 s, the reading of a ramp lags it by 0.1 s:
+
+    >>> G = HysteresisPlant(LTIPlant(ct.tf([1.0], [1.0, 0.0]), 0.01),
+    ...                     pc.model.Hysteresis(0.1, 0.5), sensor=ct.tf([1.0], [0.1, 1.0]))
+    >>> x = G.start()
+    >>> for k in range(1000):
+    ...     x = G.advance(x, 1.0, k)
+    >>> round(G.output(x, 1000) - G.measured(x, 1000), 6)
+    0.1
     """
 
-    def __init__(self, plant, hysteresis: Hysteresis):
+    def __init__(self, plant, hysteresis: Hysteresis, mechanics=None, sensor=None):
         if not isinstance(hysteresis, Hysteresis):
             raise TypeError(f"hysteresis must be a polyctl.model.Hysteresis, got "
                             f"{type(hysteresis).__name__}")
+        extra = ExtraDynamics(mechanics, sensor)
         self.plant = plant
         self.hysteresis = hysteresis
-        self.dt = plant.dt
+        self.dt = dt = plant.dt
+        self._post = None
+        if extra.mechanics is not None or extra.sensor is not None:
+            # the chain behind an integrator: its state 0 is y_h, driven by the held slope
+            A, B, c_true, c_meas = extra.chain(np.zeros((1, 1)), np.ones(1), np.ones(1))
+            Ad, Bd = zoh(A, B[:, None], dt)
+            self._post = (Ad, Bd[:, 0] / dt, c_true, c_meas)
+        self._m = extra.nstates
 
     def start(self) -> np.ndarray:
         """The state at ``t = 0``: rest.
@@ -923,13 +971,19 @@ class HysteresisPlant:
         Returns
         -------
         numpy.ndarray
-            The plant's state, the offset [m] and the last input [m].
+            The plant's state, the offset [m], the last input [m] and the states of the
+            mechanics and the sensor.
         """
         x = self.plant.start()
-        return np.concatenate([x, [0.0, self.plant.output(x, 0)]])
+        return np.concatenate([x, [0.0, self.plant.output(x, 0)], np.zeros(self._m)])
+
+    def _chain_state(self, x):
+        """The chain's state: ``y_h``, then the mechanics' and the sensor's."""
+        m = self._m
+        return np.concatenate([[x[-m - 1] - x[-m - 2]], x[len(x) - m:]])
 
     def output(self, x: np.ndarray, k: int) -> float:
-        """The displacement at ``t_k``, after the element.
+        """The displacement at ``t_k``, after the element and the mechanics.
 
         Parameters
         ----------
@@ -943,10 +997,32 @@ class HysteresisPlant:
         float
             The displacement [m].
         """
-        return float(x[-1] - x[-2])
+        if self._post is None:
+            return float(x[-1] - x[-2])
+        return float(self._post[2] @ self._chain_state(x))
+
+    def measured(self, x: np.ndarray, k: int) -> float:
+        """What the sensor reads at ``t_k``, before the noise.
+
+        Parameters
+        ----------
+        x : numpy.ndarray
+            The state at ``t_k``.
+        k : int
+            The sample.
+
+        Returns
+        -------
+        float
+            The reading [m] (the true displacement without a sensor).
+        """
+        if self._post is None:
+            return float(x[-1] - x[-2])
+        return float(self._post[3] @ self._chain_state(x))
 
     def advance(self, x: np.ndarray, V: float, k: int) -> np.ndarray:
-        """The state at ``t_{k+1}``: the plant's, then the element along the move of its output.
+        """The state at ``t_{k+1}``: the plant's, the element along the move of its output, then
+        the mechanics and the sensor along the element's output.
 
         Parameters
         ----------
@@ -962,10 +1038,17 @@ class HysteresisPlant:
         numpy.ndarray
             The state at ``t_{k+1}``.
         """
-        xp = self.plant.advance(x[:-2], V, k)
+        m = self._m
+        n = len(x) - m
+        w0, u0 = float(x[n - 2]), float(x[n - 1])
+        xp = self.plant.advance(x[: n - 2], V, k)
         u = self.plant.output(xp, k + 1)
-        w = self.hysteresis.step(float(x[-2]), u - float(x[-1]))
-        return np.concatenate([xp, [w, u]])
+        w = self.hysteresis.step(w0, u - u0)
+        if self._post is None:
+            return np.concatenate([xp, [w, u]])
+        Ad, Bd, _, _ = self._post
+        z = Ad @ self._chain_state(x) + Bd * ((u - w) - (u0 - w0))
+        return np.concatenate([xp, [w, u], z[1:]])
 
     def parameters(self) -> dict:
         """The plant's parameters on each interval, where it gives them.

@@ -180,7 +180,8 @@ class Scenario:
     hysteresis : Hysteresis, optional
         A :class:`~polyctl.model.hysteresis.Hysteresis` element between the actuator's
         hysteresis-free displacement and its displacement (before ``mechanics``). It runs on the
-        ``"digital"`` engine (without a sensor or mechanics) and on the ``"interconnect"``
+        ``"digital"`` engine (with ``mechanics``, ``sensor`` and ``delay``:
+        :class:`~polyctl.sim.plants.HysteresisPlant`) and on the ``"interconnect"``
         engine (the actuator without schedule, a large-signal actuator, or a continuous LTI
         plant of your own); the batched sampled engine refuses it.
 
@@ -574,19 +575,19 @@ class Scenario:
         (12,)
         """
         dt = self.dt if dt is None else check_float(dt, "dt", "s", positive=True)
-        extra = ExtraDynamics(self.mechanics, self.sensor, self.delay_samples(dt))
-        if self.hysteresis is not None and (self.mechanics is not None or
-                                            self.sensor is not None):
-            raise ValueError(f"scenario {self.name or 'scenario'!r}: mechanics and sensor are "
-                             f"not run with a hysteresis element on the digital engine; run "
-                             f"engine='interconnect' or leave them out")
+        if self.hysteresis is None:
+            extra = ExtraDynamics(self.mechanics, self.sensor, self.delay_samples(dt))
+        else:  # the element acts on the actuator's displacement, the mechanics after it
+            extra = ExtraDynamics(delay_samples=self.delay_samples(dt))
         if self.large_signal is not None:
             plant = LargeSignalPlant(self.large_signal, dt, self.plant_modes, extra=extra)
         elif self.plant is not None:
             plant = sampled_user_plant(self.plant, dt, extra)
         else:
             plant = ModalActuatorPlant(self, dt, extra)
-        return plant if self.hysteresis is None else HysteresisPlant(plant, self.hysteresis)
+        if self.hysteresis is None:
+            return plant
+        return HysteresisPlant(plant, self.hysteresis, self.mechanics, self.sensor)
 
     @property
     def has_extra_dynamics(self) -> bool:
