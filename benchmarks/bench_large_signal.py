@@ -70,10 +70,10 @@ def main(quick: bool = False) -> None:
                          ("+ 5 Hz mode, 30 ms", ExtraDynamics(bender_mode(5.0), sensor_lag(0.03)))):
         G = {b: LargeSignalPlant(big, dt, extra=extra, backend=b) for b in ("numba", "numpy")}
         _run(G["numba"], V[:2])  # compile / load the cache outside the timing
-        tc, yc = best(lambda: _run(G["numba"], V), 3)
         m = max(10, n // 10)
-        tp, _ = best(lambda: _run(G["numpy"], V[:m]), 1)
-        tl, _ = best(lambda: _lsoda(G["numba"], V[:m], 1e-9, 1e-9), 1)
+        tc, yc = best(lambda G=G: _run(G["numba"], V), 3)
+        tp, _ = best(lambda G=G, m=m: _run(G["numpy"], V[:m]), 1)
+        tl, _ = best(lambda G=G, m=m: _lsoda(G["numba"], V[:m], 1e-9, 1e-9), 1)
         ref = _lsoda(G["numba"], V, 1e-12, 1e-14)
         err = float(np.max(np.abs(yc - ref)) / np.max(np.abs(ref)))
         per = tc / n
