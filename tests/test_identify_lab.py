@@ -97,17 +97,37 @@ def test_c_and_delta_together_are_reported_as_only_their_ratio():
         assert abs(ratio - 1.0) < 0.02, (i, ratio)
         for k in ("D", "R"):
             assert abs(getattr(fit.params, k) / getattr(true, k) - 1.0) < 0.02, (i, k)
+        # the parameters reported hold delta where it started, with C from C/delta there
+        assert fit.params.delta == P0.delta and "params hold delta" in fit.message
+        assert abs(fit.params.C / fit.params.delta / (true.C / true.delta) - 1.0) < 0.02, i
 
 
-def test_c_and_delta_raise_by_default_when_the_fit_loses_rank():
-    true = P0.scaled(D=1.3, R=0.8, C=1.2)
-    Z = _noisy(_impedance(true, F_SPARSE), np.random.default_rng(4))
-    try:
-        fit = idf.fit_impedance(F_SPARSE, Z, fit=("D", "R", "C", "delta"))
-    except ValueError as exc:
-        assert "C/delta" in str(exc)
-    else:
+def test_c_and_delta_fitted_together_report_c_at_a_known_delta():
+    # the call of the public API, fit=("D", "R", "C", "delta"), where delta is known (the
+    # starting point's): the fit says delta is not determined (success False), and its params,
+    # delta held, give D, R and C as the fit without delta does (within 2%: the target)
+    for i, true in enumerate(_family(6, seed=5, fields=("D", "R", "C"))):
+        Z = _noisy(_impedance(true, F_DENSE), np.random.default_rng(400 + i))
+        fit = idf.fit_impedance(F_DENSE, Z, initial=P0, fit=("D", "R", "C", "delta"))
         assert not fit.success and "C/delta" in fit.message
+        for k in ("D", "R", "C"):
+            assert abs(getattr(fit.params, k) / getattr(true, k) - 1.0) < 0.02, (i, k)
+
+
+def test_c_and_delta_are_reported_not_raised_when_the_fit_loses_their_rank():
+    # on 10 points a decade the noise takes the Jacobian's rank at the solution to 3 (C/delta's
+    # direction): reported as the poor determination is (success False, delta held in params),
+    # the same outcome whatever the noise does, not a ValueError at one seed and a result at another
+    true = P0.scaled(D=1.3, R=0.8, C=1.2)
+    for seed in range(4):
+        Z = _noisy(_impedance(true, F_SPARSE), np.random.default_rng(seed))
+        fit = idf.fit_impedance(F_SPARSE, Z, fit=("D", "R", "C", "delta"))
+        assert not fit.success and "C/delta" in fit.message and fit.params.delta == P0.delta
+        # D, R and C as the fit at the known delta gives them (within 2.4% at 10 points a decade,
+        # the worst of a family of 20: test_impedance_fit_at_ten_points_a_decade_is_within_its_
+        # standard_errors; 3% leaves a margin for these four seeds)
+        for k in ("D", "R", "C"):
+            assert abs(getattr(fit.params, k) / getattr(true, k) - 1.0) < 0.03, (seed, k)
 
 
 @pytest.mark.parametrize("band", [(1.0, 100.0), (10.0, 100.0)])

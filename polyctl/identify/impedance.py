@@ -411,7 +411,10 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
         Fields to fit. Default :data:`IMPEDANCE_FIT` ``("D", "R", "C")``; ``Cm`` does not enter the
         impedance and is refused (``ValueError``); ``h`` with ``delta`` and ``D`` is an exact
         invariance (``ValueError``, or held with ``singular="fix"``); ``C`` with ``delta`` is
-        determined only as ``C/delta`` below ``D/delta^2``, which ``max_rel_stderr`` reports.
+        determined only as ``C/delta`` below ``D/delta^2``, which ``max_rel_stderr`` reports:
+        the fit then fails (``success=False``, the message names ``C/delta``) and its ``params``
+        are those of the fit with ``delta`` held at ``initial`` (``C`` from ``C/delta`` there:
+        right only if that ``delta`` is), not the undetermined pair.
     weights : float or array_like of shape (n,), optional
         Inverse standard deviation of the noise of ``log Z`` [1/neper] (100 for 1% noise); zero
         drops a point. Default 1.
@@ -423,7 +426,8 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
         variance; a chi-square check of the residuals).
     singular : {"raise", "fix"}
         An exact invariance among ``fit``: raise a ``ValueError`` naming it, or hold it at
-        ``initial``.
+        ``initial``. ``C`` with ``delta``, whose rank the noise may take at the solution, is
+        reported as above either way (``success=False``), not raised.
     rank_rtol : float
         Singular values of the Jacobian below this share of the largest count as zero [1].
     max_rel_stderr : float
@@ -511,11 +515,23 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
     scale = float(np.sqrt(2 * np.sum(wts**2)))
     data = {"omega": w, "displacement": None, "admittance": y, "weights": {"admittance": wts},
             "f_hz": f, "impedance": z}
-    res = run("frequency", residual, initial, free, singular, rank_rtol, absolute_sigma,
-              max_nfev, _impedance_hint, data, n_weighted, null=null, segments=segments,
-              scale=scale, bad_fit="flag")
+    args = (residual, initial, free)
+    rest = (rank_rtol, absolute_sigma, max_nfev, _impedance_hint, data, n_weighted)
+    pair = {"C", "delta"} <= set(free)
+    try:
+        res = run("frequency", *args, singular, *rest, null=null, segments=segments,
+                  scale=scale, bad_fit="flag")
+        lost = ""
+    except ValueError as exc:
+        # C and delta free: the rank the data lose is theirs (below D/delta^2), by noise at one
+        # solution and not at another; reported as their poor determination is, not raised
+        if not (pair and "C/delta" in str(exc)):
+            raise
+        res = run("frequency", *args, "fix", *rest, null=null, segments=segments, scale=scale,
+                  bad_fit="flag")
+        lost = str(exc).split(": ", 1)[-1]
     problems = list(res.problems)
-    extra = _poor_problem(res, limit)
+    extra = _poor_problem(res, limit) or lost
     if extra:
         problems.append(extra)
     if problems and bad_fit == "raise":
@@ -524,8 +540,20 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
     if extra:
         message = (f"{message}; NOT a good fit: {extra}" if res.success
                    else f"{message}; {extra}")
-    return dataclasses.replace(res, problems=tuple(problems), success=res.success and not extra,
-                               message=message)
+    params = res.params
+    if extra and pair and (lost or max(res.rel_stderr["C"], res.rel_stderr["delta"]) > limit):
+        # the data fix C/delta, not each: the parameters reported hold delta where it started
+        held = fit_impedance(f, admittance=y, initial=initial,
+                             fit=tuple(k for k in free if k != "delta"), weights=weights,
+                             absolute_sigma=absolute_sigma, singular=singular,
+                             rank_rtol=rank_rtol, max_rel_stderr=limit, max_nfev=max_nfev,
+                             check_units=False)
+        if held.success:
+            params = held.params
+            message += (f"; params hold delta at its initial {initial.delta:.4g} m (C = "
+                        f"{params.C:.4g} F from C/delta there, right only if delta is)")
+    return dataclasses.replace(res, params=params, problems=tuple(problems),
+                               success=res.success and not extra, message=message)
 
 
 @dataclass(frozen=True, eq=False)
