@@ -8,6 +8,7 @@ from scipy.integrate import solve_ivp
 import polyctl as pc
 from polyctl import compiled
 from polyctl.model.large_signal import LargeSignalActuator
+from polyctl.sim import controllers as controllers_mod
 from polyctl.sim.plants import LargeSignalPlant
 
 P = pc.ActuatorParams.paper()
@@ -261,3 +262,55 @@ def test_the_sampled_plant_agrees_with_python_control_integrating_the_io_system(
     # two integrations of one model (the compiled Dormand-Prince pair at 1e-9, LSODA through
     # python-control at 1e-11): within 1e-8 of the stroke (measured 7.6e-11)
     assert np.max(np.abs(np.array(y) - resp.outputs[0])) < 1e-8 * np.max(np.abs(y))
+
+
+def test_both_sampled_data_engines_equal_a_hand_built_python_control_loop():
+    # the large stroke with a 2 Hz bender mode, a 20 ms sensor and 2 samples of delay, built by
+    # hand: python-control's interconnect of the large-signal io_system with the mechanics and
+    # the sensor, integrated over each sample by input_output_response (LSODA at 1e-11) with
+    # the voltage of a FIFO held, and the package's DigitalPhysical (frozen) and DigitalSTR
+    # (fixed) stepped on the sensor's reading
+    big = LargeSignalActuator.illustrative(P)
+    n_modes, dt = 6, 0.01
+    mech = ct.tf([(4 * np.pi) ** 2], [1.0, 0.4 * np.pi, (4 * np.pi) ** 2])
+    laser = ct.tf([50.0], [1.0, 50.0])
+    sc = pc.scenarios.large_stroke(t_end=3.0, model=big, n_modes=n_modes, mechanics=mech,
+                                   sensor=laser, delay=0.02)
+    act = big.io_system(n_modes, name="act")
+    chain = ct.interconnect(
+        [act, ct.ss(mech, inputs="u", outputs="y", name="mech"),
+         ct.ss(laser, inputs="u", outputs="y", name="laser")],
+        connections=[["mech.u", "act.y"], ["laser.u", "mech.y"]],
+        inplist=["act.V"], inputs=["V"], outlist=["mech.y", "laser.y"], outputs=["y", "ys"],
+        ignore_outputs=["act.I"])
+    n = int(round(sc.t_end / dt))
+    r, _ = sc.input_samples(np.arange(n + 1) * dt)
+
+    def by_hand(ctrl):
+        x = np.zeros(chain.nstates)
+        fifo = [0.0, 0.0]
+        ys = []
+        for k in range(n + 1):
+            out = chain.output(0.0, x, [0.0])
+            ys.append(float(out[0]))
+            fifo.append(ctrl.step(float(out[1]), r[k]))
+            resp = ct.input_output_response(chain, [0.0, dt], np.full(2, fifo.pop(0)), X0=x,
+                                            solve_ivp_method="LSODA",
+                                            solve_ivp_kwargs={"rtol": 1e-11, "atol": 1e-14})
+            x = resp.states[:, -1]
+        return np.array(ys)
+
+    amp = sc.reference_amplitude
+    for name in ("physical_fixed", "fixed"):
+        ctrl = controllers_mod.digital_controller(name, sc, dt)
+        hand = by_hand(ctrl)
+        for engine in ("digital", "sampled"):
+            opts = {"supervisor": False} if engine == "digital" else {}
+            res = pc.simulate(sc, name, engine=engine, **opts)
+            # the same controller arithmetic on two integrations of one chain (the compiled
+            # Dormand-Prince pair at 1e-9, LSODA at 1e-11): measured 9e-11 (physical_fixed) and
+            # 8e-13 (fixed) of the reference peak; 1e-6 is the plants' bound of 1e-8 of the
+            # stroke (test_the_sampled_plant_agrees_with_python_control...) with a hundredfold
+            # for the loop's gain on it, far below a delay one sample off or a sensor left out
+            err = float(np.max(np.abs(hand - res.y))) / amp
+            assert err < 1e-6, (name, engine, err)
