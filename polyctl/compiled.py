@@ -1701,6 +1701,17 @@ def _first_call(fn, what: str, args):
     return out
 
 
+def _ready_call(fn, ready: list, what: str, args):
+    """``fn(*args)`` of a kernel stepped one sample at a time: straight once ``ready`` (a list,
+    non-empty once ``fn`` is compiled or loaded in this process), else through
+    :func:`_first_call`, marking it ready."""
+    if ready:
+        return fn(*args)
+    out = _first_call(fn, what, args)
+    ready.append(True)
+    return out
+
+
 def _cached(fn) -> bool:
     """Whether numba's on-disk cache already holds ``fn`` (then the first call only loads it)."""
     try:
@@ -1761,11 +1772,7 @@ def digital_measured(*args, backend: str = "numba") -> tuple:
     """
     if backend == "numpy":
         return _python_names["_digital_measured"](*args)
-    if _digital_ready:
-        return _digital(*args)
-    out = _first_call(_digital, "DigitalSTR's step", args)
-    _digital_ready.append(True)
-    return out
+    return _ready_call(_digital, _digital_ready, "DigitalSTR's step", args)
 
 
 def python_kernel(name: str):
@@ -1922,11 +1929,7 @@ def physical_sample(*args) -> tuple:
     >>> d.backend == ("numba" if compiled.AVAILABLE else "numpy")
     True
     """
-    if _physical_ready:
-        return _physical_sample(*args)
-    out = _first_call(_physical_sample, "DigitalPhysical's step", args)
-    _physical_ready.append(True)
-    return out
+    return _ready_call(_physical_sample, _physical_ready, "DigitalPhysical's step", args)
 
 
 def large_signal_advance(*args, backend: str = "numba") -> int:
@@ -1963,11 +1966,7 @@ def large_signal_advance(*args, backend: str = "numba") -> int:
     """
     if backend == "numpy":
         return _python_names["_ls_advance"](*args)
-    if _plant_ready:
-        return _ls_advance(*args)
-    out = _first_call(_ls_advance, "the large-signal plant", args)
-    _plant_ready.append(True)
-    return out
+    return _ready_call(_ls_advance, _plant_ready, "the large-signal plant", args)
 
 
 _plant_ready = []  # non-empty once the large-signal plant is compiled or loaded in this process
