@@ -45,6 +45,7 @@ MODULES = [
     "polyctl.identify.design",
     "polyctl.identify.dynamics",
     "polyctl.identify.frequency",
+    "polyctl.identify.hysteresis",
     "polyctl.identify.identifiability",
     "polyctl.identify.impedance",
     "polyctl.identify.lsq",

@@ -57,6 +57,7 @@ from . import (
     design,
     dynamics,
     frequency,
+    hysteresis,
     identifiability,
     impedance,
     lsq,
@@ -67,6 +68,7 @@ from . import (
 from .design import design_settings, fit_uncertainty
 from .dynamics import DynamicsFit, fit_extra_dynamics
 from .frequency import DEFAULT_FIT, fit_frequency_response
+from .hysteresis import HysteresisFit, fit_hysteresis, linear_displacement
 from .impedance import BiasFit, fit_bias_curves, fit_impedance
 from .plot import fit_plot
 from .result import Combination, FitResult, Identifiability
@@ -75,10 +77,11 @@ from .step import fit_step_response
 __all__ = [
     "fit_frequency_response", "fit_step_response", "DEFAULT_FIT",
     "fit_impedance", "fit_bias_curves", "BiasFit", "fit_extra_dynamics", "DynamicsFit",
+    "fit_hysteresis", "HysteresisFit", "linear_displacement",
     "FitResult", "Identifiability", "Combination",
     "fit_plot", "design_settings", "fit_uncertainty",
-    "checks", "design", "dynamics", "frequency", "identifiability", "impedance", "lsq", "plot",
-    "result", "step",
+    "checks", "design", "dynamics", "frequency", "hysteresis", "identifiability", "impedance",
+    "lsq", "plot", "result", "step",
 ]
 
 
