@@ -125,9 +125,10 @@ def test_the_fitted_inverse_cuts_the_hysteresis_error_as_the_true_one():
     plain = err(make())
     true = err(HysteresisCompensator(make(), H))
     fitted = err(HysteresisCompensator(make(), fit.hysteresis))
-    # the fitted element's errors (0.3% width, 0.7% stroke here) move its inverse by
-    # ~0.03 um against the true inverse's 0.61 um left: within 5% of the true reduction
-    # (measured 7.63x against 7.67x)
+    # the fitted element is off by 0.3% in width (0.015 um of its 5 um) and 0.1% in stroke
+    # (standard errors 0.3%, 0.7%), small against the 0.61 um of hysteresis error the true
+    # inverse leaves (the loop's own lag): within 5% of the true reduction (measured 7.63x
+    # against 7.67x)
     assert plain / fitted > 0.95 * (plain / true)
     assert plain / true > 5.0  # and the inverse does matter (test_hysteresis: 7.7x)
 

@@ -24,10 +24,14 @@ Any subset of the six fields of :class:`~polyctl.ActuatorParams` is free; the ot
 :meth:`FitResult.design` (:class:`polyctl.STRSettings` for the fitted plant, bounds widened by
 the fit's uncertainty).
 
+:func:`fit_hysteresis` fits the Duhem element :class:`polyctl.model.Hysteresis` to a measured
+displacement and the hysteresis-free one (:class:`HysteresisFit`; :func:`linear_displacement`
+gives the latter from a voltage record and a linear model), :mod:`.hysteresis`.
+
 Modules, in the direction of their imports: :mod:`.checks` (argument checks), :mod:`.plot` and
 :mod:`.design` (functions of a fit's data) -> :mod:`.result` (result types) ->
 :mod:`.identifiability` -> :mod:`.lsq` (the least-squares driver) -> :mod:`.frequency`,
-:mod:`.step` (the two fits) -> :mod:`.impedance` -> :mod:`.dynamics`.
+:mod:`.step` (the two fits) -> :mod:`.impedance` -> :mod:`.dynamics`, :mod:`.hysteresis`.
 
 Identifiability
 ---------------

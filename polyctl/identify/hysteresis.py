@@ -14,17 +14,19 @@ How it is fitted
 The offset is linear in the width: ``w = width * g(alpha)``, where ``g`` is the offset of the
 element of unit width (along each monotone piece ``g`` moves to
 ``s + (g - s) exp(-alpha |u - u_start|)``, ``s`` the piece's direction, exactly as
-:meth:`Hysteresis.step`). So for each stroke the best width is a projection, and a grid of
-strokes over ``1e-3`` to ``1e3`` times the range of ``u`` gives the start without a guess. The
-fit is then Levenberg-Marquardt-like (:func:`scipy.optimize.least_squares`, ``"trf"``) in
-``(log stroke, logit(2 beta))``, so that ``beta < 1/2`` holds everywhere, with the exact
-Jacobian (the derivative of ``g`` with respect to ``alpha`` runs along the same pieces).
+:meth:`~polyctl.model.hysteresis.Hysteresis.step`). So for each stroke the best width is a
+projection, and a grid of strokes over ``1e-3`` to ``1e3`` times the range of ``u`` gives the
+start without a guess. The fit is then a trust-region least-squares search
+(``scipy.optimize.least_squares``, ``"trf"``) in ``(log stroke, logit(2 beta))``, so that
+``beta < 1/2`` holds everywhere, with the exact Jacobian (the derivative of ``g`` with respect
+to ``alpha`` runs along the same pieces); the standard errors are from that Jacobian.
 
 What the data determine
 -----------------------
-- ``u`` must reverse: along one monotone piece from rest ``y`` is ``u - width (1 - exp(-u/stroke))``
-  only if the record starts at rest at ``u = 0``, which a lab record seldom does; a record whose
-  ``u`` does not come back by :data:`MIN_REVERSAL` of its range is refused (``ValueError``).
+- ``u`` must reverse: along a single monotone piece the element shows only as the first rise
+  from rest, ``y = u - width (1 - exp(-u/stroke))``, which holds only for a record that starts
+  at rest at ``u = 0`` (a lab record seldom does); a record whose ``u`` does not come back by
+  :data:`MIN_REVERSAL` of its range is refused (``ValueError``).
 - A loop narrower than the noise is not resolved: when the loop's height over the record (twice
   the element's largest offset) is below the RMS residual, or the width's relative standard
   error exceeds ``max_rel_stderr``, the fit fails (``success=False``) saying so. The first test
@@ -37,8 +39,9 @@ What the data determine
   determine ``beta = width/stroke`` but not ``width`` and ``stroke`` apart. The fit reports
   ``beta`` with its standard error and fails naming the stroke's (large) standard error.
 
-The element starts at rest (``w = 0`` at ``u = 0``, as :meth:`Hysteresis.apply`): give ``u`` and
-``y`` from a record that starts at rest, or weight the first samples out (``weights`` 0 there).
+The element starts at rest (``w = 0`` at ``u = 0``, as
+:meth:`~polyctl.model.hysteresis.Hysteresis.apply`): give ``u`` and ``y`` from a record that
+starts at rest, or weight the first samples out (``weights`` 0 there).
 Noise in ``u`` is motion of the element's input: its small reversals pull ``w`` towards 0 (the
 dither that linearises a loop), so ``u`` should be smooth (a model's output, or filtered).
 """
@@ -99,8 +102,8 @@ def _pieces(u: np.ndarray) -> list[tuple[int, int, float, float]]:
 
 def _unit_offset(u: np.ndarray, pieces, alpha: np.ndarray, derivative: bool = False):
     """``g`` (and ``dg/dalpha``) of the element of unit width at each ``alpha`` [1/m]: arrays of
-    shape ``alpha.shape + u.shape``, exact (:meth:`Hysteresis.step` composed along each
-    monotone piece)."""
+    shape ``alpha.shape + u.shape``, exact (``Hysteresis.step`` composed along each monotone
+    piece)."""
     alpha = np.asarray(alpha, float)[..., None]
     g = np.empty(alpha.shape[:-1] + u.shape)
     h = np.empty_like(g) if derivative else None
