@@ -191,6 +191,26 @@ def test_a_stroke_far_beyond_the_range_of_u_determines_only_beta():
     assert abs(fit.beta / H.beta - 1) < 3 * fit.rel_std_errors["beta"]
 
 
+def test_noise_in_u_fails_the_fit_by_name():
+    u = sine_u(0.001, 5)
+    H = Hysteresis(1e-5, 5e-5)
+    y = noisy(H, u, seed=0)
+    for level, ok in ((3e-5, True), (1e-4, False), (1e-2, False)):
+        un = u + level * AMP * np.random.default_rng(1).standard_normal(u.size)
+        fit = pc.identify.fit_hysteresis(un, y)
+        # noise of 1e-4 of the amplitude biases the stroke by 9% with a standard error of
+        # 0.1% (measured): the jitter check must catch it; 3e-5 biases it by 0.8% (passes)
+        assert fit.success is ok, (level, fit.message)
+        assert ("u is noisy" in fit.message) is (not ok)
+        if ok:
+            assert abs(fit.stroke / H.stroke - 1) < 0.02
+    # a clean sine and the actuator's own response lose less than 0.1% of their path
+    assert pc.identify.hysteresis.jitter_share(u) < 1e-3
+    t = np.arange(0.0, 30.0, 0.01)
+    assert pc.identify.hysteresis.jitter_share(
+        pc.identify.linear_displacement(P, t, np.sin(2 * np.pi * 0.1 * t))) < 1e-3
+
+
 def test_bad_input_is_refused_naming_the_argument():
     u = sine_u(0.01, 2)
     y = Hysteresis(1e-5, 5e-5).apply(u)

@@ -43,7 +43,10 @@ The element starts at rest (``w = 0`` at ``u = 0``, as
 :meth:`~polyctl.model.hysteresis.Hysteresis.apply`): give ``u`` and ``y`` from a record that
 starts at rest, or weight the first samples out (``weights`` 0 there).
 Noise in ``u`` is motion of the element's input: its small reversals pull ``w`` towards 0 (the
-dither that linearises a loop), so ``u`` should be smooth (a model's output, or filtered).
+dither that linearises a loop), so ``u`` should be smooth (a model's output, or filtered). A
+``u`` with noise of 0.1% of its amplitude at 1 kHz makes the fit return a loop three times too
+wide with a standard error of 0.1%; the fit therefore fails when more than :data:`MAX_JITTER` of
+the path of ``u`` is in small reversals (:func:`jitter_share`).
 """
 
 from __future__ import annotations
@@ -64,8 +67,8 @@ from ..sim.plants import LTIPlant, check_user_plant
 from .checks import UNIT_GAIN_RATIO, check_real_series, check_weight
 from .impedance import MAX_REL_STDERR
 
-__all__ = ["MIN_SAMPLES", "MIN_REVERSAL", "HysteresisFit", "fit_hysteresis",
-           "linear_displacement"]
+__all__ = ["MIN_SAMPLES", "MIN_REVERSAL", "MAX_JITTER", "JITTER_BANDS", "HysteresisFit",
+           "fit_hysteresis", "linear_displacement", "jitter_share"]
 
 #: Fewest samples :func:`fit_hysteresis` accepts [1]: two parameters and a residual's worth of
 #: samples on each side of a reversal.
@@ -73,6 +76,16 @@ MIN_SAMPLES = 10
 #: Smallest return of ``u`` after a turn, as a share of its range [1], for the record to contain a
 #: reversal (a monotone record's noise aside).
 MIN_REVERSAL = 0.02
+
+#: Largest share of the path of ``u`` (its total variation) in small reversals for the fit to
+#: pass [1] (:func:`jitter_share`): noise in ``u`` drives the element, biasing the width and the
+#: stroke by about 1.7 and 3.5 times the share (measured at shares of 0.26-2.5% on a 0.1 Hz sine
+#: at 1 kHz), so 0.5% keeps the bias below 2% (a clean sine's share is below 0.1%). Noise far
+#: beyond the bands (tens of percent of the range) is not caught by this measure.
+MAX_JITTER = 0.005
+#: Half-widths of the dead bands that measure the small reversals, as shares of the range of
+#: ``u`` [1].
+JITTER_BANDS = (0.0005, 0.005)
 
 # The search's limits on log(stroke / range(u)) and on logit(2 beta).
 _LOG_STROKE = (math.log(1e-4), math.log(1e4))
@@ -331,6 +344,56 @@ class HysteresisFit:
         return ax
 
 
+def jitter_share(u: ArrayLike) -> float:
+    """Share of the path of ``u`` (its total variation) in small reversals [1].
+
+    A play (dead-band) operator of half-width ``r`` follows every reversal of ``u`` larger than
+    ``2 r`` and none smaller; its path is that of ``u`` less the small reversals, and less ``2 r``
+    at each of its own turns. The share is the largest over the half-widths
+    :data:`JITTER_BANDS` (times the range of ``u``) of what is missing beyond those turns. Small
+    reversals are what noise in ``u`` adds; the element takes them as motion (they pull its
+    offset towards 0), so a share above :data:`MAX_JITTER` fails :func:`fit_hysteresis`.
+
+    Parameters
+    ----------
+    u : array_like
+        Samples [m], 1-D.
+
+    Returns
+    -------
+    float
+        The share [1], 0 for a path without small reversals.
+
+    Examples
+    --------
+    >>> u = np.sin(np.linspace(0.0, 6 * np.pi, 3001))
+    >>> jitter_share(u) < 1e-3
+    True
+    >>> noisy = u + 1e-3 * np.random.default_rng(0).standard_normal(u.size)
+    >>> jitter_share(noisy) > MAX_JITTER              # 2.6%: the fit would fail on it
+    True
+    """
+    x = np.asarray(u, float).ravel()
+    total = float(np.sum(np.abs(np.diff(x))))
+    if total == 0.0:
+        return 0.0
+    steps = x[1:].tolist()
+    share = 0.0
+    for band in JITTER_BANDS:
+        r = band * float(np.ptp(x))
+        p, path, turns, last = float(x[0]), 0.0, 0, 0.0
+        for xi in steps:
+            q = min(max(p, xi - r), xi + r)
+            if q != p:
+                way = 1.0 if q > p else -1.0
+                turns += last != 0.0 and way != last
+                last = way
+                path += abs(q - p)
+                p = q
+        share = max(share, (total - path - 2.0 * r * turns) / total)
+    return max(0.0, share)
+
+
 def _check_initial(initial) -> tuple[float, float] | None:
     if initial is None:
         return None
@@ -473,12 +536,16 @@ def fit_hysteresis(u: ArrayLike, y: ArrayLike, *, initial: Hysteresis | tuple | 
     target = un - yn  # the offset w the data show, per unit of range
 
     if start is None:  # a grid of strokes, each with its projected width
-        G = _unit_offset(un, pieces, 1.0 / _GRID)
-        gw = G * wn
         tw = target * wn
-        W = np.clip((gw @ tw) / np.maximum(np.einsum("ij,ij->i", gw, gw), 1e-300),
-                    1e-12 * _GRID, 0.499 * _GRID)
-        cost = np.sum((tw - W[:, None] * gw) ** 2, axis=1)
+        W, cost = np.empty(_GRID.size), np.empty(_GRID.size)
+        chunk = max(1, int(2e6 // un.size))  # strokes at a time: ~16 MB per array
+        for a in range(0, _GRID.size, chunk):
+            grid = _GRID[a:a + chunk]
+            gw = _unit_offset(un, pieces, 1.0 / grid) * wn
+            Wc = np.clip((gw @ tw) / np.maximum(np.einsum("ij,ij->i", gw, gw), 1e-300),
+                         1e-12 * grid, 0.499 * grid)
+            W[a:a + chunk] = Wc
+            cost[a:a + chunk] = np.sum((tw - Wc[:, None] * gw) ** 2, axis=1)
         i = int(np.argmin(cost))
         stroke0, beta0 = float(_GRID[i]), float(W[i] / _GRID[i])
     else:
@@ -570,6 +637,13 @@ def fit_hysteresis(u: ArrayLike, y: ArrayLike, *, initial: Hysteresis | tuple | 
     elif rel["stroke"] > limit:
         problems.append(f"the data do not determine the stroke (relative standard error "
                         f"{rel['stroke']:.3g}, above max_rel_stderr={limit:g})")
+    jitter = jitter_share(uu[used])
+    if jitter > MAX_JITTER:
+        problems.append(
+            f"u is noisy: {jitter:.2%} of its path is in small reversals (above "
+            f"MAX_JITTER={MAX_JITTER:.1%}, jitter_share); the element takes them as "
+            f"motion, which pulls its offset towards 0, so the fitted loop is not the record's: "
+            f"smooth u (a model's output from the voltage, a filtered charge) and fit again")
     if sol.x[0] <= _LOG_STROKE[0] + 1e-6:
         problems.append(f"the stroke ran to the search's lower limit ({stroke:.3g} m, 1e-4 of "
                         f"the range of u): the loop turns within a sample; sample faster")
