@@ -1,7 +1,6 @@
 """Fit of the Duhem hysteresis element from the hysteresis-free and the measured displacement."""
 
 import control as ct
-import matplotlib
 import numpy as np
 import pytest
 
@@ -9,8 +8,6 @@ import polyctl as pc
 from polyctl.identify.hysteresis import _pieces, _unit_offset
 from polyctl.model.hysteresis import Hysteresis
 from polyctl.regulator.compensation import HysteresisCompensator
-
-matplotlib.use("Agg")
 
 P = pc.ActuatorParams.paper()
 AMP = 1e-4  # [m] amplitude of u
@@ -252,8 +249,6 @@ def test_weights_leave_samples_out_and_plot_draws_the_loop():
     assert abs(fit.width / H.width - 1) < 1e-8  # the rest is exact: as noise-free
     ax = fit.plot()
     assert [ln.get_label() for ln in ax.get_lines()] == ["measured", "fitted element", "y = u"]
-    import matplotlib.pyplot as plt
-    plt.close(ax.figure)
     with pytest.raises(TypeError, match="ax must be matplotlib Axes"):
         fit.plot(ax=3)
 
