@@ -24,10 +24,14 @@ Any subset of the six fields of :class:`~polyctl.ActuatorParams` is free; the ot
 :meth:`FitResult.design` (:class:`polyctl.STRSettings` for the fitted plant, bounds widened by
 the fit's uncertainty).
 
+:func:`fit_hysteresis` fits the Duhem element :class:`polyctl.model.Hysteresis` to a measured
+displacement and the hysteresis-free one (:class:`HysteresisFit`; :func:`linear_displacement`
+gives the latter from a voltage record and a linear model), :mod:`.hysteresis`.
+
 Modules, in the direction of their imports: :mod:`.checks` (argument checks), :mod:`.plot` and
 :mod:`.design` (functions of a fit's data) -> :mod:`.result` (result types) ->
 :mod:`.identifiability` -> :mod:`.lsq` (the least-squares driver) -> :mod:`.frequency`,
-:mod:`.step` (the two fits) -> :mod:`.impedance` -> :mod:`.dynamics`.
+:mod:`.step` (the two fits) -> :mod:`.impedance` -> :mod:`.dynamics`, :mod:`.hysteresis`.
 
 Identifiability
 ---------------
@@ -57,6 +61,7 @@ from . import (
     design,
     dynamics,
     frequency,
+    hysteresis,
     identifiability,
     impedance,
     lsq,
@@ -67,6 +72,7 @@ from . import (
 from .design import design_settings, fit_uncertainty
 from .dynamics import DynamicsFit, fit_extra_dynamics
 from .frequency import DEFAULT_FIT, fit_frequency_response
+from .hysteresis import HysteresisFit, fit_hysteresis, linear_displacement
 from .impedance import BiasFit, fit_bias_curves, fit_impedance
 from .plot import fit_plot
 from .result import Combination, FitResult, Identifiability
@@ -75,10 +81,11 @@ from .step import fit_step_response
 __all__ = [
     "fit_frequency_response", "fit_step_response", "DEFAULT_FIT",
     "fit_impedance", "fit_bias_curves", "BiasFit", "fit_extra_dynamics", "DynamicsFit",
+    "fit_hysteresis", "HysteresisFit", "linear_displacement",
     "FitResult", "Identifiability", "Combination",
     "fit_plot", "design_settings", "fit_uncertainty",
-    "checks", "design", "dynamics", "frequency", "identifiability", "impedance", "lsq", "plot",
-    "result", "step",
+    "checks", "design", "dynamics", "frequency", "hysteresis", "identifiability", "impedance",
+    "lsq", "plot", "result", "step",
 ]
 
 
