@@ -6,6 +6,7 @@ the 30 s study shortened), about a minute on two cores."""
 
 import math
 
+import control as ct
 import pytest
 
 import polyctl as pc
@@ -46,6 +47,8 @@ def test_the_family_has_every_effect_on_the_paper_case():
     assert by["limit 0.4 V"].str_settings.v_limit == 0.4
     # the voltage limit reaches the physical controllers too
     assert pc.sim.physical_settings(by["limit 0.4 V"], "physical").v_limit == 0.4
+    # creep: a slow extra gain of 20% as mechanics, DC gain 1.2
+    assert float(ct.dcgain(by["creep 20%"].mechanics)) == pytest.approx(1.2, rel=1e-12)
     c = by["combined"]
     assert c.mechanics is not None and c.sensor is not None and c.delay_samples() == 3
     with pytest.raises(ValueError, match="unknown lab effects"):

@@ -32,10 +32,10 @@ from .scenario import Scenario, physical_settings
 from .scenarios import large_stroke, paper, paper_nominal
 from .sweeps import SweepFailure, SweepWarning, metrics_only, sweep
 
-__all__ = ["LabEffect", "LabEffectsTable", "bender_mode", "sensor_lag", "lab_effects",
+__all__ = ["LabEffect", "LabEffectsTable", "bender_mode", "creep", "sensor_lag", "lab_effects",
            "physical_design_for", "ScenarioTable",
            "lab_effects_table", "LAB_EFFECT_NAMES", "NONLINEAR_EFFECT_NAMES", "DIVERGED_PCT",
-           "STUDY_CONTROLLERS", "ERROR_FROM"]
+           "STUDY_CONTROLLERS", "ERROR_FROM", "CREEP_TAU"]
 
 #: Controllers the study compares by default.
 STUDY_CONTROLLERS = ("str", "fixed", "physical", "physical_fixed")
@@ -51,7 +51,7 @@ MODE_ZETA = 0.05
 #: Names of the scenarios of :func:`lab_effects`, in order.
 LAB_EFFECT_NAMES = ("ideal", "mode 5 Hz", "mode 3 Hz", "mode 2 Hz", "mode 1 Hz",
                     "sensor 30 ms", "sensor 200 ms", "delay 1", "delay 3", "delay 10",
-                    "delay 20", "noise 3%", "limit 0.4 V", "combined", "large signal",
+                    "delay 20", "noise 3%", "limit 0.4 V", "creep 20%", "combined", "large signal",
                     "hysteresis", "large stroke", "lab actuator")
 
 #: The effects of :data:`LAB_EFFECT_NAMES` whose plant is nonlinear (a large-signal actuator, a
@@ -83,6 +83,11 @@ class LabEffect(NamedTuple):
     scenario: Scenario
 
 
+#: Time constant [s] of the study's creep (:func:`creep`): illustrative, of the order of the
+#: tens of seconds over which PPy trilayers creep under a held voltage.
+CREEP_TAU = 10.0
+
+
 def bender_mode(f_hz: float, zeta: float = MODE_ZETA) -> ct.TransferFunction:
     """A mechanical mode of the bender: ``w^2 / (s^2 + 2 zeta w s + w^2)``, unit DC gain.
 
@@ -109,6 +114,39 @@ def bender_mode(f_hz: float, zeta: float = MODE_ZETA) -> ct.TransferFunction:
     z = check_float(zeta, "zeta", "1", positive=True)
     w = 2.0 * math.pi * f
     return ct.tf([w * w], [1.0, 2.0 * z * w, w * w])
+
+
+def creep(fraction: float, tau: float) -> ct.TransferFunction:
+    """Viscoelastic creep of the bender: ``1 + fraction / (tau s + 1)``, as ``mechanics``.
+
+    A Kelvin-Voigt element in series with the elastic response (the kind of model Alici and
+    Huynh, IEEE/ASME Trans. Mechatronics 12(1), 2007, fit to PPy trilayers): a step of the
+    actuator's displacement goes through at once and then creeps on by ``fraction`` of it with
+    the time constant ``tau``, so the DC gain is ``1 + fraction`` (the creep adds to the
+    electrochemical model's displacement, which the controllers were designed from).
+
+    Parameters
+    ----------
+    fraction : float
+        The creep as a share of the instantaneous displacement [1], > 0.
+    tau : float
+        Its time constant [s], > 0.
+
+    Returns
+    -------
+    control.TransferFunction
+        ``((1 + fraction) + tau s) / (tau s + 1)`` (continuous time).
+
+    Examples
+    --------
+    >>> import control as ct
+    >>> G = creep(0.2, 10.0)
+    >>> round(float(ct.dcgain(G)), 12), G.num[0][0].tolist()
+    (1.2, [10.0, 1.2])
+    """
+    a = check_float(fraction, "fraction", "1", positive=True)
+    t = check_float(tau, "tau", "s", positive=True)
+    return ct.tf([t, 1.0 + a], [t, 1.0])
 
 
 def sensor_lag(tau: float) -> ct.TransferFunction:
@@ -141,7 +179,8 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     paper's reference of 0.1 mm): ``"ideal"`` (nothing added, the baseline); a bender mode
     (:func:`bender_mode`, zeta 0.05) at 5, 3, 2 and 1 Hz as ``mechanics``; a first-order sensor
     (:func:`sensor_lag`) of 30 ms and 200 ms; a transport delay of 1, 3, 10 and 20 samples of
-    10 ms; measurement noise of 3% of the reference; a voltage limit of 0.4 V (in the
+    10 ms; measurement noise of 3% of the reference; viscoelastic creep (:func:`creep`, 20% over
+    :data:`CREEP_TAU`, illustrative) as ``mechanics``; a voltage limit of 0.4 V (in the
     :class:`~polyctl.regulator.settings.STRSettings`, which the physical controllers take too:
     :func:`~polyctl.sim.scenario.physical_settings`); ``"combined"``: a 5 Hz mode, a 30 ms
     sensor, 3 samples of delay and 1% noise; and the nonlinear plants
@@ -209,6 +248,8 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     specs["limit 0.4 V"] = ("voltage limit of 0.4 V",
                             {"settings": STRSettings.default(ActuatorParams.paper(),
                                                              v_limit=0.4)})
+    specs["creep 20%"] = (f"viscoelastic creep of 20% over {CREEP_TAU:g} s (illustrative)",
+                          {"mechanics": creep(0.2, CREEP_TAU)})
     specs["combined"] = ("5 Hz mode + 30 ms sensor + 3 samples delay + 1% noise",
                          {"mechanics": bender_mode(5.0), "sensor": sensor_lag(0.03),
                           "delay": 0.03, "noise_std": 0.01 * amp, "seed": seed})
