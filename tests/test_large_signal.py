@@ -204,6 +204,27 @@ def test_the_sampled_engine_runs_it_in_the_digital_loop(controller):
 
 
 @pytest.mark.skipif(getattr(compiled, "TURNED_OFF", False), reason="run with --without-numba")
+def test_the_sampled_engine_takes_its_backend_to_the_digital_loop(monkeypatch):
+    seen = []
+    advance = compiled.large_signal_advance
+
+    def spy(*args, backend="numba"):
+        seen.append(backend)
+        return advance(*args, backend=backend)
+
+    monkeypatch.setattr(compiled, "large_signal_advance", spy)
+    sc = pc.scenarios.large_stroke(t_end=1.0, n_modes=4)
+    runs = {}
+    for b in ("numba", "numpy"):
+        seen.clear()
+        runs[b] = pc.simulate(sc, "str", engine="sampled", backend=b)
+        assert set(seen) == {b} and len(seen) == 101  # every sample (the loop advances past the last)
+    # one source for each of the controller and the plant, compiled or plain Python: rounding
+    # (a few ulp per operation over 100 samples of the loop)
+    assert np.max(np.abs(runs["numba"].y - runs["numpy"].y)) < 1e-12 * 2.5e-4
+
+
+@pytest.mark.skipif(getattr(compiled, "TURNED_OFF", False), reason="run with --without-numba")
 def test_the_compiled_integration_is_the_plain_python_one():
     G = {b: LargeSignalPlant(pc.model.LargeSignalActuator.illustrative(P), 0.01, n_modes=6,
                              backend=b) for b in ("numba", "numpy")}

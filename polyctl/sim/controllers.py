@@ -48,16 +48,18 @@ __all__ = ["DIGITAL_FACTORIES", "check_supervisor", "supervised",
            "sampled_batch", "interconnect_fields"]
 
 
-def _str(sc: Scenario, dt: float, adapt: bool, v_limit: float | None = None) -> DigitalSTR:
+def _str(sc: Scenario, dt: float, adapt: bool, v_limit: float | None = None,
+         backend: str | None = None) -> DigitalSTR:
     # the gate's prior scale from the scenario's noise level, as the sampled engine's; a
     # supervisor's limit where the settings have none (the law then knows it: anti-windup)
     st = sc.str_settings
     vlim = v_limit if st.v_limit is None else None
-    return DigitalSTR(sc.params, dt, st, adapt=adapt, noise_std=sc.noise_std, v_limit=vlim)
+    return DigitalSTR(sc.params, dt, st, adapt=adapt, noise_std=sc.noise_std, v_limit=vlim,
+                      backend=backend)
 
 
-def _physical(sc: Scenario, dt: float, name: str,
-              v_limit: float | None = None) -> DigitalPhysical:
+def _physical(sc: Scenario, dt: float, name: str, v_limit: float | None = None,
+              backend: str | None = None) -> DigitalPhysical:
     if sc.params is None:
         raise ValueError(f"controller {name!r} adapts the actuator's physical model and needs a "
                          f"scenario of the actuator (Scenario(params=...)); scenario "
@@ -67,16 +69,19 @@ def _physical(sc: Scenario, dt: float, name: str,
         pst = pst.replace(v_limit=v_limit)
     # pst.gate: its own, else the gate of the scenario's STR settings (physical_settings)
     return DigitalPhysical(sc.params, dt, pst, y_scale=sc.str_settings.y_scale,
-                           noise_std=sc.noise_std)
+                           noise_std=sc.noise_std, backend=backend)
 
 
-#: The named controllers the digital engine builds: ``name -> (scenario, dt, v_limit=None) ->
-#: controller``; ``v_limit`` [V] is the supervisor's, taken where the settings have no limit.
+#: The named controllers the digital engine builds: ``name -> (scenario, dt, v_limit=None,
+#: backend=None) -> controller``; ``v_limit`` [V] is the supervisor's, taken where the settings
+#: have no limit; ``backend`` the step's (None: numba where it is installed).
 DIGITAL_FACTORIES = {
-    "str": lambda sc, dt, v_limit=None: _str(sc, dt, True, v_limit),
-    "fixed": lambda sc, dt, v_limit=None: _str(sc, dt, False, v_limit),
-    "physical": lambda sc, dt, v_limit=None: _physical(sc, dt, "physical", v_limit),
-    "physical_fixed": lambda sc, dt, v_limit=None: _physical(sc, dt, "physical_fixed", v_limit),
+    "str": lambda sc, dt, v_limit=None, backend=None: _str(sc, dt, True, v_limit, backend),
+    "fixed": lambda sc, dt, v_limit=None, backend=None: _str(sc, dt, False, v_limit, backend),
+    "physical": lambda sc, dt, v_limit=None, backend=None: _physical(sc, dt, "physical",
+                                                                     v_limit, backend),
+    "physical_fixed": lambda sc, dt, v_limit=None, backend=None: _physical(
+        sc, dt, "physical_fixed", v_limit, backend),
 }
 
 
@@ -205,7 +210,7 @@ def default_engine(controller: object) -> str | None:
 
 
 def digital_controller(controller: object, scenario: Scenario, dt: float,
-                       v_limit: float | None = None):
+                       v_limit: float | None = None, backend: str | None = None):
     """The object the digital engine steps for ``controller`` on ``scenario`` at ``dt``: a
     fresh one built from the scenario for a name, the object itself otherwise (it is reset
     before the run, and holds the run's final state afterwards; :func:`polyctl.sweep` gives
@@ -222,6 +227,8 @@ def digital_controller(controller: object, scenario: Scenario, dt: float,
     v_limit : float, optional
         Voltage limit [V] a named controller takes where its settings have none (the
         supervisor's); None leaves the settings as they are.
+    backend : {None, "numba", "numpy"}
+        A named controller's step, compiled or plain Python; None is numba where installed.
 
     Returns
     -------
@@ -245,7 +252,7 @@ def digital_controller(controller: object, scenario: Scenario, dt: float,
             raise ValueError(f"the digital engine runs the controllers {list(DIGITAL_FACTORIES)}, "
                              f"objects of the controller protocol and discrete-time "
                              f"python-control systems; not {controller!r}")
-        return factory(scenario, dt, v_limit)
+        return factory(scenario, dt, v_limit, backend)
     return controller
 
 

@@ -182,7 +182,7 @@ def _stack(rows: list[dict]) -> dict:
 
 
 def run_loop(scenario: Scenario, controller, dt: float | None = None,
-             dropout_mask: ArrayLike | None = None) -> dict:
+             dropout_mask: ArrayLike | None = None, backend: str | None = None) -> dict:
     """The sampled-data loop of any controller of the protocol against the scenario's plant.
 
     At each sample ``t_k = k dt``: the plant's output ``y_k`` (:meth:`Scenario.sampled_plant`),
@@ -202,6 +202,8 @@ def run_loop(scenario: Scenario, controller, dt: float | None = None,
         Sample time [s]; None is ``controller.dt``, which it must equal when given.
     dropout_mask : array_like of bool, optional
         One entry per sample (``round(t_end/dt) + 1``); True feeds the controller NaN there.
+    backend : {None, "numba", "numpy"}
+        The plant's integration where it has one to choose (:meth:`Scenario.sampled_plant`).
 
     Returns
     -------
@@ -246,7 +248,7 @@ def run_loop(scenario: Scenario, controller, dt: float | None = None,
     t = np.arange(nsteps + 1) * dt
     mask = _dropout_mask(dropout_mask, t.shape)
     r, noise = sc.input_samples(t)
-    plant = sc.sampled_plant(dt)
+    plant = sc.sampled_plant(dt, backend)
     ctrl.reset()
     record = getattr(ctrl, "record", None)
     record = record if callable(record) else None

@@ -525,7 +525,8 @@ class SampledEngine(Engine):
     A nonlinear plant (:func:`nonlinear_plant`: a large-signal actuator, a hysteresis element)
     has no exact linear block: its scenarios run, one by one, the sampled-data loop of the
     ``"digital"`` engine without its supervisor (the named controller's digital form against the
-    plant integrated over each sample, :class:`~polyctl.sim.plants.LargeSignalPlant`). Its
+    plant integrated over each sample, :class:`~polyctl.sim.plants.LargeSignalPlant`; both on the
+    ``backend`` asked for; ``progress`` is not shown for them). Its
     regulator filters the sampled measurement, where the batched loop integrates its filters
     with the continuous displacement: on linear plants the two agree to 1e-5 of the reference
     amplitude (``tests/test_sampled_lab.py``).
@@ -638,8 +639,9 @@ class SampledEngine(Engine):
                 out.append(next(linear))
                 continue
             dt = sc.dt if options.get("dt") is None else options["dt"]
-            ctrl = controllers.digital_controller(controller, sc, dt)
-            out.append(digital_loop.run_loop(sc, ctrl, dt))
+            backend = options.get("backend")
+            ctrl = controllers.digital_controller(controller, sc, dt, backend=backend)
+            out.append(digital_loop.run_loop(sc, ctrl, dt, backend=backend))
         return out
 
 

@@ -555,7 +555,7 @@ class Scenario:
         own = getattr(controller, "reference_model", None)
         return own if isinstance(own, ct.TransferFunction) else self.reference_model
 
-    def sampled_plant(self, dt: float | None = None):
+    def sampled_plant(self, dt: float | None = None, backend: str | None = None):
         """The plant of the protocol in :mod:`polyctl.sim.plants` at the sample time ``dt``:
         the actuator's modal plant following the schedule, or the ``plant`` given.
 
@@ -563,6 +563,9 @@ class Scenario:
         ----------
         dt : float, optional
             Sample time [s]; None is :attr:`dt`.
+        backend : {None, "numba", "numpy"}
+            How a large-signal actuator is integrated
+            (:class:`~polyctl.sim.plants.LargeSignalPlant`); None is numba where it is installed.
 
         Returns
         -------
@@ -581,7 +584,8 @@ class Scenario:
         else:  # the element acts on the actuator's displacement, the mechanics after it
             extra = ExtraDynamics(delay_samples=self.delay_samples(dt))
         if self.large_signal is not None:
-            plant = LargeSignalPlant(self.large_signal, dt, self.plant_modes, extra=extra)
+            plant = LargeSignalPlant(self.large_signal, dt, self.plant_modes, extra=extra,
+                                     backend=backend)
         elif self.plant is not None:
             plant = sampled_user_plant(self.plant, dt, extra)
         else:
