@@ -62,7 +62,8 @@ __all__ = ["AVAILABLE", "BACKENDS", "resolve_backend", "advance", "digital_measu
            "DIGITAL_CONSTANTS", "ESTIMATOR_CONSTANTS", "ESTIMATOR_STATE", "GATE_CONSTANTS",
            "entry_names", "python_kernel", "gate_sample", "PHYSICAL_CONSTANTS", "PHYSICAL_SCRATCH",
            "physical_constants_layout", "physical_scratch", "physical_sample", "physical_ready",
-           "physical_advance", "LARGE_SIGNAL_CONSTANTS", "large_signal_advance",
+           "physical_advance", "LARGE_SIGNAL_CONSTANTS", "LARGE_SIGNAL_MAX_STEPS",
+           "large_signal_advance",
            "large_signal_output"]
 
 #: Backends of the sampled engine.
@@ -1403,6 +1404,10 @@ def _physical_kernel(k0, k1, nsteps, nl, oracle, s, M, C, ev_k, ev_M, ev_C, ev_t
 
 # -- the large-signal actuator's integration ---------------------------------------------------------
 
+#: Steps of :func:`_ls_advance` in one sample interval at the most (far more than an actuator,
+#: its mechanics and a sensor of at least 0.1 ms need at 10 ms).
+LARGE_SIGNAL_MAX_STEPS = 100000
+
 #: Layout of the large-signal plant's constant vector (:class:`~polyctl.sim.plants.LargeSignalPlant`):
 #: the curves' level range [C], the state scale [C], ``1 + h/delta``, the modal remainder ``r``,
 #: ``2/(h delta)``, the integrals at level 0 of the elastance and of ``Cm``, the curves' slopes
@@ -1531,9 +1536,10 @@ def _ls_advance(x, u, dt, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, atol, wo
     """``x`` (updated in place) over ``dt`` [s] with the voltage ``u`` held: :func:`_ls_rhs`
     integrated by the Dormand-Prince 5(4) pair with error control (the RMS over the states of
     the local error over ``atol[i] + rtol |x_i|`` at most 1). ``work`` has 9 rows of the
-    state's size; ``h0[0]`` is the first step tried, left at the last one accepted. Returns the
-    number of steps taken, or minus it when ``max_steps`` were not enough (``x`` then holds the
-    state where the integration stopped)."""
+    state's size; ``h0[0]`` is the first step tried, left at the step proposed after the last
+    one accepted. Returns the number of steps taken; minus it when ``max_steps`` were not enough,
+    0 when the local error is not finite at any step size (``x`` then holds the state where the
+    integration stopped)."""
     N = x.shape[0]
     rtol = lc[_L_RTOL]
     max_steps = int(lc[_L_MAXS])
@@ -1579,12 +1585,15 @@ def _ls_advance(x, u, dt, n, mu2, knots, c, ci, lc, Am, Bm, Cm, As, Bs, atol, wo
             for i in range(N):
                 x[i] = xn[i]
                 k[0, i] = k[6, i]  # the last stage is the next step's first (FSAL)
-            if not last:
-                h0[0] = h
             grow = 5.0 if err == 0.0 else min(5.0, 0.9 * err ** -0.2)
             h = h * grow
+            # the next sample starts from the step proposed (a last step cut short to reach dt
+            # proposes less than it could: the larger proposal is kept)
+            h0[0] = max(h0[0], h) if last else h
         elif err != err or err == math.inf:
             h = 0.2 * h
+            if h < 1e-12 * dt:  # the state or its derivative is not finite: not a step size
+                return 0
         else:
             h = h * max(0.2, 0.9 * err ** -0.2)
     return steps
@@ -1699,6 +1708,14 @@ def _first_call(fn, what: str, args):
     out = fn(*args)
     print(f" ready in {time.perf_counter() - t0:.1f} s", file=sys.stderr, flush=True)
     return out
+
+
+def _plain(backend) -> bool:
+    """Whether ``backend`` asks for the plain-Python run; ValueError for one that is not a
+    backend (``"numba"`` or ``"numpy"``)."""
+    if backend not in BACKENDS:
+        raise ValueError(f"backend must be one of {list(BACKENDS)}, got {backend!r}")
+    return backend == "numpy"
 
 
 def _ready_call(fn, ready: list, what: str, args):
@@ -1964,7 +1981,7 @@ def large_signal_advance(*args, backend: str = "numba") -> int:
     >>> bool(G.output(x, 1) > 0)
     True
     """
-    if backend == "numpy":
+    if _plain(backend):
         return _python_names["_ls_advance"](*args)
     return _ready_call(_ls_advance, _plant_ready, "the large-signal plant", args)
 
@@ -1997,6 +2014,6 @@ def large_signal_output(*args, backend: str = "numba") -> tuple:
     >>> G.output(G.start(), 0)
     0.0
     """
-    if backend == "numpy" or not _plant_ready:
+    if _plain(backend) or not _plant_ready:
         return _python_names["_ls_output"](*args)
     return _ls_output(*args)

@@ -437,3 +437,19 @@ def test_cli_identify_impedance_refuses_in_its_own_words(tmp_path, capsys):
     with pytest.raises(SystemExit):
         main(["identify-impedance", str(path), "--out", str(tmp_path / "o")])
     assert "z_re, z_im" in capsys.readouterr().err
+
+
+def test_c_and_delta_free_hold_delta_even_where_the_held_fit_fails_its_checks():
+    # 12 frequencies and 10% noise: even with delta held D's standard error exceeds the limit,
+    # so that fit fails its checks too; the params still hold delta (the free pair wanders to
+    # C 10-40x off at these seeds) and the message says what the held fit could not do
+    true = P0.scaled(D=1.3, R=0.8, C=1.2)
+    f = np.logspace(-2, 2, 12)
+    for seed in (0, 1):
+        Z = _noisy(_impedance(true, f), np.random.default_rng(seed), level=0.1)
+        fit = idf.fit_impedance(f, Z, fit=("D", "R", "C", "delta"))
+        assert not fit.success and fit.params.delta == P0.delta
+        assert "with delta held" in fit.message
+        # C from C/delta at the known delta: within its own noise (10% a point over 12 points,
+        # some 5% on C/delta; 30% is six of those), not a factor of ten
+        assert abs(fit.params.C / true.C - 1.0) < 0.3, seed

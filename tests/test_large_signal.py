@@ -1,5 +1,7 @@
 """The large-signal actuator: its linearisation, its tables, its plant on the engines."""
 
+import math
+
 import control as ct
 import numpy as np
 import pytest
@@ -204,7 +206,7 @@ def test_the_sampled_engine_runs_it_in_the_digital_loop(controller):
 
 
 @pytest.mark.skipif(getattr(compiled, "TURNED_OFF", False), reason="run with --without-numba")
-def test_the_sampled_engine_takes_its_backend_to_the_digital_loop(monkeypatch):
+def test_the_sampled_engine_takes_its_options_to_the_digital_loop(monkeypatch):
     seen = []
     advance = compiled.large_signal_advance
 
@@ -215,10 +217,17 @@ def test_the_sampled_engine_takes_its_backend_to_the_digital_loop(monkeypatch):
     monkeypatch.setattr(compiled, "large_signal_advance", spy)
     sc = pc.scenarios.large_stroke(t_end=1.0, n_modes=4)
     runs = {}
+    wrapped = []
+
+    def progress(it):
+        wrapped.append(len(it))
+        return it
+
     for b in ("numba", "numpy"):
         seen.clear()
-        runs[b] = pc.simulate(sc, "str", engine="sampled", backend=b)
+        runs[b] = pc.simulate(sc, "str", engine="sampled", backend=b, progress=progress)
         assert set(seen) == {b} and len(seen) == 101  # every sample (the loop advances past the last)
+    assert wrapped == [101, 101]                      # the progress option wraps those samples
     # one source for each of the controller and the plant, compiled or plain Python: rounding
     # (a few ulp per operation over 100 samples of the loop)
     assert np.max(np.abs(runs["numba"].y - runs["numpy"].y)) < 1e-12 * 2.5e-4
@@ -329,9 +338,45 @@ def test_both_sampled_data_engines_equal_a_hand_built_python_control_loop():
             opts = {"supervisor": False} if engine == "digital" else {}
             res = pc.simulate(sc, name, engine=engine, **opts)
             # the same controller arithmetic on two integrations of one chain (the compiled
-            # Dormand-Prince pair at 1e-9, LSODA at 1e-11): measured 9e-11 (physical_fixed) and
-            # 8e-13 (fixed) of the reference peak; 1e-6 is the plants' bound of 1e-8 of the
-            # stroke (test_the_sampled_plant_agrees_with_python_control...) with a hundredfold
-            # for the loop's gain on it, far below a delay one sample off or a sensor left out
+            # Dormand-Prince pair at 1e-9, LSODA at 1e-11; the actuator's right-hand side is the
+            # package's in both, the integrators, the mechanics and the sensor are not):
+            # measured 9e-11 (physical_fixed) and 8e-13 (fixed) of the reference peak; 1e-8 is
+            # the plant's stated bound (LARGE_SIGNAL_RTOL's docstring)
             err = float(np.max(np.abs(hand - res.y))) / amp
-            assert err < 1e-6, (name, engine, err)
+            assert err < 1e-8, (name, engine, err)
+
+
+def test_bad_states_and_voltages_are_refused_before_the_integration():
+    big = LargeSignalActuator.illustrative(P)
+    G = LargeSignalPlant(big, 0.01, n_modes=3, backend="numpy")
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
+        G.advance(np.zeros(2), 0.5, 0)
+    with pytest.raises(ValueError, match=r"shape \(4,\)"):
+        G.derivative(np.zeros(9), 0.5)
+    for V in (math.nan, math.inf):
+        with pytest.raises(ValueError, match="finite"):
+            G.advance(G.start(), V, 0)
+    with pytest.raises(ValueError, match="rtol must be at least"):
+        LargeSignalPlant(big, 0.01, rtol=1e-20)
+    with pytest.raises(ValueError, match="backend must be one of"):
+        compiled.large_signal_output(G.start(), *G._out_args, backend="NumPy")
+    # the element acts before the mechanics and the sensor: an inner plant with them is refused
+    inner = LargeSignalPlant(big, 0.01, n_modes=3,
+                             extra=pc.sim.plants.ExtraDynamics(sensor=ct.tf([1.0], [1.0, 1.0])))
+    with pytest.raises(ValueError, match="before the mechanics and the sensor"):
+        pc.sim.plants.HysteresisPlant(inner, pc.model.Hysteresis(1e-6, 1e-5))
+
+
+def test_a_quiet_plant_takes_one_step_a_sample():
+    # held at its level, the error control proposes steps longer than the sample: one step each
+    # (the proposal after a last step is kept; it was left at the first step's, two a sample)
+    big = LargeSignalActuator.illustrative(P)
+    G = LargeSignalPlant(big, 0.01, n_modes=3)
+    x = big.equilibrium(big.level_at_bias(0.5), 3)
+    steps = []
+    for _ in range(20):
+        xn = x.copy()
+        steps.append(compiled.large_signal_advance(xn, 0.5, 0.01, *G._args, G._work, G._h,
+                                                   backend=G.backend))
+        x = xn
+    assert steps[-10:] == [1] * 10, steps

@@ -185,16 +185,22 @@ def test_what_the_sampled_engine_cannot_run_exactly_is_refused_before_any_work()
     for c in ("oracle", "physical", "physical_fixed"):
         with pytest.raises(ValueError, match="true actuator"):
             pc.simulate(own, c, engine="sampled")
-    with pytest.raises(ValueError, match="engine='digital'"):
-        pc.simulate(pc.Scenario(plant=ct.tf([0.02], [1.0, -0.98], DT), t_end=10.0,
-                                settings=pc.STRSettings.for_plant(ct.tf([2.0], [1.0, 2.0]))),
-                    "str", engine="sampled")
+
+def test_a_discrete_or_nonlinear_plant_of_its_own_runs_in_the_digital_loop():
+    # no exact linear block: the sampled engine runs them as the digital engine does,
+    # unsupervised (the same arithmetic), where it refused them before
+    discrete = pc.Scenario(plant=ct.tf([0.02], [1.0, -0.98], DT), t_end=4.0,
+                           settings=pc.STRSettings.for_plant(ct.tf([2.0], [1.0, 2.0])))
     cubic = ct.nlsys(lambda t, x, u, p: -x - x ** 3 + u, lambda t, x, u, p: x,
                      inputs="V", outputs="y", states=1)
-    with pytest.raises(ValueError, match="engine='digital'"):
-        pc.simulate(pc.Scenario(plant=cubic, t_end=10.0,
-                                settings=pc.STRSettings.for_plant(ct.tf([1.0], [1.0, 1.0]))),
-                    "str", engine="sampled")
+    nonlinear = pc.Scenario(plant=cubic, t_end=4.0,
+                            settings=pc.STRSettings.for_plant(ct.tf([1.0], [1.0, 1.0])))
+    for sc in (discrete, nonlinear):
+        a = pc.simulate(sc, "str", engine="sampled")
+        b = pc.simulate(sc, "str", engine="digital", supervisor=False)
+        assert a.engine == "sampled" and np.array_equal(a.y, b.y) and np.ptp(a.y) > 0
+        with pytest.raises(ValueError, match="true actuator|physical model"):
+            pc.simulate(sc, "physical", engine="sampled")
 
 
 def test_the_oracle_runs_with_the_lab_elements():

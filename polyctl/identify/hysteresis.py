@@ -62,7 +62,7 @@ from numpy.typing import ArrayLike
 from .._validate import check_bool, check_choice, check_float, check_int, check_time_grid
 from ..model.hysteresis import Hysteresis
 from ..model.params import ActuatorParams
-from ..model.plant import zoh_response
+from ..model.plant import MAX_MODES, zoh_response
 from ..sim.plants import LTIPlant, check_user_plant
 from .checks import UNIT_GAIN_RATIO, check_real_series, check_weight
 from .impedance import MAX_REL_STDERR
@@ -153,7 +153,8 @@ def linear_displacement(model, t: ArrayLike, V: ArrayLike, n_modes: int = 40) ->
     V : array_like, shape (n,)
         Applied voltage [V].
     n_modes : int
-        Diffusion modes of the actuator's plant (``ActuatorParams`` only).
+        Diffusion modes of the actuator's plant (used for an ``ActuatorParams``), 1 to
+        :data:`~polyctl.model.plant.MAX_MODES`.
 
     Returns
     -------
@@ -179,6 +180,7 @@ def linear_displacement(model, t: ArrayLike, V: ArrayLike, n_modes: int = 40) ->
     >>> bool(np.max(np.abs(u1 - u2)) < 1e-9 * np.max(np.abs(u1)))
     True
     """
+    n_modes = check_int(n_modes, "n_modes", 1, MAX_MODES)
     if isinstance(model, ActuatorParams):
         return zoh_response(model, t, V, n_modes)
     if not isinstance(model, (ct.TransferFunction, ct.StateSpace)):

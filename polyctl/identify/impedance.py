@@ -548,10 +548,12 @@ def fit_impedance(f_hz: ArrayLike, Z: ArrayLike | None = None, *, admittance: Ar
                              absolute_sigma=absolute_sigma, singular=singular,
                              rank_rtol=rank_rtol, max_rel_stderr=limit, max_nfev=max_nfev,
                              check_units=False)
-        if held.success:
-            params = held.params
-            message += (f"; params hold delta at its initial {initial.delta:.4g} m (C = "
-                        f"{params.C:.4g} F from C/delta there, right only if delta is)")
+        params = held.params
+        message += (f"; params hold delta at its initial {initial.delta:.4g} m (C = "
+                    f"{params.C:.4g} F from C/delta there, right only if delta is)")
+        if not held.success:  # what even the fit with delta held cannot do
+            problems.extend(f"with delta held: {t}" for t in held.problems)
+            message += "; with delta held: " + "; ".join(held.problems)
     return dataclasses.replace(res, params=params, problems=tuple(problems),
                                success=res.success and not extra, message=message)
 

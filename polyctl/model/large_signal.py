@@ -515,8 +515,8 @@ class LargeSignalActuator:
     # -- the time-domain model ------------------------------------------------------------------
     def _constants(self, n_modes: int) -> np.ndarray:
         """The constant vector of :data:`polyctl.compiled.LARGE_SIGNAL_CONSTANTS` with
-        ``n_modes`` modes (0: the curves alone), no mechanics (feedthrough 1) and the default
-        step control (filled in by the sampled plant)."""
+        ``n_modes`` modes (0: the curves alone), no mechanics (feedthrough 1); the relative
+        tolerance (0 here) is the sampled plant's to set."""
         L = compiled.LARGE_SIGNAL_CONSTANTS
         lc = np.zeros(L["size"])
         g = self.geometry
@@ -531,8 +531,7 @@ class LargeSignalActuator:
         lc[L["slope_lo"]] = self._slope_lo
         lc[L["slope_hi"]] = self._slope_hi
         lc[L["Dm"]] = 1.0
-        lc[L["rtol"]] = 1e-9
-        lc[L["max_steps"]] = 1e5
+        lc[L["max_steps"]] = compiled.LARGE_SIGNAL_MAX_STEPS
         return lc
 
     def packed(self, n_modes: int | None = None) -> tuple:

@@ -182,7 +182,8 @@ def _stack(rows: list[dict]) -> dict:
 
 
 def run_loop(scenario: Scenario, controller, dt: float | None = None,
-             dropout_mask: ArrayLike | None = None, backend: str | None = None) -> dict:
+             dropout_mask: ArrayLike | None = None, backend: str | None = None,
+             progress=None) -> dict:
     """The sampled-data loop of any controller of the protocol against the scenario's plant.
 
     At each sample ``t_k = k dt``: the plant's output ``y_k`` (:meth:`Scenario.sampled_plant`),
@@ -204,6 +205,8 @@ def run_loop(scenario: Scenario, controller, dt: float | None = None,
         One entry per sample (``round(t_end/dt) + 1``); True feeds the controller NaN there.
     backend : {None, "numba", "numpy"}
         The plant's integration where it has one to choose (:meth:`Scenario.sampled_plant`).
+    progress : callable, optional
+        Wraps the iterator over samples (e.g. ``tqdm.tqdm``).
 
     Returns
     -------
@@ -259,7 +262,7 @@ def run_loop(scenario: Scenario, controller, dt: float | None = None,
     y = np.empty(nsteps + 1)
     ym = np.empty(nsteps + 1)
     V = np.empty(nsteps + 1)
-    for k in range(nsteps + 1):
+    for k in (range(nsteps + 1) if progress is None else progress(range(nsteps + 1))):
         y[k] = plant.output(x, k)
         ym[k] = meas = measured(x, k) + noise[k]
         vk = ctrl.step(math.nan if mask[k] else meas, r[k])

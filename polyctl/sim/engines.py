@@ -65,11 +65,12 @@ from .._validate import check_choice, check_float, check_sample_time
 from ..regulator.digital import DigitalSTR
 from . import controllers, digital_loop, sampled
 from .loops import CONTROLLERS, check_controller, closed_loop, controller_loop, loop_initial_state
-from .scenario import Scenario, parameter_series, prepare_level_reductions
+from .scenario import Scenario, check_scenario, parameter_series, prepare_level_reductions
 
 __all__ = ["Option", "Engine", "SampledEngine", "InterconnectEngine", "DigitalEngine",
            "ENGINES", "DEFAULT_ENGINE", "get_engine", "SOLVE_IVP_METHODS", "SAMPLED_POLE_DT",
-           "SAMPLED_GAIN_DT", "sampling_models", "fastest_pole", "check_sampling", "nonlinear_plant"]
+           "SAMPLED_GAIN_DT", "sampling_models", "fastest_pole", "check_sampling",
+           "runs_in_digital_loop"]
 
 #: Largest ``|pole| dt`` [1] of the loop's models the sampled engines accept when the law's
 #: feedback of ``y`` is strong too (module docstring, :func:`check_sampling`).
@@ -492,9 +493,10 @@ def _preflight(scenario, dt: float) -> None:
     check_sampling(scenario, dt)
 
 
-def nonlinear_plant(scenario: Scenario) -> bool:
-    """Whether the scenario's plant is nonlinear (a large-signal actuator or a hysteresis
-    element), which the sampled engine runs in the digital engine's sampled-data loop.
+def runs_in_digital_loop(scenario: Scenario) -> bool:
+    """Whether the sampled engine runs ``scenario`` in the digital engine's sampled-data loop:
+    its plant has no exact linear block (a large-signal actuator, a hysteresis element, or a
+    plant of its own that is not a continuous-time LTI system: nonlinear or discrete-time).
 
     Parameters
     ----------
@@ -504,16 +506,25 @@ def nonlinear_plant(scenario: Scenario) -> bool:
     Returns
     -------
     bool
-        True for a :attr:`~polyctl.Scenario.large_signal` actuator or a
-        :attr:`~polyctl.Scenario.hysteresis` element.
+        True for such a plant.
+
+    Raises
+    ------
+    TypeError
+        ``scenario`` not a Scenario.
 
     Examples
     --------
-    >>> from polyctl.sim.engines import nonlinear_plant
-    >>> nonlinear_plant(pc.scenarios.paper()), nonlinear_plant(pc.scenarios.large_stroke())
+    >>> from polyctl.sim.engines import runs_in_digital_loop
+    >>> runs_in_digital_loop(pc.scenarios.paper()), runs_in_digital_loop(pc.scenarios.large_stroke())
     (False, True)
     """
-    return scenario.large_signal is not None or scenario.hysteresis is not None
+    sc = check_scenario(scenario)
+    if sc.large_signal is not None or sc.hysteresis is not None:
+        return True
+    g = sc.plant
+    return g is not None and not (isinstance(g, (ct.TransferFunction, ct.StateSpace))
+                                  and not g.isdtime(strict=True))
 
 
 class SampledEngine(Engine):
@@ -526,7 +537,7 @@ class SampledEngine(Engine):
     has no exact linear block: its scenarios run, one by one, the sampled-data loop of the
     ``"digital"`` engine without its supervisor (the named controller's digital form against the
     plant integrated over each sample, :class:`~polyctl.sim.plants.LargeSignalPlant`; both on the
-    ``backend`` asked for; ``progress`` is not shown for them). Its
+    ``backend`` asked for, ``progress`` wrapping its samples). Its
     regulator filters the sampled measurement, where the batched loop integrates its filters
     with the continuous displacement: on linear plants the two agree to 1e-5 of the reference
     amplitude (``tests/test_sampled_lab.py``).
@@ -588,7 +599,7 @@ class SampledEngine(Engine):
             delay that is not a whole number of samples, or a plant of the scenario's own that
             is not a continuous-time LTI system (:func:`polyctl.sim.sampled.check_plant`).
         """
-        if nonlinear_plant(scenario):  # the sampled-data loop of the digital engine
+        if runs_in_digital_loop(scenario):  # the sampled-data loop of the digital engine
             DigitalEngine.preflight(DigitalEngine(), scenario, {"dt": options.get("dt")})
             return
         dt = scenario.dt if options.get("dt") is None else options["dt"]
@@ -622,15 +633,15 @@ class SampledEngine(Engine):
         """
         for sc in scenarios:
             self.preflight(sc, options)
-        odd = [i for i, sc in enumerate(scenarios) if nonlinear_plant(sc)]
+        odd = [i for i, sc in enumerate(scenarios) if runs_in_digital_loop(sc)]
         if not odd:
             return controllers.sampled_batch(scenarios, controller, options)
         if controller not in controllers.DIGITAL_FACTORIES:
             sc = scenarios[odd[0]]
             raise ValueError(f"controller {controller!r} needs the parameters of a linear "
                              f"plant; scenario {sc.name or 'scenario'!r} has a large-signal "
-                             f"actuator or a hysteresis element: run one of "
-                             f"{list(controllers.DIGITAL_FACTORIES)}")
+                             f"actuator, a hysteresis element or a nonlinear plant of its own: "
+                             f"run one of {list(controllers.DIGITAL_FACTORIES)}")
         rest = [sc for i, sc in enumerate(scenarios) if i not in odd]
         linear = iter(controllers.sampled_batch(rest, controller, options) if rest else [])
         out = []
@@ -641,7 +652,8 @@ class SampledEngine(Engine):
             dt = sc.dt if options.get("dt") is None else options["dt"]
             backend = options.get("backend")
             ctrl = controllers.digital_controller(controller, sc, dt, backend=backend)
-            out.append(digital_loop.run_loop(sc, ctrl, dt, backend=backend))
+            out.append(digital_loop.run_loop(sc, ctrl, dt, backend=backend,
+                                             progress=options.get("progress")))
         return out
 
 

@@ -704,7 +704,9 @@ LARGE_SIGNAL_RTOL = 1e-9
 
 #: Absolute tolerance of :class:`LargeSignalPlant`'s integration, in units of each state's scale
 #: (the charge ``C`` times 1 V for the level and the modes; for a state of the mechanics or the
-#: sensor, its largest response over frequency to the displacement of that charge).
+#: sensor, its largest response over frequency to the displacement of that charge). An absolute
+#: bound: the displacement's error relative to the stroke stays below 1e-8 for strokes of more
+#: than about 30 uV of drive (measured 3.5e-9 of a 0.1 mV stroke, 2.7e-12 of a 0.8 V one).
 LARGE_SIGNAL_ATOL = 1e-9
 
 
@@ -725,8 +727,10 @@ def _state_scales(A, B, unit):
         except np.linalg.LinAlgError:  # a pole on the axis at this frequency: skip it
             continue
         out = np.maximum(out, np.abs(z))
+    # a state that does not move, or one of a pole at 0 (an integrator: its response grows
+    # without bound at low frequency) is held to the displacement's own scale instead
     scale = out * unit
-    return np.where(scale > 0, scale, max(float(np.max(scale)), unit))
+    return np.where((scale > 0) & (scale < 1e6 * unit), scale, unit)
 
 
 class LargeSignalPlant:
@@ -749,7 +753,7 @@ class LargeSignalPlant:
     delay_samples : int
         Transport delay of the voltage [samples] (added to that of ``extra``).
     rtol : float
-        Relative tolerance [1].
+        Relative tolerance [1], at least 100 times the machine epsilon.
     extra : ExtraDynamics, optional
         Mechanics, sensor and delay.
     backend : {None, "numba", "numpy"}
@@ -759,8 +763,10 @@ class LargeSignalPlant:
     Raises
     ------
     FloatingPointError
-        From :meth:`advance`, when an interval takes more than 100000 steps (a plant far stiffer
-        than an actuator and its sensor: the message names the sample).
+        From :meth:`advance`, when an interval takes more than
+        :data:`~polyctl.compiled.LARGE_SIGNAL_MAX_STEPS` steps (a plant far stiffer than an
+        actuator and its sensor) or the state leaves the float range: the message names the
+        sample.
 
     Examples
     --------
@@ -783,6 +789,10 @@ class LargeSignalPlant:
         self.dt = check_float(dt, "dt", "s", positive=True)
         self.n_modes = model.n_modes if n_modes is None else check_int(n_modes, "n_modes", 1)
         self.rtol = check_float(rtol, "rtol", "1", positive=True)
+        if self.rtol < 100 * np.finfo(float).eps:
+            raise ValueError(f"rtol must be at least 100 eps ({100 * np.finfo(float).eps:.3g}) "
+                             f"[1], got {rtol!r}: the steps' rounding exceeds a tighter bound")
+        self.extra = extra
         self.backend = compiled.resolve_backend(backend)
         n, mu2, knots, c, ci, lc = model.packed(self.n_modes)
         L = compiled.LARGE_SIGNAL_CONSTANTS
@@ -829,6 +839,14 @@ class LargeSignalPlant:
         self._h[0] = 0.0
         return np.zeros(self._n)
 
+    def _state(self, x, what: str) -> np.ndarray:
+        """``x`` as a fresh float array of the plant's state shape; ValueError otherwise."""
+        xa = np.array(x, dtype=float)
+        if xa.shape != (self._n,):
+            raise ValueError(f"{what}: the state must have shape ({self._n},) (level, "
+                             f"{self.n_modes} modes, mechanics, sensor), got {xa.shape}")
+        return xa
+
     def derivative(self, x: np.ndarray, V: float) -> np.ndarray:
         """``dx/dt`` of the plant's state (the actuator, the mechanics, the sensor) under the
         voltage ``V`` applied: what :meth:`advance` integrates, for an integration of your own.
@@ -845,6 +863,11 @@ class LargeSignalPlant:
         numpy.ndarray
             The derivative.
 
+        Raises
+        ------
+        ValueError
+            A state of the wrong shape, or a voltage that is not a finite real number.
+
         Examples
         --------
         >>> from polyctl.sim.plants import LargeSignalPlant
@@ -853,8 +876,9 @@ class LargeSignalPlant:
         >>> bool(G.derivative(G.start(), 0.5)[0] > 0)
         True
         """
+        xa = self._state(x, "derivative")
         f = np.empty(self._n)
-        _ls_rhs_py(np.asarray(x, float), float(V), *self._args[:11], f)
+        _ls_rhs_py(xa, check_float(V, "V", "V"), *self._args[:11], f)
         return f
 
     def _outputs(self, x):
@@ -914,18 +938,28 @@ class LargeSignalPlant:
 
         Raises
         ------
+        ValueError
+            A state of the wrong shape, or a non-finite state or voltage.
         FloatingPointError
             The step budget of the interval ran out, or the state left the float range.
         """
-        self._levels.append(float(x[0]) * self._qs)
+        xn = self._state(x, f"sample {k}")
+        if not (np.all(np.isfinite(xn)) and math.isfinite(V)):
+            raise ValueError(f"sample {k}: the state and the voltage V [V] must be finite, got "
+                             f"V={V!r} and a state with {int(np.sum(~np.isfinite(xn)))} "
+                             f"non-finite entries")
+        self._levels.append(float(xn[0]) * self._qs)
         u = float(self._delay(V))
-        xn = np.array(x, dtype=float)
         steps = compiled.large_signal_advance(xn, u, self.dt, *self._args, self._work, self._h,
                                               backend=self.backend)
-        if steps < 0 or not np.all(np.isfinite(xn)):
-            why = ("took more than 100000 steps" if steps < 0 else "left the float range")
+        if steps <= 0 or not np.all(np.isfinite(xn)):
+            if steps < 0:
+                why = (f"took more than {compiled.LARGE_SIGNAL_MAX_STEPS} steps (a plant this "
+                       f"stiff needs a shorter dt)")
+            else:
+                why = "left the float range (the state or its derivative is not finite)"
             raise FloatingPointError(f"the large-signal plant's integration {why} on sample {k} "
-                                     f"(V={u!r} V held): a plant this stiff needs a shorter dt")
+                                     f"(V={u!r} V held)")
         return xn
 
     def parameters(self) -> dict:
@@ -1010,6 +1044,12 @@ class HysteresisPlant:
         if not isinstance(hysteresis, Hysteresis):
             raise TypeError(f"hysteresis must be a polyctl.model.Hysteresis, got "
                             f"{type(hysteresis).__name__}")
+        inner = getattr(plant, "extra", None)
+        if isinstance(inner, ExtraDynamics) and (inner.mechanics is not None or
+                                                 inner.sensor is not None):
+            raise ValueError("plant: the element acts on the actuator's displacement, before "
+                             "the mechanics and the sensor; build the plant without them and "
+                             "give them here (HysteresisPlant(plant, H, mechanics=, sensor=))")
         extra = ExtraDynamics(mechanics, sensor)
         self.plant = plant
         self.hysteresis = hysteresis

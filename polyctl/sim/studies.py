@@ -83,6 +83,12 @@ class LabEffect(NamedTuple):
     scenario: Scenario
 
 
+#: Start of the window of the study's error [s]: 5 s
+#: (:data:`~polyctl.sim.metrics.SETTLE_AFTER_CHANGE`) after the paper's change of ``D`` at 10 s,
+#: for the effects without a change too.
+ERROR_FROM = 15.0
+
+
 #: Time constant [s] of the study's creep (:func:`creep`): illustrative, of the order of the
 #: tens of seconds over which PPy trilayers creep under a held voltage.
 CREEP_TAU = 10.0
@@ -225,7 +231,7 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     (3, 0.01)
     """
     t_end = check_float(t_end, "t_end", "s", positive=True)
-    if t_end <= 15.0:
+    if t_end <= ERROR_FROM:
         raise ValueError(f"t_end must exceed 15 s (the error is taken from 15 s), got {t_end!r}")
     wanted = LAB_EFFECT_NAMES if names is None else tuple(names)
     unknown = [n for n in wanted if n not in LAB_EFFECT_NAMES]
@@ -429,12 +435,6 @@ def _first_failure(events) -> str:
         if kind not in ("limit", "fallback"):
             return f"{kind} at {t:.3g} s"
     return ""
-
-
-#: Start of the window of the study's error [s]: 5 s
-#: (:data:`~polyctl.sim.metrics.SETTLE_AFTER_CHANGE`) after the paper's change of ``D`` at 10 s,
-#: for the effects without a change too.
-ERROR_FROM = 15.0
 
 
 def _summary(result) -> dict:
