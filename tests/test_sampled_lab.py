@@ -201,6 +201,10 @@ def test_a_discrete_or_nonlinear_plant_of_its_own_runs_in_the_digital_loop():
         assert a.engine == "sampled" and np.array_equal(a.y, b.y) and np.ptp(a.y) > 0
         with pytest.raises(ValueError, match="true actuator|physical model"):
             pc.simulate(sc, "physical", engine="sampled")
+    # supervised (the digital engine's default) on a plant without a DC gain to tell: the fallback
+    # is 0 V; here nothing fails, so the run is the unsupervised one
+    sup = pc.simulate(nonlinear, "str", engine="digital")
+    assert sup.events == [] and np.array_equal(sup.y, a.y)
 
 
 def test_the_oracle_runs_with_the_lab_elements():

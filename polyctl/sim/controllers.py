@@ -552,7 +552,8 @@ def supervised(controller: object, scenario: Scenario, dt: float, options: dict 
     if "reference_model" not in kw and getattr(ctrl, "reference_model", None) is None:
         kw["reference_model"] = scenario.reference_model_for(ctrl)
     if "dc_gain" not in kw and getattr(ctrl, "params", None) is None:
-        g0 = float(scenario.dc_gain_samples(np.array([0.0]))[0])
+        gains = scenario.dc_gain_samples(np.array([0.0]))  # None: a plant without one
+        g0 = math.nan if gains is None else float(gains[0])
         if math.isfinite(g0) and g0 != 0.0:
             kw["dc_gain"] = g0
         elif "fallback" not in kw:
