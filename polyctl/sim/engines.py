@@ -533,14 +533,14 @@ class SampledEngine(Engine):
     compiled with numba when it is installed (``backend="numba"``, :mod:`polyctl.compiled`),
     else the NumPy reference (``backend="numpy"``); both give the same numbers to 1e-12.
 
-    A nonlinear plant (:func:`nonlinear_plant`: a large-signal actuator, a hysteresis element)
-    has no exact linear block: its scenarios run, one by one, the sampled-data loop of the
-    ``"digital"`` engine without its supervisor (the named controller's digital form against the
-    plant integrated over each sample, :class:`~polyctl.sim.plants.LargeSignalPlant`; both on the
-    ``backend`` asked for, ``progress`` wrapping its samples). Its
-    regulator filters the sampled measurement, where the batched loop integrates its filters
-    with the continuous displacement: on linear plants the two agree to 1e-5 of the reference
-    amplitude (``tests/test_sampled_lab.py``).
+    A plant without an exact linear block (:func:`runs_in_digital_loop`: a large-signal
+    actuator, a hysteresis element, a discrete-time or nonlinear plant of your own) runs, one
+    scenario after the other, the sampled-data loop of the ``"digital"`` engine without its
+    supervisor (the named controller's digital form against the plant integrated over each
+    sample, e.g. :class:`~polyctl.sim.plants.LargeSignalPlant`; both on the ``backend`` asked
+    for, ``progress`` wrapping its samples). Its regulator filters the sampled measurement,
+    where the batched loop integrates its filters with the continuous displacement: on linear
+    plants the two agree to 1e-5 of the reference amplitude (``tests/test_sampled_lab.py``).
 
     Examples
     --------
