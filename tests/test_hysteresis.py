@@ -324,3 +324,26 @@ def test_the_compensator_passes_dropouts_on_and_resets():
     assert seen == [] and K.u_hat == 0.0
     with pytest.raises(TypeError, match="hysteresis must be"):
         HysteresisCompensator(Probe(), 1.0)
+
+
+def test_the_interconnect_engine_runs_the_element_on_a_scheduled_actuator():
+    # the paper's case (D x 0.8 at 10 s) with the element: the interconnect engine feeds the
+    # element the scheduled plant's rate, y's row applied to dx/dt (Cm holds); against the
+    # digital engine as the two agree without the element (the regulators' two forms: measured
+    # 0.28-0.35% RMS of the reference without it, 0.29-0.32% with it)
+    sc = pc.scenarios.paper(t_end=16.0, hysteresis=Hysteresis.illustrative(1e-4))
+    amp = sc.reference_amplitude
+    err = {}
+    for with_element in (True, False):
+        s = sc if with_element else sc.replace(hysteresis=None)
+        a = pc.simulate(s, "fixed", engine="interconnect")
+        b = pc.simulate(s, "fixed", engine="digital", supervisor=False)
+        err[with_element] = float(np.sqrt(np.mean((np.interp(b.time, a.time, a.y) - b.y) ** 2)))
+    assert err[True] < 0.004 * amp            # the engines' agreement at 10 ms (0.3%), 1.3x
+    assert err[True] < 1.25 * err[False]      # the element adds nothing to the difference
+    # a schedule that changes Cm would move the element's input by a jump: refused by name
+    P0 = pc.ActuatorParams.paper()
+    bad = pc.Scenario(P0, t_end=4.0, hysteresis=Hysteresis.illustrative(1e-4),
+                      schedule=pc.schedules.StepChange(P0, 2.0, Cm=0.9))
+    with pytest.raises(ValueError, match="keeps Cm"):
+        pc.simulate(bad, "fixed", engine="interconnect")

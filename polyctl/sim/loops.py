@@ -200,11 +200,23 @@ def _with_hysteresis(sc: Scenario, block):
 
         act = ct.nlsys(lambda t, x, u, p: rhs(x, u[0]), out, inputs=["V"],
                        outputs=["u", "du"], states=block.state_labels, name="act")
-    else:
-        if sc.plant_schedule is not None:
+    elif sc.plant_schedule is not None:
+        # y = Cm(t) C x: while Cm holds, du/dt = y's row applied to dx/dt; a change of Cm would
+        # move u by a jump the element's equation does not see
+        t = np.linspace(0.0, sc.t_end, int(round(sc.t_end / sc.schedule_dt)) + 1)
+        if len({lv.Cm for lv in sc.plant_levels(t)[1]}) > 1:
             raise ValueError(f"scenario {sc.name or 'scenario'!r}: a hysteresis element on the "
-                             f"interconnect engine needs a plant without schedule; run "
-                             f"engine='digital'")
+                             f"interconnect engine needs a schedule that keeps Cm (a change of "
+                             f"Cm moves its input by a jump); run engine='digital'")
+        upd, outf = block.updfcn, block.outfcn
+
+        def out(t, x, u, p):  # y linear in x without feedthrough: du/dt = y(t, dx/dt)
+            return np.array([outf(t, x, u, p)[0],
+                             outf(t, upd(t, x, u, p), np.zeros(1), p)[0]])
+
+        act = ct.nlsys(upd, out, inputs=["V"], outputs=["u", "du"], states=block.state_labels,
+                       name="act")
+    else:
         G = ct.ss(block) if sc.plant is not None else ct.ss(modal_plant(sc.params,
                                                                         sc.plant_modes))
         A, B, C = (np.asarray(M, float) for M in (G.A, G.B, G.C))

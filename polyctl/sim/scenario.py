@@ -182,8 +182,8 @@ class Scenario:
         hysteresis-free displacement and its displacement (before ``mechanics``). It runs on the
         ``"digital"`` engine (with ``mechanics``, ``sensor`` and ``delay``:
         :class:`~polyctl.sim.plants.HysteresisPlant`) and on the ``"interconnect"``
-        engine (the actuator without schedule, a large-signal actuator, or a continuous LTI
-        plant of your own); the sampled engine runs it in the digital engine's loop
+        engine (the actuator, with a schedule that keeps ``Cm``, a large-signal actuator, or
+        a continuous LTI plant of your own); the sampled engine runs it in the digital engine's loop
         (:class:`~polyctl.sim.engines.SampledEngine`).
 
     Attributes
