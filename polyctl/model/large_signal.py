@@ -198,14 +198,14 @@ class LargeSignalActuator:
         self._values = values  # columns D, R, C, Cm at the knots
         table = values.copy()
         table[:, 2] = 1.0 / values[:, 2]  # the elastance 1/C, whose integral is V_0
-        self._pp = kind(levels, table, axis=0)
-        self._ipp = self._pp.antiderivative()
+        pp = kind(levels, table, axis=0)
+        ipp = pp.antiderivative()
         self._slope_lo = table[0]
         self._slope_hi = table[-1]
-        self._i0 = self._integral_raw(0.0)
+        self._i0 = ipp(0.0)  # level 0 lies inside the grid (low < 0 < high)
         # per-interval coefficients for the scalar evaluation of the time-domain model
-        self._c = np.ascontiguousarray(np.moveaxis(self._pp.c, 1, 0))   # (K-1, 4, 4)
-        self._ci = np.ascontiguousarray(np.moveaxis(self._ipp.c, 1, 0))  # (K-1, 5, 4)
+        self._c = np.ascontiguousarray(np.moveaxis(pp.c, 1, 0))   # (K-1, 4, 4)
+        self._ci = np.ascontiguousarray(np.moveaxis(ipp.c, 1, 0))  # (K-1, 5, 4)
         self._lc = self._constants(0)
         self.params = self.linearize(0.0)
         if n_modes is None:
@@ -355,32 +355,19 @@ class LargeSignalActuator:
         return float(levels[i[0]]) if i.size else 0.0
 
     # -- the curves -----------------------------------------------------------------------------
-    def _curves(self, q):
-        """``[D, R, 1/C, Cm]`` at the level(s) ``q``, held beyond the grid."""
-        qc = np.clip(q, self.level_range[0], self.level_range[1])
-        return self._pp(qc)
-
-    def _integral_raw(self, q):
-        lo, hi = self.level_range
-        qc = np.clip(q, lo, hi)
-        out = self._ipp(qc)
-        extra = np.asarray(q, float) - qc
-        slope = np.where(np.asarray(extra)[..., None] > 0, self._slope_hi, self._slope_lo)
-        return out + np.asarray(extra)[..., None] * slope
-
     def _scalar(self, q: float):
-        """``(D, R, 1/C, Cm, V_0, y)`` at one level: the curves and their integrals (the same
-        values as :meth:`_curves` and :meth:`_integrals`, without their array overhead; the
-        scalar source of :func:`polyctl.compiled._ls_curves`)."""
+        """``(D, R, 1/C, Cm, V_0, y)`` at one level: the curves and their integrals, held (the
+        integrals continued with the end slopes) beyond the grid; the scalar source of
+        :func:`polyctl.compiled._ls_curves`, which the time-domain model runs too."""
         return _curves_py(q, self._knots, self._c, self._ci, self._lc)
 
-    def _integrals(self, q):
-        """``(V_0(q), y(q))``: the rest bias [V] and the displacement [m] of the level ``q``."""
-        i = self._integral_raw(q) - self._i0
-        return i[..., 2] / self.h_ratio, i[..., 3]
+    def _at(self, q) -> np.ndarray:
+        """:meth:`_scalar` at each of the level(s) ``q``: shape ``q.shape + (6,)``."""
+        qa = np.asarray(q, float)
+        return np.array([self._scalar(v) for v in qa.ravel().tolist()]).reshape(qa.shape + (6,))
 
     def _params_at(self, q: float) -> ActuatorParams:
-        D, R, E, Cm = self._curves(q)
+        D, R, E, Cm, _, _ = self._scalar(q)
         g = self.geometry
         return ActuatorParams(D=float(D), h=g.h, R=float(R), delta=g.delta, C=float(1.0 / E),
                               Cm=float(Cm))
@@ -432,7 +419,7 @@ class LargeSignalActuator:
         >>> big.parameters_at([0.0])["D"]
         array([2.e-10])
         """
-        v = self._curves(np.asarray(levels, float))
+        v = self._at(levels)
         return {"D": v[..., 0], "R": v[..., 1], "C": 1.0 / v[..., 2], "Cm": v[..., 3]}
 
     def bias_at(self, level):
@@ -454,7 +441,7 @@ class LargeSignalActuator:
         >>> float(big.bias_at(0.0))
         0.0
         """
-        return self._integrals(np.asarray(level, float))[0]
+        return self._at(level)[..., 4]
 
     def level_at_bias(self, bias: float) -> float:
         """The level [C] at which the model rests under the DC voltage ``bias`` [V].
@@ -483,8 +470,8 @@ class LargeSignalActuator:
         v = check_float(bias, "bias", "V")
         q = v * self.h_ratio * self.params.C
         for _ in range(60):  # Newton: dV_0/dq = 1/(H C(q)) > 0
-            D, R, E, Cm = self._curves(q)
-            step = (float(self.bias_at(q)) - v) * self.h_ratio / float(E)
+            _, _, E, _, V0, _ = self._scalar(q)
+            step = (V0 - v) * self.h_ratio / E
             q -= step
             if abs(step) <= 1e-15 * max(abs(q), 1e-30) + 1e-300:
                 break
@@ -510,7 +497,7 @@ class LargeSignalActuator:
         >>> round(float(big.displacement_at(0.01)) / (p.Cm * 0.01), 12)
         1.0
         """
-        return self._integrals(np.asarray(level, float))[1]
+        return self._at(level)[..., 5]
 
     # -- the time-domain model ------------------------------------------------------------------
     def _constants(self, n_modes: int) -> np.ndarray:
