@@ -261,6 +261,15 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
                           "delay": 0.03, "noise_std": 0.01 * amp, "seed": seed})
     big = LargeSignalActuator.illustrative(ActuatorParams.paper())
     stroke = 2.5e-4  # the peak of large_stroke's reference [m]
+
+    # the scenario each effect is built on: the paper's case, unless the effect names another
+    def nominal_big(**f):  # its parameters follow the level: no schedule of D
+        return paper_nominal(t_end=t_end, **f).replace(params=big)
+
+    def stroke_big(**f):
+        return large_stroke(t_end=t_end, model=big, **f)
+
+    bases = {"large signal": nominal_big, "large stroke": stroke_big, "lab actuator": stroke_big}
     specs["large signal"] = ("large-signal actuator (illustrative curves), no change of D", {})
     specs["hysteresis"] = ("Duhem hysteresis (illustrative: half-width 5% of the reference)",
                            {"hysteresis": Hysteresis.illustrative(amp)})
@@ -274,14 +283,8 @@ def lab_effects(t_end: float = 30.0, names: Sequence[str] | None = None, seed: i
     out = []
     for name in wanted:
         effect, fields = specs[name]
-        fields = {**kw, **fields}
-        if name == "large signal":  # its parameters follow the level: no schedule of D
-            sc = paper_nominal(t_end=t_end, **fields).replace(params=big)
-        elif name in ("large stroke", "lab actuator"):
-            sc = large_stroke(t_end=t_end, model=big, **fields)
-        else:
-            sc = paper(t_end=t_end, **fields)
-        out.append(LabEffect(name, effect, sc.replace(name=name)))
+        base = bases.get(name, lambda **f: paper(t_end=t_end, **f))
+        out.append(LabEffect(name, effect, base(**{**kw, **fields}).replace(name=name)))
     return out
 
 
