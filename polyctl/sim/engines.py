@@ -600,7 +600,7 @@ class SampledEngine(Engine):
             is not a continuous-time LTI system (:func:`polyctl.sim.sampled.check_plant`).
         """
         if runs_in_digital_loop(scenario):  # the sampled-data loop of the digital engine
-            DigitalEngine.preflight(DigitalEngine(), scenario, {"dt": options.get("dt")})
+            ENGINES["digital"].preflight(scenario, {"dt": options.get("dt")})
             return
         dt = scenario.dt if options.get("dt") is None else options["dt"]
         sampled.check_plant([scenario], dt)
@@ -633,11 +633,11 @@ class SampledEngine(Engine):
         """
         for sc in scenarios:
             self.preflight(sc, options)
-        odd = [i for i, sc in enumerate(scenarios) if runs_in_digital_loop(sc)]
+        odd = {i for i, sc in enumerate(scenarios) if runs_in_digital_loop(sc)}
         if not odd:
             return controllers.sampled_batch(scenarios, controller, options)
         if controller not in controllers.DIGITAL_FACTORIES:
-            sc = scenarios[odd[0]]
+            sc = scenarios[min(odd)]
             raise ValueError(f"controller {controller!r} needs the parameters of a linear "
                              f"plant; scenario {sc.name or 'scenario'!r} has a large-signal "
                              f"actuator, a hysteresis element or a nonlinear plant of its own: "

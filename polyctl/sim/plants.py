@@ -839,10 +839,12 @@ class LargeSignalPlant:
         self._h[0] = 0.0
         return np.zeros(self._n)
 
-    def _state(self, x, what: str) -> np.ndarray:
-        """``x`` as a fresh float array of the plant's state shape; ValueError otherwise."""
+    def _state(self, x, k=None) -> np.ndarray:
+        """``x`` as a fresh float array of the plant's state shape; ValueError otherwise (naming
+        the sample ``k`` where given)."""
         xa = np.array(x, dtype=float)
         if xa.shape != (self._n,):
+            what = "derivative" if k is None else f"sample {k}"
             raise ValueError(f"{what}: the state must have shape ({self._n},) (level, "
                              f"{self.n_modes} modes, mechanics, sensor), got {xa.shape}")
         return xa
@@ -876,7 +878,7 @@ class LargeSignalPlant:
         >>> bool(G.derivative(G.start(), 0.5)[0] > 0)
         True
         """
-        xa = self._state(x, "derivative")
+        xa = self._state(x)
         f = np.empty(self._n)
         _ls_rhs_py(xa, check_float(V, "V", "V"), *self._args[:11], f)
         return f
@@ -943,7 +945,7 @@ class LargeSignalPlant:
         FloatingPointError
             The step budget of the interval ran out, or the state left the float range.
         """
-        xn = self._state(x, f"sample {k}")
+        xn = self._state(x, k)
         if not (np.all(np.isfinite(xn)) and math.isfinite(V)):
             raise ValueError(f"sample {k}: the state and the voltage V [V] must be finite, got "
                              f"V={V!r} and a state with {int(np.sum(~np.isfinite(xn)))} "
